@@ -1,0 +1,50 @@
+"""CPU process setup for JAX on small shared machines (tests, benchmarks, the CLI).
+
+Two measured facts on the project's 2-core VMs (jax/jaxlib 0.10.2):
+
+- jaxlib can hang forever in ``block_until_ready`` on larger vmapped graphs when the process
+  may use both cores (upstream jax-ml/jax#25861). Pinning the process to one core *before
+  JAX starts its thread pools* was reliable.
+- XLA:CPU's newer fusion emitters compile our small-matrix dynamics graphs about 2x slower
+  and run them ~15 % slower than the classic loop emitters
+  (``--xla_cpu_use_fusion_emitters=false``): 35-node step + Jacobians 8.1 s -> 4.7 s compile,
+  0.217 -> 0.188 ms run.
+
+:func:`configure_cpu_process` applies both; call it before ``import jax``.
+"""
+
+from __future__ import annotations
+
+import os
+
+_XLA_CPU_FLAGS = ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false")
+
+
+def configure_cpu_process(cpu: int | None = None) -> int | None:
+    """Pin this process to one CPU and set the XLA:CPU flags above.
+
+    Must run before ``import jax`` to take effect. ``BORINOT_NO_PIN=1`` skips the pinning
+    (a workstation, a GPU host); ``BORINOT_NO_XLA_FLAGS=1`` skips the flags.
+
+    Args:
+      cpu: the CPU index to use; default: the first CPU this process may run on.
+
+    Returns:
+      The CPU pinned to, or None when pinning was skipped or is unsupported.
+    """
+    if not os.environ.get("BORINOT_NO_XLA_FLAGS"):
+        flags = os.environ.get("XLA_FLAGS", "").split()
+        for flag in _XLA_CPU_FLAGS:
+            if flag.split("=")[0] not in " ".join(flags):
+                flags.append(flag)
+        os.environ["XLA_FLAGS"] = " ".join(flags)
+    if os.environ.get("BORINOT_NO_PIN"):
+        return None
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    allowed = sorted(os.sched_getaffinity(0))
+    chosen = allowed[0] if cpu is None else cpu
+    os.sched_setaffinity(0, {chosen})
+    return chosen

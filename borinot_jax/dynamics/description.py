@@ -1,0 +1,278 @@
+"""Robot descriptions: a floating-base URDF plus a platform file, as plain numpy data.
+
+This is the only place that reads robot files. It uses Pinocchio's URDF parser (fixed links
+are merged into their parents) and our own *platform file* (YAML) for what a URDF does not
+hold: the rotors (position and thrust axis in the base frame, spin direction, yaw-moment /
+thrust ratio, thrust bounds), rigid rotor bodies to add to the base, and joint torque bounds.
+
+Nothing here imports JAX; :func:`borinot_jax.dynamics.model.build_model` turns a
+:class:`RobotDescription` into the traced :class:`~borinot_jax.dynamics.model.RobotModel`.
+
+Platform file schema (all keys but ``urdf``, ``base_frame`` and ``rotors`` optional)::
+
+    name: borinot
+    urdf: {example_robot_data: borinot}     # or {path: relative/to/this/file.urdf}
+    base_frame: borinot__base_link           # frame the rotor data is expressed in
+    moment_ratio_m: 0.016894178              # c = cm / cf [m]: yaw moment = spin * c * thrust
+    thrust_bounds_n: [0.0, 16.1]             # per rotor [N]
+    joint_torque_bounds_nm: {default: 2.5}   # symmetric bound, or [lo, hi], per joint name;
+                                             # a joint not listed keeps its URDF effort limit
+    rotor_body:                              # a rigid body added to the base at each rotor
+      mass_kg: 0.005
+      inertia_kgm2: [9.75e-7, 2.73104e-4, 2.74004e-4]   # diagonal, base-aligned axes
+    rotors:                                  # one entry per rotor, in control order
+      - {name: rotor0, position_m: [0.0, -0.185, 0.05], axis: [0, 0, 1], spin: 1}
+        # optional per rotor: moment_ratio_m, thrust_bounds_n
+
+``spin: +1`` is a propeller turning clockwise seen from above (from +axis): its drag moment on
+the body is ``+c * thrust`` about the thrust axis (eagle-mpc's convention, Crocoddyl's
+``ThrusterType.CW``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .._validate import ConfigError, Node, load_yaml
+
+PLATFORM_DIR = Path(__file__).parent / "platforms"
+
+# Pinocchio joint models we support below the free-flyer: 1-DoF revolute / prismatic.
+_REVOLUTE = {"JointModelRX": (1, 0, 0), "JointModelRY": (0, 1, 0), "JointModelRZ": (0, 0, 1)}
+_PRISMATIC = {"JointModelPX": (1, 0, 0), "JointModelPY": (0, 1, 0), "JointModelPZ": (0, 0, 1)}
+
+
+@dataclasses.dataclass(frozen=True)
+class RotorDescription:
+    """One rotor. Position [m] and unit thrust axis in the root-joint (base) frame."""
+
+    name: str
+    position: np.ndarray
+    axis: np.ndarray
+    spin: float
+    moment_ratio: float
+    thrust_min: float
+    thrust_max: float
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotDescription:
+    """A floating-base robot: Pinocchio model (rotor bodies merged) plus rotors and bounds.
+
+    Attributes:
+      name: robot name.
+      pin_model: Pinocchio model with a free-flyer root; rotor bodies added to the base.
+      rotors: rotors in control order.
+      torque_bounds: (nj, 2) joint torque bounds [N m] (prismatic: [N]).
+      source: the platform file it came from ("" when built in code).
+      urdf: the URDF file path.
+    """
+
+    name: str
+    pin_model: pin.Model
+    rotors: tuple[RotorDescription, ...]
+    torque_bounds: np.ndarray
+    source: str = ""
+    urdf: str = ""
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self.pin_model.names[2:])
+
+
+def bundled_platforms() -> dict[str, Path]:
+    """Names and files of the platform files shipped with borinot_jax."""
+    return {p.stem: p for p in sorted(PLATFORM_DIR.glob("*.yaml"))}
+
+
+def load_description(robot: str | Path) -> RobotDescription:
+    """Load a robot by bundled name (``"borinot"``, ``"borinot_platform"``) or platform file path."""
+    bundled = bundled_platforms()
+    if isinstance(robot, str) and robot in bundled:
+        return load_platform_file(bundled[robot])
+    path = Path(robot)
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        return load_platform_file(path)
+    raise ConfigError(
+        None, "robot", f"unknown robot {str(robot)!r}; expected one of {', '.join(bundled)} or a platform .yaml file"
+    )
+
+
+def load_platform_file(file: str | Path) -> RobotDescription:
+    """Parse and validate a platform file (and the URDF it names)."""
+    file = Path(file)
+    root = Node(load_yaml(file), file)
+    keys = root.mapping(
+        required=("urdf", "base_frame", "rotors"),
+        optional=("name", "description", "moment_ratio_m", "thrust_bounds_n", "joint_torque_bounds_nm", "rotor_body"),
+    )
+    name = keys["name"].string() if "name" in keys else file.stem
+    model, urdf_path = _load_urdf(keys["urdf"], file)
+
+    base_frame = keys["base_frame"].string()
+    if not model.existFrame(base_frame):
+        raise keys["base_frame"].error(f"frame {base_frame!r} not in the URDF; frames: {_frame_list(model)}")
+    fid = model.getFrameId(base_frame)
+    if model.frames[fid].parentJoint != 1:
+        raise keys["base_frame"].error("expected a frame attached to the floating base (root joint)")
+    base_in_root = model.frames[fid].placement  # base_frame -> root joint frame
+
+    default_ratio = keys["moment_ratio_m"].number() if "moment_ratio_m" in keys else None
+    default_bounds = _bounds(keys["thrust_bounds_n"]) if "thrust_bounds_n" in keys else None
+
+    rotors = []
+    names = set()
+    for node in keys["rotors"].sequence(min_len=1):
+        r = node.mapping(
+            required=("position_m", "spin"), optional=("name", "axis", "moment_ratio_m", "thrust_bounds_n")
+        )
+        rname = r["name"].string() if "name" in r else f"rotor{len(rotors)}"
+        if rname in names:
+            raise r["name"].error(f"duplicate rotor name {rname!r}")
+        names.add(rname)
+        pos = np.array(r["position_m"].vector(3))
+        axis = np.array(r["axis"].vector(3)) if "axis" in r else np.array([0.0, 0.0, 1.0])
+        norm = np.linalg.norm(axis)
+        if norm < 1e-9:
+            raise r["axis"].error("expected a non-zero thrust axis")
+        spin = r["spin"].number()
+        if spin not in (1.0, -1.0):
+            raise r["spin"].error(f"expected +1 (clockwise seen from above) or -1, got {spin:g}")
+        if "moment_ratio_m" in r:
+            ratio = r["moment_ratio_m"].number(min=0.0)
+        elif default_ratio is not None:
+            ratio = default_ratio
+        else:
+            raise node.error("missing 'moment_ratio_m' (give it per rotor or at the top level)")
+        if "thrust_bounds_n" in r:
+            lo, hi = _bounds(r["thrust_bounds_n"])
+        elif default_bounds is not None:
+            lo, hi = default_bounds
+        else:
+            raise node.error("missing 'thrust_bounds_n' (give it per rotor or at the top level)")
+        rotors.append(
+            RotorDescription(
+                name=rname,
+                position=base_in_root.act(pos),
+                axis=base_in_root.rotation @ (axis / norm),
+                spin=spin,
+                moment_ratio=ratio,
+                thrust_min=lo,
+                thrust_max=hi,
+            )
+        )
+
+    if "rotor_body" in keys:
+        rb = keys["rotor_body"].mapping(required=("mass_kg", "inertia_kgm2"))
+        mass = rb["mass_kg"].number(min=0.0)
+        inertia = np.diag(rb["inertia_kgm2"].vector(3))
+        for rotor in rotors:
+            model.inertias[1] = model.inertias[1] + pin.Inertia(mass, rotor.position, inertia)
+
+    torque_bounds = np.stack([-model.effortLimit[6:], model.effortLimit[6:]], axis=1) if model.nv > 6 else np.zeros((0, 2))
+    if "joint_torque_bounds_nm" in keys:
+        joints = list(model.names[2:])
+        spec = keys["joint_torque_bounds_nm"]
+        entries = spec.items()
+        default = [(n, k) for n, k in entries if n == "default"]
+        for jname, node in default + [(n, k) for n, k in entries if n != "default"]:
+            if jname != "default" and jname not in joints:
+                raise node.error(f"unknown joint {jname!r}; joints: {', '.join(joints)}")
+            lo_hi = _bounds(node) if isinstance(node.value, list) else (-node.number(min=0.0), node.number(min=0.0))
+            idx = range(len(joints)) if jname == "default" else [joints.index(jname)]
+            for i in idx:
+                torque_bounds[i] = lo_hi
+
+    return RobotDescription(
+        name=name,
+        pin_model=model,
+        rotors=tuple(rotors),
+        torque_bounds=np.asarray(torque_bounds, dtype=float),
+        source=str(file),
+        urdf=urdf_path,
+    )
+
+
+def description_from_pinocchio(
+    model: pin.Model,
+    rotors: tuple[RotorDescription, ...] = (),
+    torque_bounds: np.ndarray | None = None,
+    name: str = "robot",
+) -> RobotDescription:
+    """Wrap an in-memory Pinocchio free-flyer model (e.g. a random test tree)."""
+    _check_topology(model, Node(None, "<pinocchio model>", "model"))
+    nj = model.nv - 6
+    if torque_bounds is None:
+        torque_bounds = np.tile([-np.inf, np.inf], (nj, 1))
+    return RobotDescription(name, model, tuple(rotors), np.asarray(torque_bounds, float))
+
+
+def _bounds(node: Node) -> tuple[float, float]:
+    lo, hi = node.vector(2)
+    if lo > hi:
+        raise node.error(f"expected [lower, upper] with lower <= upper, got [{lo:g}, {hi:g}]")
+    return lo, hi
+
+
+def _frame_list(model: pin.Model) -> str:
+    return ", ".join(f.name for f in model.frames if f.name != "universe")
+
+
+def _load_urdf(node: Node, platform_file: Path) -> tuple[pin.Model, str]:
+    spec = node.mapping(optional=("example_robot_data", "path"))
+    if len(spec) != 1:
+        raise node.error("expected exactly one of 'example_robot_data' (a loader name) or 'path' (a URDF file)")
+    if "path" in spec:
+        path = Path(spec["path"].string())
+        if not path.is_absolute():
+            path = platform_file.parent / path
+        if not path.exists():
+            raise spec["path"].error(f"URDF file not found: {path}")
+        try:
+            model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+        except Exception as err:  # Pinocchio raises plain RuntimeError/ValueError
+            raise spec["path"].error(f"Pinocchio could not parse the URDF: {err}") from None
+        urdf = str(path)
+    else:
+        import example_robot_data
+
+        loader_name = spec["example_robot_data"].string()
+        try:
+            robot, _, urdf, _ = example_robot_data.load_full(loader_name)
+        except Exception as err:
+            raise spec["example_robot_data"].error(f"example-robot-data cannot load {loader_name!r}: {err}") from None
+        model = robot.model.copy()
+        urdf = str(Path(urdf).resolve())
+    _check_topology(model, node)
+    return model, urdf
+
+
+def _check_topology(model: pin.Model, node: Node) -> None:
+    if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
+        raise node.error("expected a floating-base robot (the root joint must be a free-flyer)")
+    for j in range(2, model.njoints):
+        kind = model.joints[j].shortname()
+        if kind not in _REVOLUTE and kind not in _PRISMATIC and kind not in (
+            "JointModelRevoluteUnaligned",
+            "JointModelPrismaticUnaligned",
+        ):
+            raise node.error(
+                f"joint {model.names[j]!r} is a {kind}; supported: 1-DoF revolute and prismatic joints "
+                "(continuous/unbounded joints are not supported)"
+            )
+
+
+def joint_kind_and_axis(model: pin.Model, j: int) -> tuple[str, np.ndarray]:
+    """('R' | 'P', unit axis in the joint frame) of Pinocchio joint index j >= 2."""
+    jm = model.joints[j]
+    kind = jm.shortname()
+    if kind in _REVOLUTE:
+        return "R", np.array(_REVOLUTE[kind], float)
+    if kind in _PRISMATIC:
+        return "P", np.array(_PRISMATIC[kind], float)
+    axis = np.array(jm.extract().axis, float)
+    return ("R" if kind == "JointModelRevoluteUnaligned" else "P"), axis / np.linalg.norm(axis)

@@ -1,0 +1,69 @@
+"""Continuous dynamics and their discretisations on the state manifold.
+
+``acceleration(model, x, u)`` is the forward dynamics a = M(q)^-1 (B u - b(q, v)).
+Discrete steps, with an explicit time step ``dt`` [s], follow Crocoddyl exactly:
+
+- ``euler``: semi-implicit Euler (Crocoddyl ``IntegratedActionModelEuler``):
+  v' = v + a dt,  q' = q (+) v' dt.
+- ``rk4``: Crocoddyl ``IntegratedActionModelRK(four)`` on the manifold: stage tangents
+  k_i = (v(y_i), a(y_i, u)) at y_i = x (+) c_i dt k_{i-1}, c = (0, 1/2, 1/2, 1),
+  x' = x (+) dt/6 (k_0 + 2 k_1 + 2 k_2 + k_3). The control is held over the step.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from . import linalg
+from .actuation import actuation_matrix
+from .model import RobotModel
+from .rigid_body import aba, crba, nonlinear_effects
+from .state import integrate
+
+INTEGRATORS = ("euler", "rk4")
+RK4_C = (0.0, 0.5, 0.5, 1.0)
+
+
+def forward_dynamics(model: RobotModel, q, v, tau, method: str = "crba"):
+    """a with M(q) a + b(q, v) = tau. method: 'crba' (CRBA + Cholesky) or 'aba'."""
+    if method == "aba":
+        return aba(model, q, v, tau)
+    if method != "crba":
+        raise ValueError(f"unknown forward-dynamics method {method!r}; expected 'crba' or 'aba'")
+    L = linalg.cholesky(crba(model, q))
+    return linalg.cho_solve(L, tau - nonlinear_effects(model, q, v))
+
+
+def acceleration(model: RobotModel, x, u, method: str = "crba"):
+    """Generalized acceleration (nv,) at state x (nx,) under controls u (nu,)."""
+    q, v = x[: model.nq], x[model.nq :]
+    return forward_dynamics(model, q, v, actuation_matrix(model) @ u, method)
+
+
+def state_derivative(model: RobotModel, x, u):
+    """The tangent-space time derivative (v, a) (ndx,) of the state."""
+    return jnp.concatenate([x[model.nq :], acceleration(model, x, u)])
+
+
+def euler_step(model: RobotModel, x, u, dt):
+    """Semi-implicit Euler step (Crocoddyl's): v' = v + a dt, q' = q (+) v' dt."""
+    v = x[model.nq :]
+    a = acceleration(model, x, u)
+    return integrate(x, jnp.concatenate([(v + a * dt) * dt, a * dt]))
+
+
+def rk4_step(model: RobotModel, x, u, dt):
+    """Fourth-order Runge-Kutta step on the manifold (Crocoddyl's RK4 scheme)."""
+    k = [state_derivative(model, x, u)]
+    for c in RK4_C[1:]:
+        k.append(state_derivative(model, integrate(x, c * dt * k[-1]), u))
+    return integrate(x, dt / 6.0 * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3]))
+
+
+def step(model: RobotModel, x, u, dt, integrator: str = "euler"):
+    """One discrete step x' = f(x, u) with the named integrator ('euler' or 'rk4')."""
+    if integrator == "euler":
+        return euler_step(model, x, u, dt)
+    if integrator == "rk4":
+        return rk4_step(model, x, u, dt)
+    raise ValueError(f"unknown integrator {integrator!r}; expected one of {INTEGRATORS}")

@@ -1,0 +1,54 @@
+"""Crocoddyl models built from a :class:`RobotDescription`, independently of our JAX code.
+
+Only the description (Pinocchio model with rotor bodies merged, rotor list, bounds) is shared:
+dynamics, actuation, integration and costs are Crocoddyl's own.
+"""
+
+from __future__ import annotations
+
+import crocoddyl
+import numpy as np
+import pinocchio as pin
+
+from ..dynamics.description import RobotDescription
+
+
+def state_and_actuation(desc: RobotDescription):
+    """Crocoddyl ``StateMultibody`` and ``ActuationModelFloatingBaseThrusters`` of a robot."""
+    state = crocoddyl.StateMultibody(desc.pin_model)
+    thrusters = []
+    for r in desc.rotors:
+        z = r.axis / np.linalg.norm(r.axis)
+        # any rotation whose third column is the thrust axis
+        helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        x = np.cross(helper, z)
+        x /= np.linalg.norm(x)
+        R = np.column_stack([x, np.cross(z, x), z])
+        kind = crocoddyl.ThrusterType.CW if r.spin > 0 else crocoddyl.ThrusterType.CCW
+        thrusters.append(crocoddyl.Thruster(pin.SE3(R, r.position), r.moment_ratio, kind, r.thrust_min, r.thrust_max))
+    actuation = crocoddyl.ActuationModelFloatingBaseThrusters(state, thrusters)
+    return state, actuation
+
+
+def control_bounds(desc: RobotDescription) -> tuple[np.ndarray, np.ndarray]:
+    lb = np.concatenate([[r.thrust_min for r in desc.rotors], desc.torque_bounds[:, 0]])
+    ub = np.concatenate([[r.thrust_max for r in desc.rotors], desc.torque_bounds[:, 1]])
+    return lb, ub
+
+
+def integrated_model(desc: RobotDescription, dt: float, integrator: str = "euler", costs=None, state=None, actuation=None):
+    """A Crocoddyl integrated action model (free forward dynamics) with optional costs."""
+    if state is None or actuation is None:
+        state, actuation = state_and_actuation(desc)
+    if costs is None:
+        costs = crocoddyl.CostModelSum(state, actuation.nu)
+    dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs)
+    if integrator == "euler":
+        iam = crocoddyl.IntegratedActionModelEuler(dam, dt)
+    elif integrator == "rk4":
+        iam = crocoddyl.IntegratedActionModelRK(dam, crocoddyl.RKType.four, dt)
+    else:
+        raise ValueError(integrator)
+    lb, ub = control_bounds(desc)
+    iam.u_lb, iam.u_ub = lb, ub
+    return iam

@@ -13,8 +13,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 
 class ConfigError(ValueError):
     """A user file is invalid. ``str(err)`` is ``"<file>: <key path>: <message>"``."""
@@ -28,6 +26,8 @@ class ConfigError(ValueError):
 
 def load_yaml(file: str | Path) -> Any:
     """Read a YAML file, turning I/O and syntax problems into ConfigError."""
+    import yaml
+
     file = Path(file)
     try:
         text = file.read_text()

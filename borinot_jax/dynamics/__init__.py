@@ -17,7 +17,7 @@ from .description import (
 )
 from .integrators import INTEGRATORS, acceleration, euler_step, forward_dynamics, rk4_step, state_derivative, step
 from .kinematics import frame_placement, frame_velocity_local, frame_velocity_world_aligned
-from .model import RobotModel, build_model, load_robot
+from .model import RobotModel, build_model, load_model_file, load_robot, save_model
 from .rigid_body import aba, center_of_mass, centroidal_momentum, crba, forward_kinematics, nonlinear_effects, rnea
 from .rnea_derivatives import rnea_with_derivatives
 from .state import difference, integrate, jdifference, jintegrate
@@ -52,12 +52,14 @@ __all__ = [
     "jdifference",
     "jintegrate",
     "load_description",
+    "load_model_file",
     "load_platform_file",
     "load_robot",
     "nonlinear_effects",
     "rk4_step",
     "rnea",
     "rnea_with_derivatives",
+    "save_model",
     "state_derivative",
     "step",
     "step_jacobians",

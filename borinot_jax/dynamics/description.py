@@ -5,7 +5,7 @@ are merged into their parents) and our own *platform file* (YAML) for what a URD
 hold: the rotors (position and thrust axis in the base frame, spin direction, yaw-moment /
 thrust ratio, thrust bounds), rigid rotor bodies to add to the base, and joint torque bounds.
 
-Nothing here imports JAX; :func:`borinot_jax.dynamics.model.build_model` turns a
+Nothing here imports JAX, and Pinocchio is imported only when a URDF is read; :func:`borinot_jax.dynamics.model.build_model` turns a
 :class:`RobotDescription` into the traced :class:`~borinot_jax.dynamics.model.RobotModel`.
 
 Platform file schema (all keys but ``urdf``, ``base_frame`` and ``rotors`` optional)::
@@ -35,7 +35,6 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
 from .._validate import ConfigError, Node, load_yaml
 
@@ -73,7 +72,7 @@ class RobotDescription:
     """
 
     name: str
-    pin_model: pin.Model
+    pin_model: "pin.Model"  # noqa: F821
     rotors: tuple[RotorDescription, ...]
     torque_bounds: np.ndarray
     source: str = ""
@@ -104,6 +103,8 @@ def load_description(robot: str | Path) -> RobotDescription:
 
 def load_platform_file(file: str | Path) -> RobotDescription:
     """Parse and validate a platform file (and the URDF it names)."""
+    import pinocchio as pin
+
     file = Path(file)
     root = Node(load_yaml(file), file)
     keys = root.mapping(
@@ -198,7 +199,7 @@ def load_platform_file(file: str | Path) -> RobotDescription:
 
 
 def description_from_pinocchio(
-    model: pin.Model,
+    model,
     rotors: tuple[RotorDescription, ...] = (),
     torque_bounds: np.ndarray | None = None,
     name: str = "robot",
@@ -218,11 +219,13 @@ def _bounds(node: Node) -> tuple[float, float]:
     return lo, hi
 
 
-def _frame_list(model: pin.Model) -> str:
+def _frame_list(model) -> str:
     return ", ".join(f.name for f in model.frames if f.name != "universe")
 
 
-def _load_urdf(node: Node, platform_file: Path) -> tuple[pin.Model, str]:
+def _load_urdf(node: Node, platform_file: Path):
+    import pinocchio as pin
+
     spec = node.mapping(optional=("example_robot_data", "path"))
     if len(spec) != 1:
         raise node.error("expected exactly one of 'example_robot_data' (a loader name) or 'path' (a URDF file)")
@@ -251,7 +254,7 @@ def _load_urdf(node: Node, platform_file: Path) -> tuple[pin.Model, str]:
     return model, urdf
 
 
-def _check_topology(model: pin.Model, node: Node) -> None:
+def _check_topology(model, node: Node) -> None:
     if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
         raise node.error("expected a floating-base robot (the root joint must be a free-flyer)")
     for j in range(2, model.njoints):
@@ -266,7 +269,7 @@ def _check_topology(model: pin.Model, node: Node) -> None:
             )
 
 
-def joint_kind_and_axis(model: pin.Model, j: int) -> tuple[str, np.ndarray]:
+def joint_kind_and_axis(model, j: int) -> tuple[str, np.ndarray]:
     """('R' | 'P', unit axis in the joint frame) of Pinocchio joint index j >= 2."""
     jm = model.joints[j]
     kind = jm.shortname()

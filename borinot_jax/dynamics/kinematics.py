@@ -5,9 +5,11 @@ Frames are the Pinocchio frames of the model (``model.frame_names``), each fixed
 
 from __future__ import annotations
 
+import jax.numpy as jnp
+
 from . import spatial as sp
 from .model import RobotModel
-from .rigid_body import body_placement, body_velocity
+from .rigid_body import _chain, base_placement, body_placement, body_velocity, joint_placement, joint_subspace
 
 
 def frame_placement(model: RobotModel, q, frame: int):
@@ -29,3 +31,27 @@ def frame_velocity_world_aligned(model: RobotModel, q, v, frame: int):
     R, _ = frame_placement(model, q, frame)
     lin, ang = frame_velocity_local(model, q, v, frame)
     return sp.mv(R, lin), sp.mv(R, ang)
+
+
+def frame_jacobian_local(model: RobotModel, q, frame: int):
+    """LOCAL frame Jacobian J (6, nv): the frame's twist is J v (Pinocchio ``LOCAL``).
+
+    Column blocks: the base tangent maps through Ad(bMf)^-1 (bMf: frame in the base frame);
+    an ancestor joint j contributes Ad(oMf^-1 oMj) S_j; other joints do not move the frame.
+    """
+    b = model.frame_bodies[frame]
+    chain = _chain(model, b)
+    world = [base_placement(q)]
+    for i in chain[1:]:
+        world.append(sp.se3_compose(*world[-1], *joint_placement(model, i, q[6 + i])))
+    Rf, pf = sp.se3_compose(*world[-1], model.frame_rotation[frame], model.frame_translation[frame])
+    cols = [sp.adjoint(*sp.se3_inv_compose(Rf, pf, *world[0]))]
+    for j in range(1, model.nb):
+        if j in chain:
+            S_l, S_a = joint_subspace(model, j)
+            Rj, pj = world[chain.index(j)]
+            X = sp.adjoint(*sp.se3_inv_compose(Rf, pf, Rj, pj))
+            cols.append((X @ jnp.concatenate([S_l, S_a]))[:, None])
+        else:
+            cols.append(jnp.zeros((6, 1), q.dtype))
+    return jnp.concatenate(cols, axis=1)

@@ -192,3 +192,30 @@ def build_model(description: RobotDescription, dtype=None) -> RobotModel:
 def load_robot(robot: str = "borinot", dtype=None) -> RobotModel:
     """Load a bundled robot by name (``"borinot"``, ``"borinot_platform"``) or a platform file."""
     return build_model(load_description(robot), dtype=dtype)
+
+
+_STATIC_FIELDS = ("name", "joint_names", "joint_kinds", "parents", "frame_names", "frame_bodies", "rotor_names")
+
+
+def save_model(model: RobotModel, path) -> None:
+    """Write a model to an ``.npz`` file (arrays + topology); no Pinocchio needed to read it."""
+    import dataclasses
+    import json
+
+    arrays = {f.name: np.asarray(getattr(model, f.name)) for f in dataclasses.fields(model) if f.name not in _STATIC_FIELDS}
+    meta = {k: getattr(model, k) for k in _STATIC_FIELDS}
+    np.savez(path, __meta__=np.array(json.dumps(meta)), **arrays)
+
+
+def load_model_file(path, dtype=None) -> RobotModel:
+    """Read a model written by :func:`save_model`."""
+    import json
+
+    with np.load(path) as data:
+        meta = json.loads(str(data["__meta__"]))
+        arrays = {k: data[k] for k in data.files if k != "__meta__"}
+    meta = {k: (v if isinstance(v, str) else tuple(v)) for k, v in meta.items()}
+    model = RobotModel(**arrays, **meta)
+    if dtype is None:
+        dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    return model.astype(dtype)

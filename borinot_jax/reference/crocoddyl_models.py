@@ -52,3 +52,38 @@ def integrated_model(desc: RobotDescription, dt: float, integrator: str = "euler
     lb, ub = control_bounds(desc)
     iam.u_lb, iam.u_ub = lb, ub
     return iam
+
+
+def activation(weights, lb, ub, residual_dim: int):
+    """The Crocoddyl activation equal to our 1/2 sum w (r - clip(r, lb, ub))^2 (weight 1)."""
+    weights, lb, ub = (np.asarray(a, float) for a in (weights, lb, ub))
+    if np.all(lb == 0) and np.all(ub == 0):
+        if np.all(weights == 1):
+            return crocoddyl.ActivationModelQuad(residual_dim)
+        return crocoddyl.ActivationModelWeightedQuad(weights)
+    bounds = crocoddyl.ActivationBounds(lb, ub)
+    if np.all(weights == 1):
+        return crocoddyl.ActivationModelQuadraticBarrier(bounds)
+    return crocoddyl.ActivationModelWeightedQuadraticBarrier(bounds, weights)
+
+
+def shooting_problem(desc: RobotDescription, x0, dt, running_costs, terminal_costs, integrator: str = "euler"):
+    """A Crocoddyl ShootingProblem.
+
+    Args:
+      running_costs: per node, a list of (name, residual, activation, weight) tuples built
+        with Crocoddyl's own residual/activation classes (see ``tests/test_solver_crocoddyl``).
+      terminal_costs: the same for the terminal node (cost not scaled by dt).
+    """
+    state, actuation = state_and_actuation(desc)
+    models = []
+    for k, terms in enumerate(running_costs):
+        costs = crocoddyl.CostModelSum(state, actuation.nu)
+        for name, residual, act, weight in terms:
+            costs.addCost(name, crocoddyl.CostModelResidual(state, act, residual), weight)
+        models.append(integrated_model(desc, float(dt[k]), integrator, costs, state, actuation))
+    costs = crocoddyl.CostModelSum(state, actuation.nu)
+    for name, residual, act, weight in terminal_costs:
+        costs.addCost(name, crocoddyl.CostModelResidual(state, act, residual), weight)
+    terminal = integrated_model(desc, 0.0, integrator, costs, state, actuation)
+    return crocoddyl.ShootingProblem(np.asarray(x0, float), models, terminal), state, actuation

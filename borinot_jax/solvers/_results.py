@@ -1,0 +1,95 @@
+"""Solver outcomes, reported as codes inside jit (never as exceptions from XLA)."""
+
+from __future__ import annotations
+
+import enum
+
+import jax
+import jax.numpy as jnp
+
+from .._struct import struct
+
+
+class Status(enum.IntEnum):
+    """Why a solve stopped. ``Status(code).message`` explains it."""
+
+    CONVERGED = 0
+    MAX_ITERATIONS = 1
+    NONFINITE = 2
+    LINE_SEARCH_FAILED = 3
+    BACKWARD_PASS_FAILED = 4
+
+    @property
+    def message(self) -> str:
+        return _MESSAGES[self]
+
+
+_MESSAGES = {
+    Status.CONVERGED: "converged: the trajectory is feasible and the expected improvement is below th_stop",
+    Status.MAX_ITERATIONS: "stopped at max_iter before converging; increase max_iter or warm-start",
+    Status.NONFINITE: "non-finite values (NaN/inf) in the problem data, cost or derivatives",
+    Status.LINE_SEARCH_FAILED: "no step length was accepted and the regularization reached reg_max",
+    Status.BACKWARD_PASS_FAILED: "the backward pass failed (Quu not positive definite) even at reg_max",
+}
+
+
+@struct
+class IterationLog:
+    """Per-iteration history, arrays of length max_iter; entries past ``iterations`` are NaN.
+
+    Attributes:
+      cost: objective after the iteration.
+      stop: stopping criterion |d0 + d1/2| of the iteration's direction.
+      step: accepted step length alpha (0 when none was accepted).
+      reg: regularization used by the iteration's backward pass.
+      gap: max-norm of the dynamic defects before the iteration.
+    """
+
+    cost: jax.Array
+    stop: jax.Array
+    step: jax.Array
+    reg: jax.Array
+    gap: jax.Array
+
+    @staticmethod
+    def empty(n: int, dtype) -> IterationLog:
+        nan = jnp.full((n,), jnp.nan, dtype)
+        return IterationLog(nan, nan, nan, nan, nan)
+
+
+@struct
+class Solution:
+    """The result of a solve (a pytree: batch it, index it, save it).
+
+    Attributes:
+      xs: (N+1, nx) optimal states. us: (N, nu) optimal controls.
+      K: (N, nu, ndx) feedback gains, u = us[k] + K[k] (x (-) xs[k]) near the optimum.
+      k: (N, nu) last feed-forward step (for diagnostics).
+      cost: objective value. stop: last stopping criterion. gap: max dynamic defect.
+      iterations: number of iterations run. status: a :class:`Status` code (int).
+      feasible: whether the trajectory satisfies the dynamics (gaps closed).
+      reg: final regularization. log: :class:`IterationLog`.
+    """
+
+    xs: jax.Array
+    us: jax.Array
+    K: jax.Array
+    k: jax.Array
+    cost: jax.Array
+    stop: jax.Array
+    gap: jax.Array
+    iterations: jax.Array
+    status: jax.Array
+    feasible: jax.Array
+    reg: jax.Array
+    log: IterationLog
+
+    @property
+    def converged(self):
+        return self.status == Status.CONVERGED
+
+    def describe(self) -> str:
+        """One line for humans (unbatched solutions only)."""
+        s = Status(int(self.status))
+        return (f"{s.name.lower()}: cost {float(self.cost):.6g}, {int(self.iterations)} iterations, "
+                f"stop {float(self.stop):.2e}, max gap {float(self.gap):.2e} ({s.message})")

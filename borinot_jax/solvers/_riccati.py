@@ -1,0 +1,135 @@
+"""Linearization of a problem at a trajectory, and the (box-)DDP backward pass.
+
+Conventions: the control update is ``u = u_bar + alpha k + K (x (-) x_bar)``; the value
+function at node k is ``V(x_bar (+) dx) ~ V + Vx.dx + 1/2 dx.Vxx.dx``. As in Crocoddyl's
+FDDP, the stored ``Vx`` already includes the gap term ``Vxx fs``, and the regularization
+``reg`` is added to both ``Quu`` and ``Vxx``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .._struct import struct
+from ..dynamics import linalg
+from ..problem import CostDerivatives, Problem, cost_derivatives
+from ._box_qp import solve_box_qp
+
+
+@struct
+class Linearization:
+    """Dynamics and cost derivatives along (xs, us) (running quantities have leading N).
+
+    Attributes:
+      x_next: (N, nx) f(xs_k, us_k). Fx: (N, ndx, ndx). Fu: (N, ndx, nu).
+      fs: (N+1, ndx) defects, fs_0 = x0 (-) xs_0, fs_{k+1} = f(xs_k, us_k) (-) xs_{k+1}.
+      costs: :class:`~borinot_jax.problem.CostDerivatives`. cost: total objective.
+    """
+
+    x_next: jax.Array
+    Fx: jax.Array
+    Fu: jax.Array
+    fs: jax.Array
+    costs: CostDerivatives
+    cost: jax.Array
+
+    def all_finite(self):
+        leaves = jax.tree_util.tree_leaves(self)
+        return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
+
+
+def linearize(problem: Problem, xs, us, hessian: str = "gauss_newton") -> Linearization:
+    dyn = problem.dynamics
+    x_next, Fx, Fu = jax.vmap(lambda x, u, dt: dyn.step_jacobians(problem.params, x, u, dt))(xs[:-1], us, problem.dt)
+    fs = jnp.concatenate([dyn.difference(xs[0], problem.x0)[None], jax.vmap(dyn.difference)(xs[1:], x_next)], axis=0)
+    costs = cost_derivatives(problem, xs, us, hessian)
+    return Linearization(x_next, Fx, Fu, fs, costs, jnp.sum(costs.l) + costs.l_T)
+
+
+@struct
+class BackwardPass:
+    """Gains and value-function derivatives of one backward pass.
+
+    Attributes:
+      k: (N, nu) feed-forward steps. K: (N, nu, ndx) feedback gains.
+      Vx: (N+1, ndx), Vxx: (N+1, ndx, ndx) value derivatives (gap term included in Vx).
+      Qu: (N, nu) control gradients with clamped components zeroed (Crocoddyl's).
+      free: (N, nu) bool, components not clamped by the box-QP.
+      dg_u, dq_u: control terms of the expected improvement, sum Qu.k' and -sum k'.Quu.k'
+        with k' = -k (Crocoddyl's sign convention for d = (d0, d1)).
+      dg_gap, dq_gap: FDDP's gap terms, -sum Vx.fs and sum fs.Vxx.fs.
+      ok: all finite (Quu was positive definite at every node).
+    """
+
+    k: jax.Array
+    K: jax.Array
+    Vx: jax.Array
+    Vxx: jax.Array
+    Qu: jax.Array
+    free: jax.Array
+    dg_u: jax.Array
+    dq_u: jax.Array
+    dg_gap: jax.Array
+    dq_gap: jax.Array
+    ok: jax.Array
+
+
+def backward_pass(lin: Linearization, fs, du_lb, du_ub, k_init, reg, qp_iterations: int, qp_fixed: bool = False) -> BackwardPass:
+    """Riccati recursion with projected-Newton box-QP gains.
+
+    Args:
+      lin: linearization at the current trajectory.
+      fs: (N+1, ndx) defects to use (zeros when the trajectory is feasible).
+      du_lb, du_ub: (N, nu) bounds on the control step (u_lb - u, u_ub - u; +-inf: none).
+      k_init: (N, nu) warm start of the box-QP (the previous k).
+      reg: Levenberg regularization added to Quu and Vxx.
+    """
+    c = lin.costs
+    ndx = lin.Fx.shape[-1]
+    eye_x = jnp.eye(ndx, dtype=lin.Fx.dtype)
+    nu = lin.Fu.shape[-1]
+    eye_u = jnp.eye(nu, dtype=lin.Fx.dtype)
+
+    VxxN = c.lxx_T + reg * eye_x
+    VxN = c.lx_T + VxxN @ fs[-1]
+
+    def node(carry, inp):
+        Vx, Vxx = carry
+        Fx, Fu, lx, lu, lxx, lxu, luu, f, lb, ub, k0 = inp
+        F = jnp.concatenate([Fx, Fu], axis=1)  # (ndx, ndx + nu)
+        Q = F.T @ (Vxx @ F)
+        g = F.T @ Vx
+        Qx, Qu = lx + g[:ndx], lu + g[ndx:]
+        Qxx = lxx + Q[:ndx, :ndx]
+        Qxu = lxu + Q[:ndx, ndx:]
+        Quu = luu + Q[ndx:, ndx:] + reg * eye_u
+        Quu = 0.5 * (Quu + Quu.T)
+        # The box-QP runs only when the unconstrained step leaves the box.
+        L = linalg.cholesky(Quu)
+        k_free = -linalg.cho_solve(L, Qu)
+        inside = jnp.all((k_free >= lb) & (k_free <= ub))
+
+        def constrained():
+            qp = solve_box_qp(Quu, Qu, lb, ub, k0, qp_iterations, fixed=qp_fixed)
+            return qp.x, qp.free, qp.chol
+
+        k, free, chol = jax.lax.cond(inside, lambda: (k_free, jnp.ones_like(lb, bool), L), constrained)
+        K = -linalg.cho_solve(chol, Qxu.T * free[:, None])
+        Qu_c = Qu * free
+        Vx_new = Qx + K.T @ Qu_c
+        Vxx_new = Qxx + Qxu @ K
+        Vxx_new = 0.5 * (Vxx_new + Vxx_new.T) + reg * eye_x
+        Vx_new = Vx_new + Vxx_new @ f
+        dg_k = -(Qu_c @ k)
+        dq_k = -(k @ (Quu @ k))
+        return (Vx_new, Vxx_new), (k, K, Vx_new, Vxx_new, Qu_c, free, dg_k, dq_k)
+
+    inputs = (lin.Fx, lin.Fu, c.lx, c.lu, c.lxx, c.lxu, c.luu, fs[:-1], du_lb, du_ub, k_init)
+    _, (k, K, Vx, Vxx, Qu, free, dg_k, dq_k) = jax.lax.scan(node, (VxN, VxxN), inputs, reverse=True)
+    Vx = jnp.concatenate([Vx, VxN[None]], axis=0)
+    Vxx = jnp.concatenate([Vxx, VxxN[None]], axis=0)
+    gap_g = -jnp.sum(Vx * fs)
+    gap_q = jnp.sum(fs * jnp.einsum("nij,nj->ni", Vxx, fs))
+    ok = jnp.all(jnp.isfinite(Vx)) & jnp.all(jnp.isfinite(Vxx)) & jnp.all(jnp.isfinite(K)) & jnp.all(jnp.isfinite(k))
+    return BackwardPass(k, K, Vx, Vxx, Qu, free, jnp.sum(dg_k), jnp.sum(dq_k), gap_g, gap_q, ok)

@@ -1,0 +1,308 @@
+"""Box-FDDP and its relatives (FDDP, box-DDP, DDP/iLQR), one jitted while loop.
+
+Semantics follow Crocoddyl 3's ``SolverFDDP`` / ``SolverBoxFDDP`` (Mastalli et al. 2020,
+"Crocoddyl: an efficient and versatile framework for multi-contact optimal control";
+Tassa et al. 2014, "Control-limited differential dynamic programming"):
+
+1. linearize at (xs, us): Fx, Fu, Gauss-Newton cost derivatives, defects fs (zeroed once
+   the trajectory is feasible); skipped when the previous line search failed;
+2. backward pass with Levenberg regularization ``reg`` on Quu and Vxx; if Quu is not
+   positive definite, reg is increased (x ``reg_factor``) and the pass repeated. With box
+   bounds and a feasible trajectory the gains come from a projected-Newton box-QP on
+   ``[u_lb - u, u_ub - u]`` (while infeasible: unconstrained gains, Crocoddyl's rule);
+3. line search over alpha = 1, 1/2, ..., 2^-9 with the FDDP rollout (gap closing, clamped
+   controls) and the expected improvement dVexp = alpha (d0 + alpha d1 / 2); a step with
+   dVexp >= 0 is accepted if dV > th_acceptstep dVexp (or |d0| < th_grad), an ascent
+   direction (dVexp < 0, possible while closing gaps) if dV > th_acceptnegstep dVexp;
+4. reg /= reg_factor if alpha > th_stepdec, reg *= reg_factor if alpha <= th_stepinc
+   (failure when it reaches reg_max);
+5. stop when the trajectory was feasible and |d0 + d1/2| < th_stop.
+
+Failures are :class:`~borinot_jax.solvers.Status` codes in the solution, never exceptions.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .._struct import static_field, struct
+from ..problem import Problem, gaps
+from ._forward import Trial, forward_pass
+from ._results import IterationLog, Solution, Status
+from ._riccati import BackwardPass, Linearization, backward_pass, linearize
+
+RUNNING = -1
+
+
+@struct
+class FDDP:
+    """Solver settings. Tolerances are traced (change them freely); the rest is static.
+
+    Use the constructors :func:`BoxFDDP` (default), :func:`BoxDDP`, :func:`UnconstrainedFDDP`
+    and :func:`DDP` rather than this class directly.
+
+    Attributes:
+      th_stop: stopping tolerance on |d0 + d1/2| (Crocoddyl: 5e-5 with boxes, else 1e-9).
+      th_acceptstep, th_acceptnegstep, th_grad: line-search acceptance thresholds.
+      th_stepdec, th_stepinc: step lengths that decrease / increase the regularization.
+      reg_init, reg_min, reg_max, reg_factor: Levenberg regularization schedule.
+      max_iter: iteration limit (static).
+      box: enforce the control bounds (box-QP gains, clamped rollouts) (static).
+      multiple_shooting: FDDP gap-closing rollouts (True) or DDP single shooting (static).
+      terminate: stop at convergence (True), or always run max_iter iterations for a
+        constant latency (MPC) (static).
+      line_search: ``"sequential"`` (stop at the first accepted alpha; best on CPU) or
+        ``"parallel"`` (all alphas at once; GPUs, and reverse-mode differentiation) (static).
+      hessian: ``"gauss_newton"`` or ``"exact"`` cost Hessians (static).
+      qp_iterations: projected-Newton iterations per node (static).
+      n_alphas: number of step lengths 1, 1/2, ... tried (static).
+      qp_fixed: run exactly ``qp_iterations`` box-QP iterations (static).
+      unrolled: fixed-count loops only (parallel line search, fixed box-QP iterations, no
+        regularization retries, a fori loop with checkpointing), so reverse-mode autodiff
+        can differentiate through the iterations (static). Used by ``UnrolledAdjoint``.
+    """
+
+    th_stop: float = 5e-5
+    th_acceptstep: float = 0.1
+    th_acceptnegstep: float = 2.0
+    th_grad: float = 1e-12
+    th_stepdec: float = 0.5
+    th_stepinc: float = 0.01
+    reg_init: float = 1e-9
+    reg_min: float = 1e-9
+    reg_max: float = 1e9
+    reg_factor: float = 10.0
+    max_iter: int = static_field(default=100)
+    box: bool = static_field(default=True)
+    multiple_shooting: bool = static_field(default=True)
+    terminate: bool = static_field(default=True)
+    line_search: str = static_field(default="sequential")
+    hessian: str = static_field(default="gauss_newton")
+    qp_iterations: int = static_field(default=10)
+    n_alphas: int = static_field(default=10)
+    qp_fixed: bool = static_field(default=False)
+    unrolled: bool = static_field(default=False)
+
+
+def BoxFDDP(**options) -> FDDP:
+    """Control-limited FDDP (Crocoddyl's SolverBoxFDDP): box-QP gains, gap closing."""
+    return FDDP(**{"box": True, "multiple_shooting": True, "th_stop": 5e-5, **options})
+
+
+def BoxDDP(**options) -> FDDP:
+    """Control-limited DDP (single shooting)."""
+    return FDDP(**{"box": True, "multiple_shooting": False, "th_stop": 5e-5, **options})
+
+
+def UnconstrainedFDDP(**options) -> FDDP:
+    """FDDP without control bounds (Crocoddyl's SolverFDDP)."""
+    return FDDP(**{"box": False, "multiple_shooting": True, "th_stop": 1e-9, **options})
+
+
+def DDP(**options) -> FDDP:
+    """Unconstrained DDP / iLQR with Gauss-Newton costs (Crocoddyl's SolverDDP)."""
+    return FDDP(**{"box": False, "multiple_shooting": False, "th_stop": 1e-9, **options})
+
+
+@struct
+class SolverState:
+    """Loop carry of :func:`run`."""
+
+    # the iterate
+    xs: jax.Array
+    us: jax.Array
+    k: jax.Array
+    K: jax.Array
+    lin: Linearization
+    recalc: jax.Array
+    is_feasible: jax.Array
+    was_feasible: jax.Array
+    # schedule and termination
+    reg: jax.Array
+    cost: jax.Array
+    stop: jax.Array
+    iteration: jax.Array
+    status: jax.Array
+    # logging
+    log: IterationLog
+
+
+def _direction(problem: Problem, solver: FDDP, s: SolverState, lin: Linearization) -> tuple[jax.Array, BackwardPass]:
+    """Backward pass, increasing the regularization until Quu is positive definite."""
+    fs = jnp.where(s.is_feasible, 0.0, lin.fs)
+    inf = jnp.inf
+    use_box = jnp.asarray(solver.box) & s.is_feasible
+    du_lb = jnp.where(use_box, problem.u_lb - s.us, -inf)
+    du_ub = jnp.where(use_box, problem.u_ub - s.us, inf)
+
+    def attempt(reg):
+        return backward_pass(lin, fs, du_lb, du_ub, s.k, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled)
+
+    if solver.unrolled:
+        return s.reg, attempt(s.reg)
+
+    # One backward pass in the compiled program: the loop starts "failed" at reg / factor.
+    def cond(carry):
+        reg, bw = carry
+        return ~bw.ok & (reg < solver.reg_max)
+
+    def body(carry):
+        reg, _ = carry
+        reg = jnp.minimum(reg * solver.reg_factor, solver.reg_max)
+        return reg, attempt(reg)
+
+    placeholder = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(attempt, s.reg))
+    placeholder = placeholder.replace(ok=jnp.asarray(False))
+    return jax.lax.while_loop(cond, body, (s.reg / solver.reg_factor, placeholder))
+
+
+def _improvement(solver: FDDP, bw: BackwardPass, trial: Trial, alpha):
+    """(d0, d1, dVexp) for a trial at step length alpha."""
+    if solver.multiple_shooting:
+        d0 = bw.dg_u + bw.dg_gap + trial.dv
+        d1 = bw.dq_u + bw.dq_gap - 2.0 * trial.dv
+    else:
+        d0, d1 = bw.dg_u, bw.dq_u
+    return d0, d1, alpha * (d0 + 0.5 * alpha * d1)
+
+
+def _accept(solver: FDDP, s: SolverState, trial: Trial, d0, dVexp):
+    dV = s.cost - trial.cost
+    if solver.multiple_shooting:
+        ok = jnp.where(
+            dVexp >= 0,
+            (jnp.abs(d0) < solver.th_grad) | (dV > solver.th_acceptstep * dVexp),
+            dV > solver.th_acceptnegstep * dVexp,
+        )
+    else:
+        ok = (dVexp >= 0) & ((jnp.abs(d0) < solver.th_grad) | ~s.is_feasible | (dV > solver.th_acceptstep * dVexp))
+    return ok & jnp.isfinite(trial.cost)
+
+
+def _line_search(problem: Problem, solver: FDDP, s: SolverState, fs, bw: BackwardPass):
+    """Returns (accepted, alpha, trial, d0, d1) for the first accepted alpha (or the last tried)."""
+
+    def try_alpha(alpha):
+        trial = forward_pass(problem, s.xs, s.us, bw.k, bw.K, fs, bw.Vxx, alpha, solver.box, solver.multiple_shooting)
+        d0, d1, dVexp = _improvement(solver, bw, trial, alpha)
+        return _accept(solver, s, trial, d0, dVexp), trial, d0, d1
+
+    alphas = 0.5 ** jnp.arange(solver.n_alphas, dtype=s.cost.dtype)
+    if solver.line_search == "parallel" or solver.unrolled:
+        ok, trials, d0s, d1s = jax.vmap(try_alpha)(alphas)
+        i = jnp.where(jnp.any(ok), jnp.argmax(ok), solver.n_alphas - 1)
+        pick = lambda a: a[i]  # noqa: E731
+        return ok[i], alphas[i], jax.tree_util.tree_map(pick, trials), d0s[i], d1s[i]
+    if solver.line_search != "sequential":
+        raise ValueError(f"unknown line_search {solver.line_search!r}; expected 'sequential' or 'parallel'")
+
+    # One forward pass in the compiled program: the loop starts before alpha_0.
+    shapes = jax.eval_shape(try_alpha, alphas[0])
+    empty = jax.tree_util.tree_map(jnp.zeros_like, shapes)
+
+    def cond(c):
+        i, (ok, *_rest) = c
+        return ~ok & (i < solver.n_alphas - 1)
+
+    def body(c):
+        i, _ = c
+        return i + 1, try_alpha(alphas[i + 1])
+
+    i, (ok, trial, d0, d1) = jax.lax.while_loop(cond, body, (jnp.asarray(-1), empty))
+    return ok, alphas[i], trial, d0, d1
+
+
+def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
+    """One FDDP iteration (see the module docstring)."""
+    lin = jax.lax.cond(s.recalc, lambda: linearize(problem, s.xs, s.us, solver.hessian), lambda: s.lin)
+    finite = lin.all_finite()
+    gap = jnp.where(s.is_feasible, 0.0, jnp.max(jnp.abs(lin.fs)))
+    fs = jnp.where(s.is_feasible, 0.0, lin.fs)
+    cost = jnp.where(s.recalc, lin.cost, s.cost)
+    s = s.replace(cost=cost)
+    reg, bw = _direction(problem, solver, s, lin)
+    ok, alpha, trial, d0, d1 = _line_search(problem, solver, s, fs, bw)
+
+    was_feasible = jnp.where(ok, s.is_feasible, s.was_feasible)
+    if solver.multiple_shooting:
+        is_feasible = jnp.where(ok, was_feasible | (alpha == 1.0), s.is_feasible)
+    else:
+        is_feasible = jnp.where(ok, True, s.is_feasible)
+    xs = jnp.where(ok, trial.xs, s.xs)
+    us = jnp.where(ok, trial.us, s.us)
+    new_cost = jnp.where(ok, trial.cost, s.cost)
+    step = jnp.where(ok, alpha, 0.0)
+
+    reg_after = jnp.where(alpha > solver.th_stepdec, jnp.maximum(reg / solver.reg_factor, solver.reg_min), reg)
+    increase = alpha <= solver.th_stepinc
+    reg_after = jnp.where(increase, jnp.minimum(reg * solver.reg_factor, solver.reg_max), reg_after)
+    stop = jnp.abs(d0 + 0.5 * d1)
+
+    status = jnp.asarray(RUNNING)
+    status = jnp.where(increase & (reg_after >= solver.reg_max), Status.LINE_SEARCH_FAILED, status)
+    status = jnp.where(was_feasible & (stop < solver.th_stop), Status.CONVERGED, status)
+    status = jnp.where(~bw.ok, Status.BACKWARD_PASS_FAILED, status)
+    status = jnp.where(~finite, Status.NONFINITE, status)
+    failed = ~finite | ~bw.ok
+
+    i = s.iteration
+    log = IterationLog(
+        cost=s.log.cost.at[i].set(jnp.where(failed, jnp.nan, new_cost)),
+        stop=s.log.stop.at[i].set(stop),
+        step=s.log.step.at[i].set(step),
+        reg=s.log.reg.at[i].set(reg),
+        gap=s.log.gap.at[i].set(gap),
+    )
+    keep = lambda new, old: jnp.where(failed, old, new)  # noqa: E731
+    return SolverState(
+        xs=keep(xs, s.xs), us=keep(us, s.us), k=keep(bw.k, s.k), K=keep(bw.K, s.K), lin=lin,
+        recalc=ok & ~failed, is_feasible=keep(is_feasible, s.is_feasible), was_feasible=keep(was_feasible, s.was_feasible),
+        reg=keep(reg_after, s.reg), cost=keep(new_cost, s.cost), stop=stop, iteration=i + 1,
+        status=status, log=log,
+    )
+
+
+def initial_state(problem: Problem, solver: FDDP, xs, us, is_feasible) -> SolverState:
+    # Shapes only: iteration 0 linearizes (recalc=True), so linearize is compiled once.
+    lin = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(lambda: linearize(problem, xs, us, solver.hessian)))
+    N, nu = us.shape
+    ndx = lin.Fx.shape[-1]
+    dtype = lin.cost.dtype
+    return SolverState(
+        xs=xs, us=us, k=jnp.zeros((N, nu), dtype), K=jnp.zeros((N, nu, ndx), dtype), lin=lin,
+        recalc=jnp.asarray(True), is_feasible=jnp.asarray(is_feasible), was_feasible=jnp.asarray(False),
+        reg=jnp.asarray(solver.reg_init, dtype), cost=lin.cost, stop=jnp.asarray(jnp.inf, dtype),
+        iteration=jnp.asarray(0), status=jnp.asarray(RUNNING), log=IterationLog.empty(solver.max_iter, dtype),
+    )
+
+
+def run(problem: Problem, solver: FDDP, xs, us, is_feasible=False) -> Solution:
+    """Solve from the warm start (xs (N+1, nx), us (N, nu)); a pure, jittable function."""
+    s0 = initial_state(problem, solver, xs, us, is_feasible)
+
+    def running(s: SolverState):
+        done = (s.status != RUNNING) & ((s.status != Status.CONVERGED) | jnp.asarray(solver.terminate))
+        return ~done & (s.iteration < solver.max_iter)
+
+    def body(s: SolverState):
+        s = iterate(problem, solver, s)
+        if not solver.terminate:  # keep iterating after convergence (constant latency)
+            s = s.replace(status=jnp.where(s.status == Status.CONVERGED, RUNNING, s.status))
+        return s
+
+    if solver.terminate and not solver.unrolled:
+        s = jax.lax.while_loop(running, body, s0)
+    else:
+        step = jax.checkpoint(body) if solver.unrolled else body
+        s = jax.lax.fori_loop(0, solver.max_iter, lambda i, s: jax.lax.cond(running(s), step, lambda s: s, s), s0)
+        if not solver.terminate:
+            converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop)
+            s = s.replace(status=jnp.where(converged, Status.CONVERGED, s.status))
+    status = jnp.where(s.status == RUNNING, Status.MAX_ITERATIONS, s.status)
+    defects = gaps(problem, s.xs, s.us)
+    gap = jnp.max(jnp.abs(defects))
+    return Solution(
+        xs=s.xs, us=s.us, K=s.K, k=s.k, cost=s.cost, stop=s.stop, gap=gap, iterations=s.iteration,
+        status=status, feasible=s.is_feasible, reg=s.reg, log=s.log,
+    )

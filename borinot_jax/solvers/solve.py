@@ -1,0 +1,159 @@
+"""Public entry points: :func:`solve` (one problem) and :func:`solve_batch` (many, sharded).
+
+Differentiation through a solve is an explicit choice (``adjoint=``):
+
+- :class:`ImplicitAdjoint` (default): implicit function theorem at the converged solution,
+  one extra LQR sweep (see ``_adjoint.py``); exact for a converged, feasible solution.
+- :class:`UnrolledAdjoint`: reverse-mode through every iteration (fixed-count loops,
+  checkpointed); the reference, and usable when a solve is stopped early.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..problem import Problem
+from ._adjoint import implicit_gradient
+from ._results import Solution
+from .fddp import FDDP, BoxFDDP, run
+
+
+@dataclasses.dataclass(frozen=True)
+class ImplicitAdjoint:
+    """Gradients by the implicit function theorem at the solution (one LQR sweep)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class UnrolledAdjoint:
+    """Gradients by reverse-mode differentiation of the unrolled iterations."""
+
+
+def default_guess(problem: Problem):
+    """xs = x0 at every node, us = 0 clipped into the bounds."""
+    N = problem.horizon
+    xs = jnp.broadcast_to(problem.x0, (N + 1, problem.nx))
+    us = jnp.clip(jnp.zeros((N, problem.nu), problem.x0.dtype), problem.u_lb, problem.u_ub)
+    return xs, us
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(4,))
+def _solve_implicit(problem, solver, xs, us, is_feasible):
+    return run(problem, solver, xs, us, is_feasible)
+
+
+def _solve_implicit_fwd(problem, solver, xs, us, is_feasible):
+    sol = run(problem, solver, xs, us, is_feasible)
+    return sol, (problem, solver, xs, us, sol.xs, sol.us)
+
+
+def _solve_implicit_bwd(is_feasible, res, sol_bar: Solution):
+    problem, solver, xs0, us0, xs, us = res
+    problem_bar = implicit_gradient(problem, xs, us, sol_bar.xs, sol_bar.us, sol_bar.cost, solver.box)
+    zeros = lambda t: jax.tree_util.tree_map(jnp.zeros_like, t)  # noqa: E731
+    return problem_bar, zeros(solver), zeros(xs0), zeros(us0)
+
+
+_solve_implicit.defvjp(_solve_implicit_fwd, _solve_implicit_bwd)
+
+
+def _run(problem, solver, xs, us, is_feasible, adjoint):
+    if isinstance(adjoint, UnrolledAdjoint):
+        return run(problem, solver.replace(unrolled=True), xs, us, is_feasible)
+    if isinstance(adjoint, ImplicitAdjoint):
+        return _solve_implicit(problem, solver, xs, us, is_feasible)
+    raise TypeError(f"unknown adjoint {adjoint!r}; expected ImplicitAdjoint() or UnrolledAdjoint()")
+
+
+@functools.partial(jax.jit, static_argnames=("is_feasible", "adjoint"))
+def _solve_jit(problem, solver, xs, us, is_feasible, adjoint):
+    return _run(problem, solver, xs, us, is_feasible, adjoint)
+
+
+def _guess(problem, xs_init, us_init):
+    xs0, us0 = default_guess(problem)
+    xs = xs0 if xs_init is None else jnp.asarray(xs_init, problem.x0.dtype)
+    us = us0 if us_init is None else jnp.asarray(us_init, problem.x0.dtype)
+    return xs, us
+
+
+def solve(
+    problem: Problem,
+    solver: FDDP | None = None,
+    xs_init=None,
+    us_init=None,
+    *,
+    is_feasible: bool = False,
+    adjoint=ImplicitAdjoint(),
+) -> Solution:
+    """Solve ``problem`` (jit-compiled once per problem structure; new data never retraces).
+
+    Args:
+      problem: the :class:`~borinot_jax.problem.Problem`.
+      solver: settings; default :func:`BoxFDDP`.
+      xs_init, us_init: warm start (N+1, nx), (N, nu); default :func:`default_guess`.
+      is_feasible: the warm start satisfies the dynamics (e.g. it is a rollout).
+      adjoint: how ``jax.grad`` differentiates the solution w.r.t. the problem's data and
+        parameters: :class:`ImplicitAdjoint` (default) or :class:`UnrolledAdjoint`.
+
+    Returns:
+      :class:`~borinot_jax.solvers.Solution`; failures are status codes, never exceptions.
+    """
+    solver = BoxFDDP() if solver is None else solver
+    xs, us = _guess(problem, xs_init, us_init)
+    return _solve_jit(problem, solver, xs, us, is_feasible, adjoint)
+
+
+@functools.partial(jax.jit, static_argnames=("is_feasible", "adjoint"))
+def _solve_batch_jit(problems, solver, xs, us, is_feasible, adjoint):
+    return jax.vmap(lambda p, x, u: _run(p, solver, x, u, is_feasible, adjoint))(problems, xs, us)
+
+
+def solve_batch(
+    problems: Problem,
+    solver: FDDP | None = None,
+    xs_init=None,
+    us_init=None,
+    *,
+    is_feasible: bool = False,
+    adjoint=ImplicitAdjoint(),
+    devices=None,
+) -> Solution:
+    """Solve a batch of problems of one structure (every traced leaf has a leading batch axis).
+
+    Each element converges independently (its own iterations and status). With several
+    ``devices`` (default: all visible ones when more than one) the batch axis is sharded
+    over them with ``jax.sharding``; a batch that does not divide evenly is padded by
+    repeating its last element, and the padding is dropped from the result.
+
+    Args:
+      problems: a Problem whose leaves carry a leading batch dimension B (see
+        :func:`stack_problems`).
+      xs_init, us_init: (B, N+1, nx), (B, N, nu) warm starts; default per-problem guesses.
+    """
+    solver = BoxFDDP() if solver is None else solver
+    B = jax.tree_util.tree_leaves(problems)[0].shape[0]
+    if xs_init is None or us_init is None:
+        xs0, us0 = jax.vmap(default_guess)(problems)
+        xs_init = xs0 if xs_init is None else xs_init
+        us_init = us0 if us_init is None else us_init
+    devices = jax.devices() if devices is None else list(devices)
+    args = (problems, jnp.asarray(xs_init), jnp.asarray(us_init))
+    if len(devices) > 1:
+        pad = (-B) % len(devices)
+        if pad:
+            args = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), args)
+        mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
+        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+        args = jax.device_put(args, sharding)
+    sol = _solve_batch_jit(args[0], solver, args[1], args[2], is_feasible, adjoint)
+    return jax.tree_util.tree_map(lambda a: a[:B], sol) if len(devices) > 1 else sol
+
+
+def stack_problems(problems: list[Problem]) -> Problem:
+    """Stack problems of one structure along a new leading batch axis."""
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *problems)

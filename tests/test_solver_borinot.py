@@ -1,0 +1,97 @@
+"""Box-FDDP on Borinot: the bench_sagittal mission against Crocoddyl's SolverBoxFDDP, and
+gradients through the solver with respect to robot parameters."""
+
+import crocoddyl
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from borinot_jax import dynamics as bd
+from borinot_jax import solvers
+from borinot_jax.costs import CostStack, Residual, TermValues, assemble_problem
+from borinot_jax.reference import bench_sagittal
+
+
+@pytest.fixture(scope="module")
+def bench_solutions(borinot_desc, borinot):
+    problem, xs0, us0 = bench_sagittal.ours(borinot)
+    ours = solvers.solve(problem, solvers.BoxFDDP(max_iter=200), xs0, us0)
+    cp, cxs, cus = bench_sagittal.crocoddyl_problem(borinot_desc, np.asarray(us0[0]))
+    croc = crocoddyl.SolverBoxFDDP(cp)
+    converged = croc.solve(cxs, cus, 200, False)
+    return problem, ours, croc, converged
+
+
+def test_bench_sagittal_same_optimum_as_crocoddyl(bench_solutions):
+    problem, ours, croc, croc_converged = bench_solutions
+    assert problem.horizon == 255
+    assert croc_converged and int(ours.status) == solvers.Status.CONVERGED
+    assert abs(float(ours.cost) - croc.cost) <= 1e-6 * croc.cost
+    dx = jax.vmap(bd.difference)(jnp.asarray(np.array(croc.xs)), ours.xs)
+    assert float(jnp.max(jnp.abs(dx))) < 1e-6
+    assert float(np.max(np.abs(np.array(croc.us) - np.asarray(ours.us)))) < 1e-5
+    assert abs(int(ours.iterations) - (croc.iter + 1)) <= 1  # Crocoddyl's iter is 0-based
+
+
+def test_bench_sagittal_solution_is_physical(bench_solutions, borinot):
+    problem, ours, _, _ = bench_solutions
+    us = np.asarray(ours.us)
+    assert np.all(us >= np.asarray(problem.u_lb) - 1e-12) and np.all(us <= np.asarray(problem.u_ub) + 1e-12)
+    xs = np.asarray(ours.xs)
+    k_hold = int(2.3 / 0.02)  # middle of the hold stage: at the waypoint
+    np.testing.assert_allclose(xs[k_hold, :3], [5.0, 0.0, 0.0], atol=0.05)
+    np.testing.assert_allclose(xs[-1, :3], [0.0, 0.0, 0.0], atol=0.05)
+    assert float(ours.gap) < 1e-10
+
+
+def tail_problem(model):
+    """A 12-node lift-and-reach problem whose optimum depends on every limb parameter."""
+    x0 = np.asarray(bd.zero_state(model.nj))
+    u_hover = np.asarray(bd.hover_controls(model, jnp.asarray(x0)))
+    base, ee = model.frame_id("borinot__base_link"), model.frame_id("flying_arm_2__ee")
+    running = CostStack(("reg_state", "reg_control"), (Residual("state"), Residual("control")))
+    terminal = CostStack(("base", "base_velocity", "ee"),
+                         (Residual("frame_placement", base), Residual("frame_velocity", base), Residual("frame_translation", ee)),
+                         terminal=True)
+    N = 12
+    values = [dict(reg_state=TermValues(1.0, x0), reg_control=TermValues(0.1, u_hover)) for _ in range(N)]
+    terminal_values = dict(base=TermValues(100.0, np.array([0.3, 0.1, 0.2, 0, 0, 0, 1.0])),
+                           base_velocity=TermValues(10.0, np.zeros(6)), ee=TermValues(10.0, np.array([0.45, 0.05, -0.05])))
+    problem = assemble_problem(model, x0, [0.05] * N, running, values, terminal, terminal_values)
+    return problem, np.tile(x0, (N + 1, 1)), np.tile(u_hover, (N, 1))
+
+
+SOLVER = solvers.BoxFDDP(max_iter=500, th_stop=5e-14)  # tight: the FD reference needs it
+
+LEAVES = [
+    ("tail mass", lambda m: m.body_mass[2], lambda m, v: m.replace(body_mass=m.body_mass.at[2].set(v))),
+    ("link-1 length", lambda m: m.joint_translation[2, 1], lambda m, v: m.replace(joint_translation=m.joint_translation.at[2, 1].set(v))),
+    ("rotor moment ratio", lambda m: m.rotor_moment_ratio[3], lambda m, v: m.replace(rotor_moment_ratio=m.rotor_moment_ratio.at[3].set(v))),
+]
+
+
+@pytest.fixture(scope="module")
+def tail_gradient(borinot):
+    problem, xs0, us0 = tail_problem(borinot)
+
+    def loss(pb):
+        sol = solvers.solve(pb, SOLVER, xs0, us0)
+        return jnp.sum(sol.xs[:, 7]) + 10.0 * sol.xs[-1, 0] + 0.01 * jnp.sum(sol.us[:, :6] ** 2)
+
+    sol = solvers.solve(problem, SOLVER, xs0, us0)
+    return problem, sol, jax.grad(loss)(problem), jax.jit(loss)
+
+
+@pytest.mark.parametrize("name,get,set_", LEAVES, ids=[leaf[0] for leaf in LEAVES])
+def test_gradient_wrt_robot_parameters_through_the_solver(tail_gradient, name, get, set_):
+    problem, sol, grad, loss = tail_gradient
+    assert int(sol.status) == solvers.Status.CONVERGED
+    v = float(get(problem.params))
+    eps = 1e-6 * max(1.0, abs(v))
+    plus = problem.replace(params=set_(problem.params, v + eps))
+    minus = problem.replace(params=set_(problem.params, v - eps))
+    fd = float((loss(plus) - loss(minus)) / (2 * eps))
+    g = float(get(grad.params))
+    assert abs(g - fd) <= 1e-4 * max(1.0, abs(fd)), f"{name}: implicit {g:.8e} vs FD {fd:.8e}"
+    assert abs(fd) > 1e-6, f"{name}: the loss should depend on it"

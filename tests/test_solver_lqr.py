@@ -1,0 +1,253 @@
+"""Solver properties on small Euclidean problems (fast to compile): exactness on LQR,
+bounds, infeasible starts, batching, failure codes, adjoints, and no retracing."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from borinot_jax import solvers
+from borinot_jax.problem import CostData, EuclideanDynamics, Problem
+
+N, NX, NU = 12, 4, 2
+
+
+def linear(p, x, u, dt):
+    return p["A"] @ x + p["B"] @ u
+
+
+def pendulum(p, x, u, dt):
+    """Damped pendulum on a cart-free pivot: x = (angle, rate), u = torque."""
+    th, om = x[0], x[1]
+    acc = (u[0] - p["m"] * 9.81 * p["l"] * jnp.sin(th) - p["c"] * om) / (p["m"] * p["l"] ** 2)
+    om1 = om + dt * acc
+    return jnp.stack([th + dt * om1, om1])
+
+
+def tracking_residual(p, x, u, refs):
+    return jnp.concatenate([x - refs["x"], u])
+
+
+def terminal_residual(p, x, refs):
+    return x - refs["x"]
+
+
+LINEAR = EuclideanDynamics(linear)
+PENDULUM = EuclideanDynamics(pendulum)
+
+
+def quadratic(n_nodes, nr, w=1.0):
+    return jnp.full((n_nodes, nr), w), jnp.zeros((n_nodes, nr)), jnp.zeros((n_nodes, nr))
+
+
+def lqr_problem(seed=0, bounds=np.inf):
+    rng = np.random.default_rng(seed)
+    A = np.eye(NX) + 0.2 * rng.normal(size=(NX, NX))
+    B = 0.5 * rng.normal(size=(NX, NU))
+    w, lb, ub = quadratic(N, NX + NU)
+    w = w * jnp.asarray(rng.uniform(0.5, 2.0, NX + NU))
+    return Problem(
+        x0=jnp.asarray(rng.normal(size=NX)), params={"A": jnp.asarray(A), "B": jnp.asarray(B)}, dt=jnp.ones(N),
+        running=CostData({"x": jnp.asarray(rng.normal(size=(N, NX)))}, w, lb, ub),
+        terminal=CostData({"x": jnp.asarray(rng.normal(size=NX))}, 5.0 * jnp.ones(NX), jnp.zeros(NX), jnp.zeros(NX)),
+        u_lb=jnp.full((N, NU), -bounds), u_ub=jnp.full((N, NU), bounds),
+        dynamics=LINEAR, residual=tracking_residual, terminal_residual=terminal_residual,
+    )
+
+
+def pendulum_problem(N_=30):
+    w, lb, ub = quadratic(N_, 3)
+    w = w * jnp.array([0.1, 0.1, 0.01])
+    return Problem(
+        x0=jnp.array([0.1, 0.0]), params={"m": jnp.asarray(1.0), "l": jnp.asarray(0.8), "c": jnp.asarray(0.1)},
+        dt=jnp.full(N_, 0.05),
+        running=CostData({"x": jnp.tile(jnp.array([np.pi, 0.0]), (N_, 1))}, w, lb, ub),
+        terminal=CostData({"x": jnp.array([np.pi, 0.0])}, jnp.array([100.0, 10.0]), jnp.zeros(2), jnp.zeros(2)),
+        u_lb=jnp.full((N_, 1), -4.0), u_ub=jnp.full((N_, 1), 4.0),
+        dynamics=PENDULUM, residual=tracking_residual, terminal_residual=terminal_residual,
+    )
+
+
+def dense_kkt(problem: Problem):
+    """Solve the LQR as one equality-constrained QP with a dense KKT system (numpy)."""
+    A, B = np.asarray(problem.params["A"]), np.asarray(problem.params["B"])
+    w = np.asarray(problem.running.weights)
+    xr, xT = np.asarray(problem.running.refs["x"]), np.asarray(problem.terminal.refs["x"])
+    wT = np.asarray(problem.terminal.weights)
+    nz = (N + 1) * NX + N * NU
+    H, g = np.zeros((nz, nz)), np.zeros(nz)
+    xi = lambda k: slice(k * NX, (k + 1) * NX)  # noqa: E731
+    ui = lambda k: slice((N + 1) * NX + k * NU, (N + 1) * NX + (k + 1) * NU)  # noqa: E731
+    for k in range(N):
+        H[xi(k), xi(k)] += np.diag(w[k, :NX])
+        g[xi(k)] -= w[k, :NX] * xr[k]
+        H[ui(k), ui(k)] += np.diag(w[k, NX:])
+    H[xi(N), xi(N)] += np.diag(wT)
+    g[xi(N)] -= wT * xT
+    C = np.zeros(((N + 1) * NX, nz))
+    d = np.zeros((N + 1) * NX)
+    C[:NX, xi(0)] = np.eye(NX)
+    d[:NX] = np.asarray(problem.x0)
+    for k in range(N):
+        rows = slice((k + 1) * NX, (k + 2) * NX)
+        C[rows, xi(k + 1)] = np.eye(NX)
+        C[rows, xi(k)] = -A
+        C[rows, ui(k)] = -B
+    K = np.block([[H, C.T], [C, np.zeros((C.shape[0], C.shape[0]))]])
+    z = np.linalg.solve(K, np.concatenate([-g, d]))[:nz]
+    xs = np.stack([z[xi(k)] for k in range(N + 1)])
+    us = np.stack([z[ui(k)] for k in range(N)])
+    return xs, us
+
+
+@pytest.mark.parametrize("solver", [solvers.BoxFDDP(max_iter=1), solvers.UnconstrainedFDDP(max_iter=1), solvers.DDP(max_iter=1)],
+                         ids=["box-fddp", "fddp", "ddp"])
+def test_lqr_solved_exactly_in_one_iteration(solver):
+    pb = lqr_problem(seed=1)
+    xs_ref, us_ref = dense_kkt(pb)
+    sol = solvers.solve(pb, solver)  # cold, infeasible start: xs = x0 everywhere
+    assert int(sol.iterations) == 1
+    np.testing.assert_allclose(sol.xs, xs_ref, atol=1e-10)
+    np.testing.assert_allclose(sol.us, us_ref, atol=1e-10)
+    assert float(sol.gap) < 1e-12
+
+
+def test_lqr_converges_and_reports_it():
+    sol = solvers.solve(lqr_problem(seed=2), solvers.BoxFDDP())
+    assert int(sol.status) == solvers.Status.CONVERGED and bool(sol.feasible)
+    assert int(sol.iterations) == 2  # one step, one confirmation (Crocoddyl's behaviour)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_box_constraints_never_violated(seed):
+    pb = lqr_problem(seed=10 + seed, bounds=0.3)
+    sol = solvers.solve(pb, solvers.BoxFDDP(max_iter=100))
+    assert int(sol.status) == solvers.Status.CONVERGED
+    assert float(jnp.max(jnp.abs(sol.us))) <= 0.3 + 1e-12
+    assert float(jnp.max(jnp.abs(sol.us))) >= 0.3 - 1e-9, "the test needs active bounds"
+    # every iterate respects the box: the cost log is that of clamped rollouts
+    free = pb.replace(u_lb=jnp.full_like(pb.u_lb, -jnp.inf), u_ub=jnp.full_like(pb.u_ub, jnp.inf))
+    unconstrained = solvers.solve(free, solvers.UnconstrainedFDDP())
+    assert float(sol.cost) >= float(unconstrained.cost) - 1e-9
+
+
+def test_infeasible_warm_start_closes_its_gaps():
+    pb = pendulum_problem()
+    rng = np.random.default_rng(3)
+    xs0 = jnp.asarray(rng.normal(size=(31, 2)))  # far from any rollout
+    us0 = jnp.asarray(rng.uniform(-1, 1, (30, 1)))
+    sol = solvers.solve(pb, solvers.BoxFDDP(max_iter=200), xs0, us0)
+    assert int(sol.status) == solvers.Status.CONVERGED
+    assert float(sol.gap) < 1e-12 and bool(sol.feasible)
+    gaps_log = np.asarray(sol.log.gap[: int(sol.iterations)])
+    assert gaps_log[0] > 0.1 and gaps_log[-1] == 0.0
+
+
+def test_nan_in_data_gives_nonfinite_status():
+    pb = pendulum_problem()
+    bad = pb.replace(x0=pb.x0.at[0].set(jnp.nan))
+    sol = solvers.solve(bad, solvers.BoxFDDP())
+    assert int(sol.status) == solvers.Status.NONFINITE
+    bad_ref = pb.replace(terminal=pb.terminal.replace(refs={"x": jnp.array([jnp.nan, 0.0])}))
+    assert int(solvers.solve(bad_ref, solvers.BoxFDDP()).status) == solvers.Status.NONFINITE
+
+
+def test_batched_equals_unbatched():
+    base = pendulum_problem()
+    x0s = jnp.array([[0.1, 0.0], [0.5, -0.2], [-0.3, 1.0], [1.0, 0.0]])
+    problems = solvers.stack_problems([base.replace(x0=x0) for x0 in x0s])
+    batched = solvers.solve_batch(problems, solvers.BoxFDDP(max_iter=100))
+    for i, x0 in enumerate(x0s):
+        single = solvers.solve(base.replace(x0=x0), solvers.BoxFDDP(max_iter=100))
+        np.testing.assert_allclose(batched.xs[i], single.xs, atol=1e-12)
+        np.testing.assert_allclose(batched.us[i], single.us, atol=1e-12)
+        assert int(batched.iterations[i]) == int(single.iterations)
+        assert int(batched.status[i]) == int(single.status)
+    assert len(set(np.asarray(batched.iterations).tolist())) > 1, "elements should converge independently"
+
+
+TRACE_COUNT = [0]
+
+
+@dataclasses.dataclass(frozen=True)
+class CountingResidual:
+    """tracking_residual, counting how often it is traced (Python runs only while tracing)."""
+
+    def __call__(self, p, x, u, refs):
+        TRACE_COUNT[0] += 1
+        return tracking_residual(p, x, u, refs)
+
+
+def test_no_retrace_when_only_data_changes():
+    pb = pendulum_problem().replace(residual=CountingResidual())
+    s = solvers.BoxFDDP(max_iter=50)
+    solvers.solve(pb, s)
+    after_first = TRACE_COUNT[0]
+    assert after_first > 0
+    solvers.solve(pb.replace(x0=jnp.array([0.4, 0.3])), s)  # new initial state
+    solvers.solve(pb.replace(params=dict(pb.params, m=jnp.asarray(1.3))), s)  # new parameters
+    solvers.solve(pb.replace(running=pb.running.replace(weights=2 * pb.running.weights)), s)  # weights
+    solvers.solve(pb.replace(terminal=pb.terminal.replace(refs={"x": jnp.array([3.0, 0.1])})), s)  # references
+    solvers.solve(pb.replace(dt=pb.dt * 0.9), s)  # time steps
+    solvers.solve(pb, s.replace(th_stop=1e-7, reg_init=1e-6))  # tolerances are data too
+    solvers.solve(pb.replace(residual=CountingResidual()), s)  # an equal (not identical) structure
+    assert TRACE_COUNT[0] == after_first
+    solvers.solve(pb, s.replace(max_iter=51))  # a structural change does retrace
+    assert TRACE_COUNT[0] > after_first
+
+
+# -- differentiation through the solver ---------------------------------------------------
+
+def pendulum_loss(pb, adjoint):
+    sol = solvers.solve(pb, solvers.BoxFDDP(max_iter=200, th_stop=1e-14), adjoint=adjoint)
+    return jnp.sum(sol.xs[:, 0] ** 2) + 0.1 * jnp.sum(sol.us ** 2) + sol.cost
+
+
+PARAM_CASES = [
+    ("mass", lambda p: p.params["m"], lambda p, v: p.replace(params=dict(p.params, m=v)), lambda g: g.params["m"]),
+    ("length", lambda p: p.params["l"], lambda p, v: p.replace(params=dict(p.params, l=v)), lambda g: g.params["l"]),
+    ("x0 angle", lambda p: p.x0[0], lambda p, v: p.replace(x0=p.x0.at[0].set(v)), lambda g: g.x0[0]),
+    ("terminal ref", lambda p: p.terminal.refs["x"][0],
+     lambda p, v: p.replace(terminal=p.terminal.replace(refs={"x": p.terminal.refs["x"].at[0].set(v)})),
+     lambda g: g.terminal.refs["x"][0]),
+    ("control weight", lambda p: p.running.weights[0, 2],
+     lambda p, v: p.replace(running=p.running.replace(weights=p.running.weights.at[0, 2].set(v))),
+     lambda g: g.running.weights[0, 2]),
+]
+
+
+@pytest.fixture(scope="module")
+def pendulum_gradients():
+    pb = pendulum_problem()
+    implicit = jax.grad(pendulum_loss)(pb, solvers.ImplicitAdjoint())
+    unrolled = jax.grad(pendulum_loss)(pb, solvers.UnrolledAdjoint())
+    loss = jax.jit(lambda p: pendulum_loss(p, solvers.ImplicitAdjoint()))
+    return pb, implicit, unrolled, loss
+
+
+@pytest.mark.parametrize("name,get,set_,pick", PARAM_CASES, ids=[c[0] for c in PARAM_CASES])
+def test_implicit_adjoint_matches_unrolled_and_finite_differences(pendulum_gradients, name, get, set_, pick):
+    pb, implicit, unrolled, loss = pendulum_gradients
+    v = float(get(pb))
+    eps = 1e-6 * max(1.0, abs(v))
+    fd = float((loss(set_(pb, v + eps)) - loss(set_(pb, v - eps))) / (2 * eps))
+    gi, gu = float(pick(implicit)), float(pick(unrolled))
+    assert abs(gi - fd) <= 1e-4 * max(1.0, abs(fd)), f"{name}: implicit {gi} vs FD {fd}"
+    assert abs(gi - gu) <= 1e-4 * max(1.0, abs(gu)), f"{name}: implicit {gi} vs unrolled {gu}"
+
+
+def test_implicit_adjoint_with_active_bounds():
+    """Swing-up with a tight torque limit: the active set is frozen in the adjoint."""
+    pb = pendulum_problem().replace(u_lb=jnp.full((30, 1), -1.5), u_ub=jnp.full((30, 1), 1.5))
+    sol = solvers.solve(pb, solvers.BoxFDDP(max_iter=300, th_stop=1e-14))
+    assert int(sol.status) == solvers.Status.CONVERGED
+    assert np.any(np.abs(np.asarray(sol.us)) >= 1.5 - 1e-9), "the test needs active bounds"
+    g = jax.grad(pendulum_loss)(pb, solvers.ImplicitAdjoint())
+    loss = jax.jit(lambda p: pendulum_loss(p, solvers.ImplicitAdjoint()))
+    for name, get, set_, pick in PARAM_CASES[:3]:
+        v = float(get(pb))
+        eps = 1e-6
+        fd = float((loss(set_(pb, v + eps)) - loss(set_(pb, v - eps))) / (2 * eps))
+        assert abs(float(pick(g)) - fd) <= 1e-4 * max(1.0, abs(fd)), name

@@ -26,6 +26,7 @@ def main() -> None:
     ap.add_argument("--gpu", action="store_true", help="do not pin to one CPU core (GPU host)")
     ap.add_argument("--no-crocoddyl", action="store_true")
     ap.add_argument("--no-autodiff", action="store_true", help="skip the jax.jacfwd reference")
+    ap.add_argument("--model-npz", default=None, help="robot model file (save_model) instead of the URDF")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     _common.setup(gpu=args.gpu)
@@ -36,8 +37,12 @@ def main() -> None:
 
     from borinot_jax import dynamics as bd
 
-    desc = bd.load_description("borinot")
-    model64 = bd.build_model(desc, jnp.float64)
+    if args.model_npz:
+        desc, model64 = None, bd.load_model_file(args.model_npz, jnp.float64)
+        args.no_crocoddyl = True
+    else:
+        desc = bd.load_description("borinot")
+        model64 = bd.build_model(desc, jnp.float64)
     rng = np.random.default_rng(0)
     rows = []
     for n in args.sizes:

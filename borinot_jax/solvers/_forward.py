@@ -30,6 +30,10 @@ class Trial:
     cost: jax.Array
     dv: jax.Array
 
+    @staticmethod
+    def zeros(N: int, nx: int, nu: int, dtype) -> Trial:
+        return Trial(jnp.zeros((N + 1, nx), dtype), jnp.zeros((N, nu), dtype), jnp.zeros((), dtype), jnp.zeros((), dtype))
+
 
 def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, close_gaps: bool) -> Trial:
     dyn = problem.dynamics

@@ -34,6 +34,13 @@ class Linearization:
     costs: CostDerivatives
     cost: jax.Array
 
+    @staticmethod
+    def zeros(N: int, nx: int, ndx: int, nu: int, dtype) -> Linearization:
+        """A placeholder of the right shapes (filled by the first linearization)."""
+        z = lambda *shape: jnp.zeros(shape, dtype)  # noqa: E731
+        costs = CostDerivatives(z(N), z(N, ndx), z(N, nu), z(N, ndx, ndx), z(N, ndx, nu), z(N, nu, nu), z(), z(ndx), z(ndx, ndx))
+        return Linearization(z(N, nx), z(N, ndx, ndx), z(N, ndx, nu), z(N + 1, ndx), costs, z())
+
     def all_finite(self):
         leaves = jax.tree_util.tree_leaves(self)
         return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
@@ -73,6 +80,12 @@ class BackwardPass:
     dg_gap: jax.Array
     dq_gap: jax.Array
     ok: jax.Array
+
+    @staticmethod
+    def zeros(N: int, ndx: int, nu: int, dtype) -> BackwardPass:
+        z = lambda *shape: jnp.zeros(shape, dtype)  # noqa: E731
+        return BackwardPass(z(N, nu), z(N, nu, ndx), z(N + 1, ndx), z(N + 1, ndx, ndx), z(N, nu),
+                            jnp.zeros((N, nu), bool), z(), z(), z(), z(), jnp.asarray(False))
 
 
 def backward_pass(lin: Linearization, fs, du_lb, du_ub, k_init, reg, qp_iterations: int, qp_fixed: bool = False) -> BackwardPass:

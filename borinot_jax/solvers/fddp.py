@@ -152,8 +152,8 @@ def _direction(problem: Problem, solver: FDDP, s: SolverState, lin: Linearizatio
         reg = jnp.minimum(reg * solver.reg_factor, solver.reg_max)
         return reg, attempt(reg)
 
-    placeholder = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(attempt, s.reg))
-    placeholder = placeholder.replace(ok=jnp.asarray(False))
+    N, nu = s.us.shape
+    placeholder = BackwardPass.zeros(N, lin.Fx.shape[-1], nu, s.cost.dtype)
     return jax.lax.while_loop(cond, body, (s.reg / solver.reg_factor, placeholder))
 
 
@@ -198,8 +198,8 @@ def _line_search(problem: Problem, solver: FDDP, s: SolverState, fs, bw: Backwar
         raise ValueError(f"unknown line_search {solver.line_search!r}; expected 'sequential' or 'parallel'")
 
     # One forward pass in the compiled program: the loop starts before alpha_0.
-    shapes = jax.eval_shape(try_alpha, alphas[0])
-    empty = jax.tree_util.tree_map(jnp.zeros_like, shapes)
+    zero = jnp.zeros((), s.cost.dtype)
+    empty = (jnp.asarray(False), Trial.zeros(*s.us.shape[:1], s.xs.shape[-1], s.us.shape[-1], s.cost.dtype), zero, zero)
 
     def cond(c):
         i, (ok, *_rest) = c
@@ -264,11 +264,11 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
 
 
 def initial_state(problem: Problem, solver: FDDP, xs, us, is_feasible) -> SolverState:
-    # Shapes only: iteration 0 linearizes (recalc=True), so linearize is compiled once.
-    lin = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(lambda: linearize(problem, xs, us, solver.hessian)))
+    # A placeholder: iteration 0 linearizes (recalc=True), so linearize is traced once.
     N, nu = us.shape
-    ndx = lin.Fx.shape[-1]
-    dtype = lin.cost.dtype
+    ndx = problem.dynamics.difference(problem.x0, problem.x0).shape[-1]
+    dtype = xs.dtype
+    lin = Linearization.zeros(N, xs.shape[-1], ndx, nu, dtype)
     return SolverState(
         xs=xs, us=us, k=jnp.zeros((N, nu), dtype), K=jnp.zeros((N, nu, ndx), dtype), lin=lin,
         recalc=jnp.asarray(True), is_feasible=jnp.asarray(is_feasible), was_feasible=jnp.asarray(False),

@@ -27,6 +27,11 @@ def pytest_configure(config):
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    # A compilation cache shared by the workers of one run (and by later local runs):
+    # programs compiled twice in a session (e.g. the CLI's) are read back from disk.
+    if not os.environ.get("BORINOT_TEST_NO_CACHE"):
+        jax.config.update("jax_compilation_cache_dir", str(config.rootpath / ".pytest_cache" / "jax-cache"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 import numpy as np

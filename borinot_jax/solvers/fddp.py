@@ -58,6 +58,8 @@ class FDDP:
       qp_iterations: projected-Newton iterations per node (static).
       n_alphas: number of step lengths 1, 1/2, ... tried (static).
       qp_fixed: run exactly ``qp_iterations`` box-QP iterations (static).
+      verbose: print one line per iteration (cost, stop, step, reg, gap) from inside the
+        compiled loop, through ``jax.debug.callback`` (static).
       unrolled: fixed-count loops only (parallel line search, fixed box-QP iterations, no
         regularization retries, a fori loop with checkpointing), so reverse-mode autodiff
         can differentiate through the iterations (static). Used by ``UnrolledAdjoint``.
@@ -83,6 +85,7 @@ class FDDP:
     n_alphas: int = static_field(default=10)
     qp_fixed: bool = static_field(default=False)
     unrolled: bool = static_field(default=False)
+    verbose: bool = static_field(default=False)
 
 
 def BoxFDDP(**options) -> FDDP:
@@ -213,6 +216,14 @@ def _line_search(problem: Problem, solver: FDDP, s: SolverState, fs, bw: Backwar
     return ok, alphas[i], trial, d0, d1
 
 
+ITERATION_HEADER = f"{'iter':>5} {'cost':>14} {'stop':>10} {'step':>8} {'reg':>9} {'max gap':>9}"
+
+
+def print_iteration(i, cost, stop, step, reg, gap):
+    """The progress line of ``FDDP(verbose=True)`` (see ITERATION_HEADER)."""
+    print(f"{int(i):5d} {float(cost):14.7g} {float(stop):10.3e} {float(step):8.4f} {float(reg):9.1e} {float(gap):9.2e}", flush=True)
+
+
 def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     """One FDDP iteration (see the module docstring)."""
     lin = jax.lax.cond(s.recalc, lambda: linearize(problem, s.xs, s.us, solver.hessian), lambda: s.lin)
@@ -254,6 +265,8 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
         reg=s.log.reg.at[i].set(reg),
         gap=s.log.gap.at[i].set(gap),
     )
+    if solver.verbose:
+        jax.debug.callback(print_iteration, i, new_cost, stop, step, reg, gap, ordered=True)
     keep = lambda new, old: jnp.where(failed, old, new)  # noqa: E731
     return SolverState(
         xs=keep(xs, s.xs), us=keep(us, s.us), k=keep(bw.k, s.k), K=keep(bw.K, s.K), lin=lin,
@@ -277,32 +290,49 @@ def initial_state(problem: Problem, solver: FDDP, xs, us, is_feasible) -> Solver
     )
 
 
-def run(problem: Problem, solver: FDDP, xs, us, is_feasible=False) -> Solution:
-    """Solve from the warm start (xs (N+1, nx), us (N, nu)); a pure, jittable function."""
-    s0 = initial_state(problem, solver, xs, us, is_feasible)
+def is_running(solver: FDDP, s: SolverState):
+    """Whether :func:`iterate` should be called again."""
+    done = (s.status != RUNNING) & ((s.status != Status.CONVERGED) | jnp.asarray(solver.terminate))
+    return ~done & (s.iteration < solver.max_iter)
 
-    def running(s: SolverState):
-        done = (s.status != RUNNING) & ((s.status != Status.CONVERGED) | jnp.asarray(solver.terminate))
-        return ~done & (s.iteration < solver.max_iter)
 
-    def body(s: SolverState):
-        s = iterate(problem, solver, s)
-        if not solver.terminate:  # keep iterating after convergence (constant latency)
-            s = s.replace(status=jnp.where(s.status == Status.CONVERGED, RUNNING, s.status))
-        return s
-
-    if solver.terminate and not solver.unrolled:
-        s = jax.lax.while_loop(running, body, s0)
-    else:
-        step = jax.checkpoint(body) if solver.unrolled else body
-        s = jax.lax.fori_loop(0, solver.max_iter, lambda i, s: jax.lax.cond(running(s), step, lambda s: s, s), s0)
-        if not solver.terminate:
-            converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop)
-            s = s.replace(status=jnp.where(converged, Status.CONVERGED, s.status))
+def finish(problem: Problem, solver: FDDP, s: SolverState) -> Solution:
+    """The :class:`Solution` of a final loop state."""
+    if not solver.terminate or solver.unrolled:
+        converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop)
+        s = s.replace(status=jnp.where(converged, Status.CONVERGED, s.status))
     status = jnp.where(s.status == RUNNING, Status.MAX_ITERATIONS, s.status)
-    defects = gaps(problem, s.xs, s.us)
-    gap = jnp.max(jnp.abs(defects))
+    gap = jnp.max(jnp.abs(gaps(problem, s.xs, s.us)))
     return Solution(
         xs=s.xs, us=s.us, K=s.K, k=s.k, cost=s.cost, stop=s.stop, gap=gap, iterations=s.iteration,
         status=status, feasible=s.is_feasible, reg=s.reg, log=s.log,
     )
+
+
+def step(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
+    """One iteration, as the loop of :func:`run` applies it (for host-driven loops)."""
+    s = iterate(problem, solver, s)
+    if not solver.terminate:  # keep iterating after convergence (constant latency)
+        s = s.replace(status=jnp.where(s.status == Status.CONVERGED, RUNNING, s.status))
+    return s
+
+
+def run(problem: Problem, solver: FDDP, xs, us, is_feasible=False) -> Solution:
+    """Solve from the warm start (xs (N+1, nx), us (N, nu)); a pure, jittable function.
+
+    Equivalent to ``initial_state``, then ``step`` while ``is_running``, then ``finish``.
+    """
+    s0 = initial_state(problem, solver, xs, us, is_feasible)
+
+    def body(s: SolverState):
+        return step(problem, solver, s)
+
+    def running(s: SolverState):
+        return is_running(solver, s)
+
+    if solver.terminate and not solver.unrolled:
+        s = jax.lax.while_loop(running, body, s0)
+    else:
+        stepper = jax.checkpoint(body) if solver.unrolled else body
+        s = jax.lax.fori_loop(0, solver.max_iter, lambda i, s: jax.lax.cond(running(s), stepper, lambda s: s, s), s0)
+    return finish(problem, solver, s)

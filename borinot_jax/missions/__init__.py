@@ -1,0 +1,40 @@
+"""Missions: staged YAML files -> validated specs -> padded optimal-control problems.
+
+    spec = load_mission("sagittal_2.0")          # bundled name or a path; validated, no JAX
+    mission = compile_mission(spec)              # Problem + cold start + metadata
+    sol = solvers.solve(mission.problem, solvers.BoxFDDP(max_iter=spec.max_iter),
+                        mission.xs_init, mission.us_init)
+    xs, us = mission.trim(sol.xs, sol.us)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .._validate import ConfigError
+from .compile import DEFAULT_BUCKET, CompiledMission, compile_mission, mission_slots, union_slots
+from .schema import MissionSpec, StageSpec, TermSpec, load_mission_file
+
+LIBRARY = Path(__file__).parent / "library"
+
+
+def bundled_missions() -> dict[str, Path]:
+    """Names and files of the missions shipped in ``borinot_jax/missions/library``."""
+    return {p.stem: p for p in sorted(LIBRARY.glob("*.yaml"))}
+
+
+def load_mission(mission: str | Path) -> MissionSpec:
+    """A bundled mission by name, or a mission file by path (validated)."""
+    bundled = bundled_missions()
+    if isinstance(mission, str) and mission in bundled:
+        return load_mission_file(bundled[mission])
+    path = Path(mission)
+    if path.exists():
+        return load_mission_file(path)
+    raise ConfigError(None, "mission", f"no bundled mission or file named {str(mission)!r}; bundled: {', '.join(bundled)}")
+
+
+__all__ = [
+    "DEFAULT_BUCKET", "CompiledMission", "MissionSpec", "StageSpec", "TermSpec", "bundled_missions",
+    "compile_mission", "load_mission", "load_mission_file", "mission_slots", "union_slots",
+]

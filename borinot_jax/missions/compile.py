@@ -1,0 +1,169 @@
+"""Validated mission -> :class:`~borinot_jax.problem.Problem` (the only JAX step of missions).
+
+Stages flatten into per-node tables with one static cost structure. Two choices keep the
+number of distinct compiled programs small, so that missions share compiled solvers:
+
+- **Canonical slots.** The structure is the set of residual *slots* ``kind@frame#i``
+  (the i-th term of that kind and frame at a node), not the user's term names; a term
+  absent at a node has weight 0 there. ``extra_slots`` adds slots (with weight 0
+  everywhere), so missions of related structure can be compiled into one program.
+- **Horizon buckets.** The running horizon is padded to a multiple of ``bucket`` nodes with
+  dt = 0 nodes: an exact identity step with zero cost (and Fx = I, Fu = 0), so the optimum
+  is unchanged. The terminal node follows the padding; :meth:`CompiledMission.trim` drops it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import Counter
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..costs import CostStack, Residual, TermValues, assemble_problem
+from ..costs.residuals import KINDS
+from ..dynamics import hover_controls
+from ..dynamics.model import RobotModel, build_model
+from ..problem import Problem, RobotDynamics
+from .schema import MissionSpec, TermSpec
+
+DEFAULT_BUCKET = 64
+
+
+def slot_name(kind: str, frame: str | None, i: int) -> str:
+    return f"{kind}{'@' + frame if frame else ''}#{i}"
+
+
+def _node_slots(terms: tuple[TermSpec, ...]) -> dict[str, TermSpec]:
+    """Assign a node's terms to slots (terms of one kind and frame ordered by name)."""
+    by_group: dict[tuple, list[TermSpec]] = {}
+    for t in sorted(terms, key=lambda t: t.name):
+        by_group.setdefault((t.kind, t.frame), []).append(t)
+    return {slot_name(k, f, i): t for (k, f), ts in by_group.items() for i, t in enumerate(ts)}
+
+
+def mission_slots(spec: MissionSpec) -> tuple[set[str], set[str]]:
+    """(running slots, terminal slots) used by a mission."""
+    running = set()
+    for stage in spec.stages:
+        if stage.nodes:
+            running |= set(_node_slots(stage.terms))
+    return running, set(_node_slots(spec.terminal))
+
+
+def _parse_slot(slot: str) -> tuple[str, str | None, int]:
+    head, i = slot.rsplit("#", 1)
+    kind, _, frame = head.partition("@")
+    return kind, frame or None, int(i)
+
+
+def _ordered(slots: set[str], model: RobotModel) -> list[str]:
+    def key(s):
+        kind, frame, i = _parse_slot(s)
+        return KINDS.index(kind), model.frame_id(frame) if frame else -1, i
+
+    return sorted(slots, key=key)
+
+
+def _stack(slots: list[str], model: RobotModel, terminal: bool) -> CostStack:
+    residuals = []
+    for s in slots:
+        kind, frame, _ = _parse_slot(s)
+        residuals.append(Residual(kind, model.frame_id(frame) if frame else -1))
+    return CostStack(tuple(slots), tuple(residuals), terminal=terminal)
+
+
+def _values(spec_terms: dict[str, TermSpec], u_hover: np.ndarray) -> dict[str, TermValues]:
+    out = {}
+    for slot, t in spec_terms.items():
+        ref = u_hover if (t.kind == "control" and t.ref is None) else t.ref
+        out[slot] = TermValues(t.weight, ref, t.act_weights, t.lb, t.ub)
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class CompiledMission:
+    """A mission as a solvable problem, with what is needed to read its solution back.
+
+    Attributes:
+      spec: the validated :class:`MissionSpec`. problem: the padded :class:`Problem`.
+      model: the robot model. n_nodes: running nodes before padding.
+      xs_init, us_init: cold start (x0 everywhere, hover controls) of the padded problem.
+      u_hover: (nu,) minimum-norm hover controls at x0.
+      slots: term name -> slot, per stage and for the terminal node.
+    """
+
+    spec: MissionSpec
+    problem: Problem
+    model: RobotModel
+    n_nodes: int
+    xs_init: jnp.ndarray
+    us_init: jnp.ndarray
+    u_hover: np.ndarray
+    slots: dict[str, dict[str, str]]
+
+    @property
+    def times(self) -> np.ndarray:
+        """(n_nodes + 1,) node times [s]."""
+        return np.arange(self.n_nodes + 1) * self.spec.dt
+
+    def trim(self, xs, us):
+        """The unpadded trajectory: xs (n_nodes + 1, nx), us (n_nodes, nu)."""
+        return np.asarray(xs)[: self.n_nodes + 1], np.asarray(us)[: self.n_nodes]
+
+
+def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucket: int = DEFAULT_BUCKET,
+                    extra_slots: tuple[set[str], set[str]] | None = None) -> CompiledMission:
+    """Build the padded :class:`Problem` of a mission.
+
+    Args:
+      spec: from :func:`~borinot_jax.missions.load_mission`.
+      model: the robot model (default: built from the spec's robot description).
+      bucket: pad the running horizon to a multiple of this many nodes (1: no padding).
+      extra_slots: (running, terminal) slots to include with zero weight (see module doc).
+    """
+    if model is None:
+        model = build_model(spec.robot.description)
+    x0 = np.asarray(spec.x0, float)
+    u_hover = np.asarray(hover_controls(model, jnp.asarray(x0, model.dtype)), float)
+    running, terminal = mission_slots(spec)
+    if extra_slots is not None:
+        running |= set(extra_slots[0])
+        terminal |= set(extra_slots[1])
+    run_stack = _stack(_ordered(running, model), model, terminal=False)
+    term_stack = _stack(_ordered(terminal, model), model, terminal=True)
+    values, slots = [], {}
+    for stage in spec.stages:
+        node_slots = _node_slots(stage.terms)
+        slots[stage.name] = {t.name: s for s, t in node_slots.items()}
+        values += [_values(node_slots, u_hover)] * stage.nodes
+    term_slots = _node_slots(spec.terminal)
+    slots["<terminal>"] = {t.name: s for s, t in term_slots.items()}
+    n = len(values)
+    n_pad = int(np.ceil(n / bucket) * bucket) if bucket > 1 else n
+    dt = [spec.dt] * n + [0.0] * (n_pad - n)
+    values += [{}] * (n_pad - n)
+    problem = assemble_problem(model, x0, dt, run_stack, values, term_stack, _values(term_slots, u_hover),
+                               dynamics=RobotDynamics(spec.integrator))
+    xs_init = jnp.tile(jnp.asarray(x0, model.dtype), (n_pad + 1, 1))
+    us_init = jnp.tile(jnp.asarray(u_hover, model.dtype), (n_pad, 1))
+    return CompiledMission(spec, problem, model, n, xs_init, us_init, u_hover, slots)
+
+
+def union_slots(specs) -> tuple[set[str], set[str]]:
+    """The union of the slots of several missions (for :func:`compile_mission`'s extra_slots)."""
+    run, term = set(), set()
+    for s in specs:
+        r, t = mission_slots(s)
+        run |= r
+        term |= t
+    return run, term
+
+
+def count_terms(spec: MissionSpec) -> Counter:
+    """How many nodes carry each term name (for summaries)."""
+    c = Counter()
+    for stage in spec.stages:
+        for t in stage.terms:
+            c[t.name] += stage.nodes
+    return c

@@ -1,0 +1,130 @@
+"""Figures of a solved mission (matplotlib, written as PNG; no display needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import TrajectoryAnalysis
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _stages(ax, stages):
+    """Shade task stages and mark stage boundaries; stages: [(name, t0, t1, kind)]."""
+    for name, t0, t1, kind in stages:
+        if kind == "task":
+            ax.axvspan(t0, max(t1, t0 + 1e-3), color="0.9", zorder=0)
+        ax.axvline(t0, color="0.7", lw=0.6, zorder=0)
+
+
+def _finish(fig, axes, stages, path):
+    for ax in np.atleast_1d(axes):
+        _stages(ax, stages)
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_bounds, torque_bounds, joint_names) -> list[Path]:
+    """Write the mission figures into ``out_dir``; returns their paths.
+
+    Args:
+      a: the trajectory analysis. stages: [(name, t_start, t_end, kind)] for shading.
+      thrust_bounds: (nr, 2) [N]; torque_bounds: (nj, 2) [N m].
+    """
+    plt = _pyplot()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i, c in enumerate("xyz"):
+        ax[0].plot(a.t, a.position[:, i], label=c)
+    ax[0].set_ylabel("base position [m]")
+    ax[0].legend(loc="best")
+    for i, c in enumerate(("roll", "pitch", "yaw")):
+        ax[1].plot(a.t, np.degrees(a.rpy[:, i]), label=c)
+    ax[1].set_ylabel("attitude [deg]")
+    ax[1].legend(loc="best")
+    ax[0].set_title(f"{title}: base pose")
+    paths.append(_finish(fig, ax, stages, out / "base_pose.png"))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i, c in enumerate("xyz"):
+        ax[0].plot(a.t, a.angular_velocity[:, i], label=f"w{c}")
+        ax[1].step(a.tu, a.propeller_torque[:, i], where="post", label=f"m{c}")
+    ax[0].set_ylabel("angular velocity [rad/s]\n(base frame)")
+    ax[1].set_ylabel("propeller torque on\nthe platform [N m]")
+    ax[0].legend(loc="best")
+    ax[1].legend(loc="best")
+    ax[0].set_title(f"{title}: platform rotation")
+    paths.append(_finish(fig, ax, stages, out / "angular_velocity_and_torque.png"))
+    plt.close(fig)
+
+    nj = a.joints.shape[1]
+    if nj:
+        fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        for j in range(nj):
+            ax[0].plot(a.t, a.joints[:, j], label=joint_names[j])
+            line = ax[1].step(a.tu, a.torques[:, j], where="post", label=joint_names[j])[0]
+            for b in torque_bounds[j]:
+                ax[1].axhline(b, color=line.get_color(), ls="--", lw=0.8)
+        ax[0].set_ylabel("joint angle [rad]")
+        ax[1].set_ylabel("joint torque [N m]")
+        ax[0].legend(loc="best", fontsize=8)
+        ax[0].set_title(f"{title}: limb")
+        paths.append(_finish(fig, ax, stages, out / "joints.png"))
+        plt.close(fig)
+
+    fig, ax = plt.subplots(1, 1, figsize=(9, 4))
+    for k in range(a.thrusts.shape[1]):
+        ax.step(a.tu, a.thrusts[:, k], where="post", label=f"rotor {k}", lw=1)
+    ax.axhline(float(np.max(thrust_bounds[:, 1])), color="k", ls="--", lw=0.8, label="bounds")
+    ax.axhline(float(np.min(thrust_bounds[:, 0])), color="k", ls="--", lw=0.8)
+    ax.set_ylabel("rotor thrust [N]")
+    ax.legend(loc="best", ncol=4, fontsize=8)
+    ax.set_title(f"{title}: rotor thrusts")
+    paths.append(_finish(fig, ax, stages, out / "thrusts.png"))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    ax[0].step(a.tu, a.power, where="post", label="total")
+    ax[0].step(a.tu, a.limb_power, where="post", label="limb")
+    ax[0].set_ylabel("electrical power [W]")
+    ax[0].legend(loc="best")
+    ax[1].plot(a.t, a.energy / 1e3)
+    ax[1].set_ylabel("energy [kJ]")
+    ax[0].set_title(f"{title}: power (model: borinot_jax.analysis)")
+    paths.append(_finish(fig, ax, stages, out / "power_energy.png"))
+    plt.close(fig)
+    return paths
+
+
+def comparison_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], ylabel: str, path, title: str, normalise: bool = False):
+    """Several labelled (t, y) curves on one axis; optional time normalised to [0, 1]."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(1, 1, figsize=(8, 4))
+    for label, (t, y) in curves.items():
+        tt = t / t[-1] if normalise else t
+        ax.plot(tt, y, label=label)
+    ax.set_xlabel("normalised time" if normalise else "time [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,226 @@
+"""Missions: every bundled mission solves; bench_sagittal equals Crocoddyl's independently
+built problem; bad files give clear errors; residual Jacobians; trajectory files."""
+
+import json
+import textwrap
+
+import crocoddyl
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from borinot_jax import dynamics as bd
+from borinot_jax import missions, solvers
+from borinot_jax._validate import ConfigError
+from borinot_jax.costs import Residual
+from borinot_jax.reference import bench_sagittal
+
+from .helpers import random_states
+
+# All bundled missions in one compiled program: the union of their cost slots, one bucket.
+BUCKET = 256
+
+
+@pytest.fixture(scope="module")
+def specs():
+    return {name: missions.load_mission(name) for name in missions.bundled_missions()}
+
+
+@pytest.fixture(scope="module")
+def solved(specs, borinot):
+    slots = missions.union_slots(specs.values())
+    out = {}
+    for name, spec in specs.items():
+        m = missions.compile_mission(spec, borinot, bucket=BUCKET, extra_slots=slots)
+        sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
+        out[name] = (m, sol)
+    return out
+
+
+def test_library_is_complete(specs):
+    expected = {"hover", "sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0", "ee_hold", "passthrough", "bench_sagittal"}
+    assert expected <= set(specs)
+    assert specs["bench_sagittal"].n_nodes == 255
+    assert [s.nodes for s in specs["bench_sagittal"].stages] == [100, 30, 100, 25]
+
+
+@pytest.mark.parametrize("name", sorted(missions.bundled_missions()))
+def test_bundled_mission_solves(solved, name):
+    m, sol = solved[name]
+    assert int(sol.status) == solvers.Status.CONVERGED, sol.describe()
+    xs, us = m.trim(sol.xs, sol.us)
+    assert xs.shape == (m.n_nodes + 1, 17) and us.shape == (m.n_nodes, 8)
+    lb, ub = np.asarray(m.model.u_lb), np.asarray(m.model.u_ub)
+    assert np.all(us >= lb - 1e-9) and np.all(us <= ub + 1e-9)
+    np.testing.assert_allclose(np.asarray(sol.xs)[-1], xs[-1], atol=1e-12)  # dt = 0 padding is exact
+
+
+def test_waypoints_are_reached(solved):
+    for name, target in (("sagittal_2.0", (5, 0, 0)), ("coronal_2.0", (0, 5, 0)), ("hover", (0, 0, 1))):
+        m, sol = solved[name]
+        xs, _ = m.trim(sol.xs, sol.us)
+        stage = [s.name for s in m.spec.stages].index("hold_waypoint" if name != "hover" else "hover")
+        k = sum(s.nodes for s in m.spec.stages[:stage]) + m.spec.stages[stage].nodes // 2
+        np.testing.assert_allclose(xs[k, :3], target, atol=0.05)
+    m, sol = solved["ee_hold"]
+    xs, _ = m.trim(sol.xs, sol.us)
+    ee = m.model.frame_id("flying_arm_2__ee")
+    k0 = m.spec.stages[0].nodes
+    p_ee = np.stack([np.asarray(bd.frame_placement(m.model, jnp.asarray(x[:9]), ee)[1]) for x in xs[k0 : k0 + 25]])
+    np.testing.assert_allclose(p_ee, np.tile([0.8, -0.0593, 0.4], (25, 1)), atol=0.03)
+
+
+def test_bench_sagittal_yaml_equals_crocoddyl(solved, borinot_desc):
+    """The YAML mission against Crocoddyl's problem built independently (reference module)."""
+    m, sol = solved["bench_sagittal"]
+    cp, cxs, cus = bench_sagittal.crocoddyl_problem(borinot_desc, m.u_hover)
+    croc = crocoddyl.SolverBoxFDDP(cp)
+    assert croc.solve(cxs, cus, 200, False)
+    assert abs(float(sol.cost) - croc.cost) <= 1e-5 * croc.cost
+    xs, us = m.trim(sol.xs, sol.us)
+    assert np.max(np.abs(np.array(croc.us) - us)) < 1e-4
+
+
+def test_padding_and_extra_slots_do_not_change_the_optimum(solved, specs, borinot):
+    m, sol = solved["sagittal_1.6"]
+    plain = missions.compile_mission(specs["sagittal_1.6"], borinot, bucket=1)
+    assert plain.problem.horizon == 215 and m.problem.horizon == 256
+    from borinot_jax.problem import total_cost
+
+    xs, us = m.trim(sol.xs, sol.us)
+    np.testing.assert_allclose(float(total_cost(plain.problem, xs, us)), float(sol.cost), rtol=1e-12)
+
+
+# -- bad mission files -----------------------------------------------------------------------
+
+GOOD = """
+name: test
+robot: borinot
+dt_s: 0.02
+initial_state:
+  base_position_m: [0, 0, 1]
+  base_orientation_rpy_deg: [0, 0, 90]
+  joints_rad: {flying_arm_2__j_bl_link1: 0.2}
+defaults:
+  reg_state: {kind: state, weight: 0.1, ref: initial}
+  reg_control: {kind: control, weight: 0.01, ref: hover}
+stages:
+  - {name: go, duration_s: 1.0}
+  - name: hold
+    duration_s: 0.5
+    kind: task
+    costs:
+      base: {kind: frame_placement, frame: borinot__base_link, weight: 100, position_m: [1, 0, 1]}
+"""
+
+
+def write(tmp_path, text):
+    f = tmp_path / "mission.yaml"
+    f.write_text(textwrap.dedent(text))
+    return f
+
+
+def test_good_mission_file(tmp_path):
+    spec = missions.load_mission(write(tmp_path, GOOD))
+    assert spec.n_nodes == 75 and spec.stages[1].kind == "task"
+    np.testing.assert_allclose(spec.x0[:3], [0, 0, 1])
+    np.testing.assert_allclose(spec.x0[3:7], [0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)], atol=1e-12)
+    assert spec.x0[7] == 0.2
+    assert [t.name for t in spec.terminal] == ["reg_state", "base"]  # control terms dropped
+
+
+BAD = [
+    ("unknown top-level key", GOOD + "horizon: 3\n", "horizon", "unknown key"),
+    ("duration not a multiple of dt", GOOD.replace("duration_s: 1.0", "duration_s: 1.01"), "stages[0].duration_s", "multiple of dt_s"),
+    ("unknown frame", GOOD.replace("frame: borinot__base_link", "frame: gripper"), "stages[1].costs.base.frame", "unknown frame"),
+    ("unknown joint", GOOD.replace("flying_arm_2__j_bl_link1: 0.2", "elbow: 0.2"), "initial_state.joints_rad.elbow", "unknown joint"),
+    ("wrong vector length", GOOD.replace("base_position_m: [0, 0, 1]", "base_position_m: [0, 1]"), "initial_state.base_position_m", "expected 3 numbers"),
+    ("unknown cost kind", GOOD.replace("kind: state", "kind: stat"), "defaults.reg_state.kind", "expected one of"),
+    ("negative weight", GOOD.replace("weight: 0.1", "weight: -0.1"), "defaults.reg_state.weight", ">= 0"),
+    ("unknown term key", GOOD.replace("position_m: [1, 0, 1]", "positon_m: [1, 0, 1]"), "stages[1].costs.base.positon_m", "unknown key"),
+    ("rpy and quaternion", GOOD.replace("base_orientation_rpy_deg: [0, 0, 90]", "base_orientation_rpy_deg: [0, 0, 90]\n  base_orientation_quat_xyzw: [0, 0, 0, 1]"),
+     "initial_state", "either"),
+    ("non-unit quaternion", GOOD.replace("base_orientation_rpy_deg: [0, 0, 90]", "base_orientation_quat_xyzw: [0, 0, 0, 2]"),
+     "initial_state.base_orientation_quat_xyzw", "unit quaternion"),
+    ("unknown robot", GOOD.replace("robot: borinot", "robot: borinotx"), "robot", "unknown robot"),
+    ("duplicate stage", GOOD.replace("name: hold", "name: go"), "stages[1].name", "duplicate"),
+    ("barrier on a frame term", GOOD.replace("weight: 100,", "weight: 100, activation: barrier,"), "stages[1].costs.base.activation", "barrier"),
+    ("removing an unknown default", GOOD + "  - {name: end, duration_s: 0.2, costs: {nothing: null}}\n", "stages[2].costs.nothing", "no default"),
+    ("bad integrator", GOOD.replace("dt_s: 0.02", "dt_s: 0.02\nintegrator: rk5"), "integrator", "expected one of"),
+    ("zero dt", GOOD.replace("dt_s: 0.02", "dt_s: 0"), "dt_s", "positive"),
+    ("stages not a list", GOOD.split("stages:")[0] + "stages: {go: 1}\n", "stages", "expected a list"),
+    ("override changes the kind", GOOD + "  - {name: end, duration_s: 0.2, costs: {reg_state: {kind: control}}}\n",
+     "stages[2].costs.reg_state", "cannot change the kind"),
+]
+
+
+@pytest.mark.parametrize("case,text,path,message", BAD, ids=[c[0] for c in BAD])
+def test_bad_mission_files(tmp_path, case, text, path, message):
+    f = write(tmp_path, text)
+    with pytest.raises(ConfigError) as err:
+        missions.load_mission(f)
+    assert err.value.path == path, str(err.value)
+    assert message in err.value.message, str(err.value)
+    assert str(f) in str(err.value)
+
+
+def test_unknown_mission_name():
+    with pytest.raises(ConfigError, match="no bundled mission or file named 'nope'"):
+        missions.load_mission("nope")
+
+
+# -- residual Jacobians against finite differences ------------------------------------------
+
+def _residual_cases(model):
+    base, ee, l1 = (model.frame_id(n) for n in ("borinot__base_link", "flying_arm_2__ee", "flying_arm_2__link1"))
+    quat = np.array([0.1, -0.2, 0.3, 0.9])
+    quat /= np.linalg.norm(quat)
+    x_ref = np.asarray(bd.zero_state(model.nj)).copy()
+    x_ref[:3] = [0.3, -0.1, 0.2]
+    x_ref[3:7] = quat
+    cases = [(Residual("state"), x_ref), (Residual("control"), np.linspace(1, 2, model.nu)),
+             (Residual("com_position"), np.array([0.1, 0.2, 0.3])), (Residual("joint_position"), np.array([0.1, -0.2])),
+             (Residual("joint_velocity"), np.array([0.3, 0.1]))]
+    for f in (base, ee, l1):
+        cases += [(Residual("frame_placement", f), np.concatenate([[0.2, 0.1, -0.3], quat])),
+                  (Residual("frame_translation", f), np.array([0.2, 0.1, -0.3])),
+                  (Residual("frame_rotation", f), quat), (Residual("frame_velocity", f), np.arange(6.0) / 6)]
+    return cases
+
+
+def test_residual_jacobians_match_finite_differences(borinot_desc, borinot):
+    X = random_states(borinot_desc.pin_model, 3, seed=70)
+    u = jnp.asarray(np.linspace(3, 6, 8))
+    eps = 1e-6
+    for res, ref in _residual_cases(borinot):
+        ref = jnp.asarray(ref)
+        jac = jax.jit(lambda x, u, res=res, ref=ref: res.jacobians(borinot, x, u, ref))
+        val = jax.jit(lambda x, u, res=res, ref=ref: res(borinot, x, u, ref))
+        for x in X:
+            x = jnp.asarray(x)
+            r, Rx, Ru = jac(x, u)
+            np.testing.assert_allclose(r, val(x, u), atol=1e-12)
+            Rx_fd = np.stack([(val(bd.integrate(x, e), u) - val(bd.integrate(x, -e), u)) / (2 * eps) for e in np.eye(16) * eps], 1)
+            Ru_fd = np.stack([(val(x, u + e) - val(x, u - e)) / (2 * eps) for e in np.eye(8) * eps], 1)
+            np.testing.assert_allclose(Rx, Rx_fd, atol=1e-6, err_msg=f"{res}")
+            np.testing.assert_allclose(Ru, Ru_fd, atol=1e-6, err_msg=f"{res}")
+
+
+# -- trajectory files -------------------------------------------------------------------------
+
+def test_trajectory_file_round_trips(solved, tmp_path):
+    from borinot_jax.cli import load_trajectory, save_trajectory
+
+    m, sol = solved["hover"]
+    xs, us = m.trim(sol.xs, sol.us)
+    path = save_trajectory(tmp_path / "traj.npz", m, sol, xs, us, {"note": "test"})
+    back = load_trajectory(path)
+    np.testing.assert_array_equal(back["xs"], xs)
+    np.testing.assert_array_equal(back["us"], us)
+    np.testing.assert_allclose(back["t"], np.arange(m.n_nodes + 1) * 0.02)
+    assert back["dt"] == 0.02 and back["K"].shape == (m.n_nodes, 8, 16)
+    meta = back["metadata"]
+    assert meta["mission"] == "hover" and meta["status"] == "CONVERGED" and meta["note"] == "test"
+    assert meta["joint_names"] == list(m.model.joint_names)
+    json.dumps(meta)

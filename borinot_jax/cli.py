@@ -188,6 +188,135 @@ def cmd_solve(args) -> int:
     return EXIT_OK if status == solvers.Status.CONVERGED else EXIT_NOT_CONVERGED
 
 
+def _disturbances(specs):
+    """--disturbance START,DURATION,FX,FY,FZ[,TX,TY,TZ] (s, s, N, N m, world frame)."""
+    from .sim.plant import Disturbance
+
+    out = []
+    for s in specs or []:
+        v = [float(a) for a in s.split(",")]
+        if len(v) not in (5, 8):
+            raise ValueError(f"--disturbance {s!r}: expected START,DURATION,FX,FY,FZ[,TX,TY,TZ]")
+        out.append(Disturbance(v[0], v[1], tuple(v[2:5]), tuple(v[5:8]) if len(v) == 8 else (0.0, 0.0, 0.0)))
+    return tuple(out)
+
+
+def _noise(spec):
+    """--noise KEY=STD,... with keys from borinot_jax.sim.plant.NOISE_GROUPS."""
+    from .sim.plant import NOISE_GROUPS
+
+    out = {}
+    for item in (spec or "").split(","):
+        if not item:
+            continue
+        k, _, v = item.partition("=")
+        if k not in NOISE_GROUPS:
+            raise ValueError(f"--noise: unknown group {k!r}; expected one of {', '.join(NOISE_GROUPS)}")
+        out[k] = float(v)
+    return out
+
+
+def cmd_simulate(args) -> int:
+    from ._validate import ConfigError
+
+    try:
+        from .missions import load_mission
+
+        spec = load_mission(args.mission)
+        disturbances, noise = _disturbances(args.disturbance), _noise(args.noise)
+    except (ConfigError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    _setup_jax(args)
+    import numpy as np
+
+    from . import mpc as bm
+    from . import solvers
+    from .missions import compile_mission
+    from .sim.closed_loop import run_closed_loop
+    from .sim.plant import MujocoPlant, PlantOptions
+
+    log = (lambda *a: print(*a, file=sys.stderr, flush=True)) if args.json else (lambda *a: print(*a, flush=True))
+    mission = compile_mission(spec)
+    solver = solvers.BoxFDDP(max_iter=spec.max_iter)
+    log(f"offline: solving {spec.name} ({spec.n_nodes} nodes) ...")
+    sol, compile_s, solve_s = solve_with_progress(mission, solver, None)
+    off_status = solvers.Status(int(sol.status))
+    log(f"offline: {off_status.name.lower()}, cost {float(sol.cost):.6g}, {int(sol.iterations)} iterations "
+        f"(compile {compile_s:.1f} s, solve {solve_s:.3f} s)")
+    if off_status != solvers.Status.CONVERGED:
+        log(f"error: the offline problem did not converge ({off_status.message})")
+        return EXIT_NOT_CONVERGED
+    xs, us = mission.trim(sol.xs, sol.us)
+    kw = dict(iterations=args.iters, horizon=args.horizon)
+    if args.controller == "rail":
+        ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, **kw)
+    elif args.controller == "weighted":
+        ctrl = bm.weighted_mpc(mission, xs, us, **kw)
+    else:
+        ctrl = bm.carrot_mpc(mission, xs, us, **kw)
+    opts = PlantOptions(mass_scale=args.mass_scale, rotor_time_constant_s=args.rotor_lag, noise_std=noise,
+                        delay_s=args.delay, disturbances=disturbances, seed=args.seed)
+    plant = MujocoPlant(spec.robot.description, xs[0], opts)
+    t0 = time.perf_counter()
+    ctrl.compile(xs[0])
+    log(f"MPC ({args.controller}, {args.horizon} x {ctrl.config.dt * 1e3:g} ms, {args.iters} iteration(s)) compiled in "
+        f"{time.perf_counter() - t0:.1f} s; running the closed loop for {spec.duration_s + args.extra_time:.2f} s ...")
+    res = run_closed_loop(ctrl, plant, spec.duration_s + args.extra_time, tracking_mode=args.tracking)
+    summary = res.summary()
+    ee = _ee_errors(mission, res)
+    if ee is not None:
+        summary["ee_rms_m"], summary["ee_max_m"] = ee
+    summary["status"] = "ok" if summary["fallbacks"] == 0 and np.all(np.isfinite(res.xs)) else "fallbacks"
+    sm = summary["solve_ms"]
+    log(f"base position error vs reference: RMS {summary['pos_rms_m'] * 100:.2f} cm, max {summary['pos_max_m'] * 100:.2f} cm")
+    if ee is not None:
+        log(f"end-effector error in EE tasks: RMS {ee[0] * 100:.2f} cm, max {ee[1] * 100:.2f} cm")
+    log(f"MPC solve [ms]: median {sm['median']:.2f}, p90 {sm['p90']:.2f}, p99 {sm['p99']:.2f}, max {sm['max']:.2f}; "
+        f"overruns of {1e3 / 100:.0f} ms: {summary['overruns']}/{summary['ticks']}; fallbacks {summary['fallbacks']}; "
+        f"saturated {100 * summary['saturation_fraction']:.1f} % of control updates")
+    out = Path(args.out) if args.out else Path(f"{spec.name}_closed_loop.npz")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(out, t=res.t, xs=res.xs, us=res.us, x_ref=res.x_ref, mpc_t=res.mpc_t, solve_ms=res.solve_ms,
+             status=res.status, fallback=res.fallback, summary=np.array(json.dumps(summary)))
+    summary["out"] = str(out)
+    plots = []
+    if args.plot:
+        from .plots import closed_loop_figures
+
+        plots = [str(p) for p in closed_loop_figures(res, args.plot, f"{spec.name} ({args.controller} MPC)", mission.model)]
+        log(f"figures: {', '.join(plots)}")
+    summary["plots"] = plots
+    if args.json:
+        print(json.dumps(summary))
+    return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
+
+
+def _ee_errors(mission, res):
+    """(RMS, max) EE position error during stages with an end-effector translation task."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .dynamics import frame_placement
+
+    model, spec = mission.model, mission.spec
+    t, errs = 0.0, []
+    for stage in spec.stages:
+        t1 = t + stage.nodes * spec.dt
+        for term in stage.terms:
+            if term.kind == "frame_translation" and term.weight > 0:
+                f = model.frame_id(term.frame)
+                mask = (res.t >= t) & (res.t < t1)
+                for x in res.xs[mask][::5]:
+                    p = np.asarray(frame_placement(model, jnp.asarray(x[: model.nq]), f)[1])
+                    errs.append(np.linalg.norm(p - term.ref))
+        t = t1
+    if not errs:
+        return None
+    e = np.array(errs)
+    return float(np.sqrt(np.mean(e**2))), float(e.max())
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="borinot", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -205,6 +334,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--cache-dir", default=None, help="XLA compilation cache directory")
     s.add_argument("--no-cache", action="store_true", help="do not use the compilation cache")
     s.set_defaults(func=cmd_solve)
+    m = sub.add_parser("simulate", help="solve a mission offline, then track it in closed loop in MuJoCo")
+    m.add_argument("mission")
+    m.add_argument("--controller", choices=["rail", "weighted", "carrot"], default="rail")
+    m.add_argument("--iters", type=int, default=1, help="solver iterations per MPC tick (default %(default)s)")
+    m.add_argument("--horizon", type=int, default=35, help="MPC nodes of 20 ms (default %(default)s)")
+    m.add_argument("--tracking", choices=["riccati", "pd"], default="riccati", help="400 Hz tracking feedback")
+    m.add_argument("--mass-scale", type=float, default=1.0, help="plant mass and inertia / model's (1.05: +5 %%)")
+    m.add_argument("--rotor-lag", type=float, default=0.0, help="rotor first-order time constant [s] (Borinot: 0.005)")
+    m.add_argument("--disturbance", action="append", metavar="T,D,FX,FY,FZ[,TX,TY,TZ]",
+                   help="force pulse on the base from T for D seconds [N, N m, world frame]; repeatable")
+    m.add_argument("--noise", default=None, metavar="GROUP=STD,...", help="state-estimate noise, e.g. position_m=0.002")
+    m.add_argument("--delay", type=float, default=0.0, help="state-estimate delay [s]")
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--extra-time", type=float, default=1.0, help="simulate this long past the mission [s]")
+    m.add_argument("--out", help="log file (.npz; default <mission>_closed_loop.npz)")
+    m.add_argument("--plot", metavar="DIR")
+    m.add_argument("--json", action="store_true", help="last stdout line: a JSON summary")
+    m.add_argument("--cache-dir", default=None)
+    m.add_argument("--no-cache", action="store_true")
+    m.set_defaults(func=cmd_simulate, float32=False)
     return ap
 
 

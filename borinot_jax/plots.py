@@ -128,3 +128,56 @@ def comparison_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], ylabel: 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def closed_loop_figures(res, out_dir, title: str, model) -> list[Path]:
+    """Reference vs actual, controls, and the MPC solve-time histogram of a closed-loop run."""
+    plt = _pyplot()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i, c in enumerate("xyz"):
+        line = ax[0].plot(res.t, res.xs[:, i], label=f"{c}")[0]
+        ax[0].plot(res.t, res.x_ref[:, i], "--", color=line.get_color(), lw=0.9)
+    ax[0].set_ylabel("base position [m]\n(solid: actual, dashed: reference)")
+    ax[0].legend(loc="best")
+    ax[1].plot(res.t, 100 * res.position_error)
+    ax[1].set_ylabel("position error [cm]")
+    ax[1].set_xlabel("time [s]")
+    ax[0].set_title(f"{title}: tracking")
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "tracking.png", dpi=110)
+    paths.append(out / "tracking.png")
+    plt.close(fig)
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    nr = model.nr
+    for k in range(nr):
+        ax[0].plot(res.t, res.us[:, k], lw=0.8)
+    ax[0].set_ylabel("rotor thrust [N]")
+    for j in range(model.nj):
+        ax[1].plot(res.t, res.us[:, nr + j], label=model.joint_names[j])
+    ax[1].set_ylabel("joint torque [N m]")
+    ax[1].legend(loc="best", fontsize=8)
+    ax[1].set_xlabel("time [s]")
+    ax[0].set_title(f"{title}: applied controls")
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "controls.png", dpi=110)
+    paths.append(out / "controls.png")
+    plt.close(fig)
+    fig, ax = plt.subplots(1, 1, figsize=(7, 4))
+    ax.hist(res.solve_ms, bins=50)
+    ax.axvline(1e3 * res.mpc_period_s, color="r", ls="--", label="budget")
+    ax.set_xlabel("MPC solve time [ms]")
+    ax.set_ylabel("ticks")
+    ax.legend()
+    ax.set_title(f"{title}: solve times (median {np.median(res.solve_ms):.2f} ms)")
+    fig.tight_layout()
+    fig.savefig(out / "solve_times.png", dpi=110)
+    paths.append(out / "solve_times.png")
+    plt.close(fig)
+    return paths

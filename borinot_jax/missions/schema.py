@@ -137,6 +137,7 @@ class MissionSpec:
     terminal: tuple[TermSpec, ...]
     max_iter: int
     th_stop: float | None
+    default_terms: tuple[str, ...] = ()  # names of the ``defaults`` block (regularization)
 
     @property
     def n_nodes(self) -> int:
@@ -415,4 +416,5 @@ def load_mission_file(file: str | Path) -> MissionSpec:
         th_stop = sv["th_stop"].number(positive=True) if "th_stop" in sv else None
     name = keys["name"].string() if "name" in keys else file.stem
     description = keys["description"].string() if "description" in keys else ""
-    return MissionSpec(name, description, str(file), robot, dt, integrator, x0, tuple(stages), terminal, max_iter, th_stop)
+    return MissionSpec(name, description, str(file), robot, dt, integrator, x0, tuple(stages), terminal, max_iter, th_stop,
+                       tuple(defaults))

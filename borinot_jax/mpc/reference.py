@@ -1,0 +1,92 @@
+"""A reference trajectory sampled at any time, on the state manifold (traced data).
+
+``state_at(ref, t)`` interpolates between the offline nodes i and i+1 around t on the
+manifold, x_i (+) a (x_{i+1} (-) x_i) with a = (t - t_i)/dt (not eagle-mpc's zero-order
+hold, whose integer division made a = 0). Past the end it holds a hover at the last
+position: yaw-only attitude, joints as at the end, zero velocities (eagle-mpc's Rail MPC
+rule). Controls interpolate linearly and become ``u_hover`` past the end.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .._struct import struct
+from ..dynamics import state as st
+
+
+@struct
+class Reference:
+    """xs (M+1, nx), us (M, nu) at times t0 + k dt; u_hover (nu,). All traced."""
+
+    xs: jax.Array
+    us: jax.Array
+    dt: jax.Array
+    t0: jax.Array
+    u_hover: jax.Array
+
+    @property
+    def duration(self):
+        return self.dt * self.us.shape[0]
+
+
+def hover_hold(x, nj: int):
+    """x with roll and pitch removed (yaw kept) and zero velocities."""
+    q = x[3:7]
+    yaw = jnp.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
+    qy = jnp.stack([jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(0.5 * yaw), jnp.cos(0.5 * yaw)])
+    return jnp.concatenate([x[:3], qy, x[7 : 7 + nj], jnp.zeros(6 + nj, x.dtype)])
+
+
+def _locate(ref: Reference, t):
+    M = ref.us.shape[0]
+    s = (t - ref.t0) / ref.dt
+    i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, M - 1)
+    a = jnp.clip(s - i, 0.0, 1.0)
+    return i, a, s >= M
+
+
+def state_at(ref: Reference, t):
+    """Reference state (nx,) at time t [s]."""
+    nj = (ref.xs.shape[-1] - 13) // 2
+    i, a, past = _locate(ref, t)
+    x0, x1 = ref.xs[i], ref.xs[i + 1]
+    x = st.integrate(x0, a * st.difference(x0, x1))
+    return jnp.where(past, hover_hold(ref.xs[-1], nj), x)
+
+
+def control_at(ref: Reference, t):
+    """Reference control (nu,) at time t [s] (the node's control held, linear blend)."""
+    i, a, past = _locate(ref, t)
+    M = ref.us.shape[0]
+    u1 = ref.us[jnp.minimum(i + 1, M - 1)]
+    u = (1 - a) * ref.us[i] + a * u1
+    return jnp.where(past, ref.u_hover, u)
+
+
+def resample(ref: Reference, times):
+    """(states, controls) at an array of times (vmapped)."""
+    return jax.vmap(lambda t: state_at(ref, t))(times), jax.vmap(lambda t: control_at(ref, t))(times)
+
+
+def shift_plan(xs, us, t_plan, dt, t, ref: Reference):
+    """Warm start for a plan starting at t from a previous plan (xs, us) that started at t_plan.
+
+    The previous plan is re-sampled at t + k dt on the manifold; beyond its end the
+    reference is used.
+    """
+    N = us.shape[0]
+    plan = Reference(xs, us, dt, t_plan, ref.u_hover)
+    times = t + dt * jnp.arange(N + 1)
+    xs_new, us_new = resample(plan, times)
+    beyond = times > t_plan + dt * N
+    xr, ur = resample(ref, times)
+    xs_new = jnp.where(beyond[:, None], xr, xs_new)
+    us_new = jnp.where(beyond[:-1, None], ur[:-1], us_new[:-1])
+    return xs_new, us_new
+
+
+def quat_yaw(q):
+    return jnp.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
+

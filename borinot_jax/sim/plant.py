@@ -1,0 +1,127 @@
+"""The simulated robot: C MuJoCo, stepped at 1 kHz, with the imperfections of a real one.
+
+Options (all off by default): mass/inertia mismatch (the plant's bodies scaled), a
+first-order rotor lag (5 ms on Borinot's F90 motors), actuator saturation (MuJoCo's
+control ranges), state-estimate noise (on the tangent space) and delay, and external
+force/torque pulses on the base (world frame).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+
+import numpy as np
+
+from .mujoco_model import build_mujoco, from_mujoco, to_mujoco
+
+NOISE_GROUPS = ("position_m", "attitude_rad", "joints_rad", "linear_velocity_mps", "angular_velocity_radps", "joint_velocities_radps")
+
+
+@dataclasses.dataclass(frozen=True)
+class Disturbance:
+    """A wrench on the base from ``start_s`` for ``duration_s``: force [N] and torque [N m],
+    world frame, applied at the base origin."""
+
+    start_s: float
+    duration_s: float
+    force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    torque_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def active(self, t: float) -> bool:
+        return self.start_s <= t < self.start_s + self.duration_s
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantOptions:
+    """Simulation settings.
+
+    Attributes:
+      timestep_s: MuJoCo step (1 kHz default).
+      mass_scale: plant masses and inertias = model's x this (1.05: +5 % mismatch).
+      rotor_time_constant_s: first-order lag of the rotor thrusts (0: ideal).
+      noise_std: standard deviations per group (see NOISE_GROUPS), tangent-space Gaussian.
+      delay_s: the state estimate is this old.
+      disturbances: force pulses on the base.
+      seed: of the noise.
+    """
+
+    timestep_s: float = 1e-3
+    mass_scale: float = 1.0
+    rotor_time_constant_s: float = 0.0
+    noise_std: dict | None = None
+    delay_s: float = 0.0
+    disturbances: tuple[Disturbance, ...] = ()
+    seed: int = 0
+
+
+class MujocoPlant:
+    """A MuJoCo simulation of the robot of a :class:`RobotDescription`."""
+
+    def __init__(self, desc, x0, options: PlantOptions = PlantOptions()):
+        import mujoco
+
+        self._mujoco = mujoco
+        self.options = options
+        self.model = build_mujoco(desc, timestep=options.timestep_s, mass_scale=options.mass_scale)
+        self.data = mujoco.MjData(self.model)
+        self.nj = desc.pin_model.nv - 6
+        self.nr = len(desc.rotors)
+        self.base = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "base")
+        self.ctrl_range = self.model.actuator_ctrlrange.copy()
+        self._rng = np.random.default_rng(options.seed)
+        std = options.noise_std or {}
+        unknown = set(std) - set(NOISE_GROUPS)
+        if unknown:
+            raise ValueError(f"unknown noise groups {sorted(unknown)}; expected {NOISE_GROUPS}")
+        nj = self.nj
+        sizes = dict(zip(NOISE_GROUPS, (3, 3, nj, 3, 3, nj)))
+        self._noise = np.concatenate([np.full(sizes[g], float(std.get(g, 0.0))) for g in NOISE_GROUPS])
+        self.reset(x0)
+
+    def reset(self, x0) -> None:
+        qpos, qvel = to_mujoco(np.asarray(x0, float), self.nj)
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = qvel
+        self.data.time = 0.0
+        self._mujoco.mj_forward(self.model, self.data)
+        self.thrust = None
+        n_delay = int(round(self.options.delay_s / self.options.timestep_s))
+        self._history = deque([self.state()] * (n_delay + 1), maxlen=n_delay + 1)
+
+    @property
+    def t(self) -> float:
+        return float(self.data.time)
+
+    def state(self) -> np.ndarray:
+        """The true state in our layout."""
+        return from_mujoco(self.data.qpos, self.data.qvel, self.nj)
+
+    def measure(self) -> np.ndarray:
+        """The state estimate: delayed and noisy."""
+        x = self._history[0]
+        if not np.any(self._noise):
+            return x.copy()
+        from ..dynamics.state import integrate
+
+        dx = self._rng.normal(size=self._noise.shape) * self._noise
+        return np.asarray(integrate(np.asarray(x), np.concatenate([dx[:6 + self.nj], dx[6 + self.nj :]])))
+
+    def step(self, u) -> np.ndarray:
+        """Apply controls u (nu,) for one step; returns the control actually applied."""
+        u = np.clip(np.asarray(u, float), self.ctrl_range[:, 0], self.ctrl_range[:, 1])
+        tau = self.options.rotor_time_constant_s
+        if tau > 0:
+            if self.thrust is None:
+                self.thrust = u[: self.nr].copy()
+            self.thrust += (1.0 - np.exp(-self.options.timestep_s / tau)) * (u[: self.nr] - self.thrust)
+            u = np.concatenate([self.thrust, u[self.nr :]])
+        self.data.ctrl[:] = u
+        wrench = np.zeros(6)
+        for d in self.options.disturbances:
+            if d.active(self.t):
+                wrench += np.concatenate([d.force_n, d.torque_nm])
+        self.data.xfrc_applied[self.base] = wrench
+        self._mujoco.mj_step(self.model, self.data)
+        self._history.append(self.state())
+        return u

@@ -65,3 +65,16 @@ def random_tree_model(n_joints: int = 7, seed: int = 0) -> pin.Model:
     return model
 
 
+
+
+def solve_bundled(name: str, model):
+    """Solve a bundled mission with the test suite's shared compiled program (all bundled
+    missions' slots, 256-node bucket), so every test file reuses one compilation."""
+    from borinot_jax import missions, solvers
+
+    specs = [missions.load_mission(n) for n in missions.bundled_missions()]
+    spec = missions.load_mission(name)
+    m = missions.compile_mission(spec, model, bucket=256, extra_slots=missions.union_slots(specs))
+    sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
+    xs, us = m.trim(sol.xs, sol.us)
+    return m, sol, xs, us

@@ -16,10 +16,7 @@ from borinot_jax._validate import ConfigError
 from borinot_jax.costs import Residual
 from borinot_jax.reference import bench_sagittal
 
-from .helpers import random_states
-
-# All bundled missions in one compiled program: the union of their cost slots, one bucket.
-BUCKET = 256
+from .helpers import random_states, solve_bundled
 
 
 @pytest.fixture(scope="module")
@@ -29,11 +26,9 @@ def specs():
 
 @pytest.fixture(scope="module")
 def solved(specs, borinot):
-    slots = missions.union_slots(specs.values())
     out = {}
-    for name, spec in specs.items():
-        m = missions.compile_mission(spec, borinot, bucket=BUCKET, extra_slots=slots)
-        sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
+    for name in specs:
+        m, sol, _, _ = solve_bundled(name, borinot)
         out[name] = (m, sol)
     return out
 

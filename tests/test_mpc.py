@@ -1,0 +1,189 @@
+"""MPC and closed-loop simulation: Rail-MPC tracks in MuJoCo, survives disturbances, model
+mismatch and solver failures; the plant is the same robot as our model."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from borinot_jax import dynamics as bd
+from borinot_jax import mpc as bm
+from borinot_jax.sim.closed_loop import run_closed_loop
+from borinot_jax.sim.mujoco_model import acceleration_from_mujoco, build_mujoco, from_mujoco, to_mujoco
+from borinot_jax.sim.plant import Disturbance, MujocoPlant, PlantOptions
+
+from .helpers import random_controls, random_states, solve_bundled
+
+
+@pytest.fixture(scope="module")
+def sagittal(borinot):
+    m, sol, xs, us = solve_bundled("sagittal_2.0", borinot)
+    return m, xs, us
+
+
+@pytest.fixture(scope="module")
+def rail(sagittal, borinot):
+    m, xs, us = sagittal
+    return bm.rail_mpc(borinot, xs, us, 0.02, m.u_hover).compile(xs[0])
+
+
+def hover_reference(model, m, like):
+    """A constant hover at the origin, as long as ``like`` (so the Rail program is shared)."""
+    x0 = np.asarray(bd.zero_state(model.nj))
+    return np.tile(x0, (like.shape[0], 1)), np.tile(m.u_hover, (like.shape[0] - 1, 1))
+
+
+def test_mujoco_plant_matches_our_dynamics(borinot_desc, borinot):
+    mj = build_mujoco(borinot_desc)
+    d = mujoco.MjData(mj)
+    acc = jax.jit(lambda x, u: bd.acceleration(borinot, x, u))
+    X = random_states(borinot_desc.pin_model, 20, seed=80, vel_scale=2.0)
+    U = random_controls(6, 2, 20, seed=81)
+    U = np.clip(U, mj.actuator_ctrlrange[:, 0], mj.actuator_ctrlrange[:, 1])
+    assert abs(float(np.sum(mj.body_mass)) - float(borinot.total_mass())) < 1e-12
+    for x, u in zip(X, U):
+        d.qpos[:], d.qvel[:] = to_mujoco(x, 2)
+        d.ctrl[:] = u
+        mujoco.mj_forward(mj, d)
+        np.testing.assert_allclose(acceleration_from_mujoco(x, d.qacc, 2), acc(x, u), rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(from_mujoco(d.qpos, d.qvel, 2), x, atol=1e-14)
+
+
+def test_sagittal_tracked_within_3cm(rail, sagittal, borinot_desc):
+    _, xs, _ = sagittal
+    res = run_closed_loop(rail, MujocoPlant(borinot_desc, xs[0]), 6.1)
+    s = res.summary()
+    assert s["pos_rms_m"] <= 0.03, s
+    assert s["fallbacks"] == 0
+    lb, ub = np.asarray(rail.params.u_lb), np.asarray(rail.params.u_ub)
+    assert np.all(res.us >= lb - 1e-12) and np.all(res.us <= ub + 1e-12)  # every applied control
+
+
+def test_mass_mismatch_and_rotor_lag_still_track(rail, sagittal, borinot_desc):
+    _, xs, _ = sagittal
+    plant = MujocoPlant(borinot_desc, xs[0], PlantOptions(mass_scale=1.05, rotor_time_constant_s=0.005))
+    s = run_closed_loop(rail, plant, 6.1).summary()
+    assert s["pos_rms_m"] <= 0.04, s
+
+
+def test_hover_holds_under_a_force_pulse(rail, sagittal, borinot_desc, borinot):
+    m, xs, _ = sagittal
+    xs_h, us_h = hover_reference(borinot, m, xs)
+    ctrl = bm.rail_mpc(borinot, xs_h, us_h, 0.02, m.u_hover)
+    ctrl._compiled = rail._compiled  # same structure and shapes: reuse the compiled tick
+    push = Disturbance(start_s=1.0, duration_s=0.5, force_n=(10.0, 0.0, 0.0))
+    res = run_closed_loop(ctrl, MujocoPlant(borinot_desc, xs_h[0], PlantOptions(disturbances=(push,))), 4.0)
+    err = res.position_error
+    during = (res.t >= 1.0) & (res.t < 2.0)
+    assert err[during].max() > 0.005, "the push should move the robot"
+    assert err.max() < 0.25
+    assert err[res.t > 3.5].max() < 0.02  # back at the hover point
+
+
+def test_solver_failure_falls_back_without_raising(rail, sagittal, borinot_desc):
+    _, xs, _ = sagittal
+
+    def corrupt(tick, x):
+        return np.full_like(x, np.nan) if tick in (30, 31) else x
+
+    res = run_closed_loop(rail, MujocoPlant(borinot_desc, xs[0]), 1.5, measurement_hook=corrupt)
+    assert res.fallback[30] and res.fallback[31] and res.fallback.sum() == 2
+    assert np.all(np.isfinite(res.xs)) and np.all(np.isfinite(res.us))
+    assert res.summary()["pos_rms_m"] < 0.05
+
+
+def test_mpc_tick_does_not_retrace(sagittal, borinot):
+    m, xs, us = sagittal
+    ctrl = bm.rail_mpc(borinot, xs, us, 0.02, m.u_hover)  # jit path, not AOT
+    state = ctrl.init(xs[0])
+    for k, t in enumerate((0.0, 0.01, 0.02, 0.5)):
+        out = ctrl.step(state, xs[int(t / 0.02)] + 1e-3 * k, t)
+        state = out.state
+    other = ctrl.params.replace(state_w=2 * ctrl.params.state_w, reference=ctrl.params.reference.replace(xs=ctrl.params.reference.xs + 0.01))
+    ctrl.params = other  # new weights and reference: data only
+    ctrl.step(state, xs[30], 0.6)
+    assert ctrl._step._cache_size() == 1
+
+
+def test_tracking_controller(rail, sagittal, borinot):
+    _, xs, _ = sagittal
+    out = rail.step(rail.init(xs[0]), xs[0], 0.0)
+    plan = (out.xs, out.us, out.K, jnp.asarray(0.0))
+    lb, ub = rail.params.u_lb, rail.params.u_ub
+    u = bm.tracking_control(*plan, 0.02, out.xs[0], 0.0, lb, ub)
+    np.testing.assert_allclose(u, jnp.clip(out.us[0], lb, ub), atol=1e-12)  # on the plan: feed-forward
+    x_pert = out.xs[0].at[9:11].add(jnp.array([0.2, -0.1]))  # joints moved: riccati feedback reacts
+    assert float(jnp.abs(bm.tracking_control(*plan, 0.02, x_pert, 0.0, lb, ub) - u).max()) > 1e-3
+    pd = bm.tracking_control(*plan, 0.02, out.xs[0].at[7].add(0.1), 0.0, lb, ub, mode="pd", kp=2.0)
+    np.testing.assert_allclose(pd[6] - u[6], -0.2, atol=1e-9)  # tau += Kp (q_plan - q)
+
+
+def test_reference_interpolates_on_the_manifold(sagittal, borinot):
+    m, xs, us = sagittal
+    ref = bm.Reference(jnp.asarray(xs), jnp.asarray(us), jnp.asarray(0.02), jnp.asarray(0.0), jnp.asarray(m.u_hover))
+    np.testing.assert_allclose(bm.state_at(ref, 0.4), xs[20], atol=1e-12)
+    mid = bm.state_at(ref, 0.41)
+    expect = bd.integrate(xs[20], 0.5 * bd.difference(xs[20], xs[21]))
+    np.testing.assert_allclose(mid, expect, atol=1e-12)
+    past = np.asarray(bm.state_at(ref, 100.0))
+    np.testing.assert_allclose(past[:3], xs[-1, :3], atol=1e-12)
+    np.testing.assert_allclose(past[9:], 0.0)  # hover hold: at rest
+
+
+def test_carrot_mpc_tracks_sagittal(sagittal, borinot_desc):
+    m, xs, us = sagittal
+    ctrl = bm.carrot_mpc(m, xs, us).compile(xs[0])
+    s = run_closed_loop(ctrl, MujocoPlant(borinot_desc, xs[0]), 6.1).summary()
+    assert s["pos_rms_m"] <= 0.05 and s["fallbacks"] == 0, s
+
+
+def test_weighted_mpc_reaches_the_hover_waypoint(borinot, borinot_desc):
+    m, _, xs, us = solve_bundled("hover", borinot)
+    ctrl = bm.weighted_mpc(m, xs, us).compile(xs[0])
+    res = run_closed_loop(ctrl, MujocoPlant(borinot_desc, xs[0]), m.spec.duration_s + 0.5)
+    end = res.t > m.spec.duration_s - 0.2
+    np.testing.assert_allclose(res.xs[end, :3], np.tile([0.0, 0.0, 1.0], (end.sum(), 1)), atol=0.05)
+    assert res.summary()["fallbacks"] == 0
+
+
+def test_mjx_plant_matches_mujoco_open_loop(borinot_desc, sagittal):
+    """The batched plant (MJX) and the single one (C MuJoCo) integrate identically."""
+    from mujoco import mjx
+
+    from borinot_jax.sim.batched import from_mujoco_jnp, to_mujoco_jnp
+
+    m, xs, us = sagittal
+    mj = build_mujoco(borinot_desc)
+    d = mujoco.MjData(mj)
+    d.qpos[:], d.qvel[:] = to_mujoco(xs[0], 2)
+    controls = np.repeat(us[:30], 10, axis=0)  # 300 steps of the offline controls
+    ref = []
+    for u in controls:
+        d.ctrl[:] = u
+        mujoco.mj_step(mj, d)
+        ref.append(from_mujoco(d.qpos, d.qvel, 2))
+    model = mjx.put_model(mj)
+    qpos, qvel = to_mujoco_jnp(jnp.asarray(xs[0]), 2)
+    data = mjx.make_data(model).replace(qpos=qpos, qvel=qvel)
+
+    def step(data, u):
+        data = mjx.step(model, data.replace(ctrl=u))
+        return data, from_mujoco_jnp(data.qpos, data.qvel, 2)
+
+    _, traj = jax.jit(lambda d, u: jax.lax.scan(step, d, u))(data, jnp.asarray(controls))
+    np.testing.assert_allclose(traj, np.array(ref), atol=1e-9)
+
+
+def test_batched_closed_loop_agrees_with_the_mujoco_loop(rail, sagittal, borinot_desc):
+    """MJX plants + MPC in one vmapped scan: same tracking as the C MuJoCo loop (to 1 mm;
+    discrete line-search decisions may differ between the two compilations of the tick)."""
+    from borinot_jax.sim.batched import make_batched_runner
+
+    _, xs, _ = sagittal
+    runner = make_batched_runner(rail, borinot_desc, 0.5)
+    batch = runner(np.array([1.0, 1.05]), np.zeros((2, 3)), np.zeros((2, 3)))
+    single = run_closed_loop(rail, MujocoPlant(borinot_desc, xs[0]), 0.5)
+    np.testing.assert_allclose(batch.position[0], single.xs[::10, :3], atol=1e-3)
+    assert np.all(batch.position_rms < 0.03) and not batch.fallback.any()
+    assert np.abs(batch.position[1] - batch.position[0]).max() > 1e-5  # the heavier plant differs

@@ -129,9 +129,8 @@ def _node_times(cfg: MPCConfig, t):
     return t + cfg.dt * jnp.arange(cfg.horizon + 1)
 
 
-def rail_data(cfg: MPCConfig, p: MPCParams, t):
-    times = _node_times(cfg, t)
-    xr, _ = resample(p.reference, times)
+def rail_data(cfg: MPCConfig, p: MPCParams, t, ref_samples):
+    xr, _ = ref_samples
     N, nu = cfg.horizon, p.control_w.shape[0]
     u_ref = jnp.broadcast_to(p.reference.u_hover, (N, nu))
     w = jnp.concatenate([p.state_w, p.control_w])
@@ -147,7 +146,7 @@ def _stage_index(p: MPCParams, times):
     return jnp.clip(s, 0, p.stage_start.shape[0] - 1)
 
 
-def weighted_data(cfg: MPCConfig, p: MPCParams, t):
+def weighted_data(cfg: MPCConfig, p: MPCParams, t, ref_samples):
     times = _node_times(cfg, t)
     s = _stage_index(p, times)
     # navigation stages are merged into the next task stage (its data and end time)
@@ -164,9 +163,9 @@ def weighted_data(cfg: MPCConfig, p: MPCParams, t):
     return running, terminal
 
 
-def carrot_data(cfg: MPCConfig, p: MPCParams, t):
+def carrot_data(cfg: MPCConfig, p: MPCParams, t, ref_samples):
     times = _node_times(cfg, t)
-    xr, _ = resample(p.reference, times)
+    xr, _ = ref_samples
     s = _stage_index(p, times)
     in_task = p.stage_task[s] == s
     past = times > p.stage_end[-1]
@@ -207,11 +206,12 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     non-finite control, the previous plan shifted to t is kept and its first control is
     output (the hover controls if there is none yet); ``stats.fallback`` says so.
     """
-    running, terminal = _DATA[cfg.kind](cfg, params, t)
+    ref_samples = resample(params.reference, _node_times(cfg, t))  # once per tick
+    running, terminal = _DATA[cfg.kind](cfg, params, t, ref_samples)
     problem = template.replace(x0=x_meas, running=running, terminal=terminal,
                                u_lb=jnp.broadcast_to(params.u_lb, template.u_lb.shape),
                                u_ub=jnp.broadcast_to(params.u_ub, template.u_ub.shape))
-    xs_ws, us_ws = shift_plan(state.xs, state.us, state.t, cfg.dt, t, params.reference)
+    xs_ws, us_ws = shift_plan(state.xs, state.us, state.t, cfg.dt, t, params.reference, ref_samples)
     solver = BoxFDDP(max_iter=cfg.iterations, terminate=False, qp_iterations=cfg.qp_iterations)
     sol = _fddp.run(problem, solver, xs_ws, us_ws, False)
     failed = (sol.status == Status.NONFINITE) | (sol.status == Status.BACKWARD_PASS_FAILED)

@@ -70,18 +70,18 @@ def resample(ref: Reference, times):
     return jax.vmap(lambda t: state_at(ref, t))(times), jax.vmap(lambda t: control_at(ref, t))(times)
 
 
-def shift_plan(xs, us, t_plan, dt, t, ref: Reference):
+def shift_plan(xs, us, t_plan, dt, t, ref: Reference, ref_samples=None):
     """Warm start for a plan starting at t from a previous plan (xs, us) that started at t_plan.
 
     The previous plan is re-sampled at t + k dt on the manifold; beyond its end the
-    reference is used.
+    reference is used (``ref_samples``: the reference already resampled at those times).
     """
     N = us.shape[0]
     plan = Reference(xs, us, dt, t_plan, ref.u_hover)
     times = t + dt * jnp.arange(N + 1)
     xs_new, us_new = resample(plan, times)
     beyond = times > t_plan + dt * N
-    xr, ur = resample(ref, times)
+    xr, ur = resample(ref, times) if ref_samples is None else ref_samples
     xs_new = jnp.where(beyond[:, None], xr, xs_new)
     us_new = jnp.where(beyond[:-1, None], ur[:-1], us_new[:-1])
     return xs_new, us_new

@@ -52,18 +52,25 @@ class BatchResult:
         return np.sqrt(np.mean(e**2, axis=1))
 
 
-def make_batched_runner(ctrl: MPC, desc, duration_s: float, *, plant_dt: float = 1e-3, mpc_rate_hz: float = 100.0,
+def make_batched_runner(ctrl: MPC, robot, duration_s: float, *, plant_dt: float = 1e-3, mpc_rate_hz: float = 100.0,
                         tracking_rate_hz: float = 400.0):
     """A jitted ``run(mass_scale (B,), dx0 (B, 3), force (B, 3), pulse (2,)) -> outputs``.
 
-    ``dx0`` offsets the initial base position [m]; ``force`` [N, world] acts on the base
-    during ``pulse = (start_s, duration_s)``.
+    ``robot`` is a :class:`RobotDescription` or an MJCF string from
+    :func:`~borinot_jax.sim.mujoco_model.mjcf` (no Pinocchio needed then; its timestep is
+    used). ``dx0`` offsets the initial base position [m]; ``force`` [N, world] acts on the
+    base during ``pulse = (start_s, duration_s)``.
     """
+    import mujoco
     from mujoco import mjx
 
-    mj = build_mujoco(desc, timestep=plant_dt)
+    if isinstance(robot, str):
+        mj = mujoco.MjModel.from_xml_string(robot)
+        plant_dt = float(mj.opt.timestep)
+    else:
+        mj = build_mujoco(robot, timestep=plant_dt)
     model0 = mjx.put_model(mj)
-    nj = desc.pin_model.nv - 6
+    nj = mj.nv - 6
     steps = int(round(1.0 / (mpc_rate_hz * plant_dt)))
     ticks = int(round(duration_s * mpc_rate_hz))
     # plant steps of a tick at which a tracking period starts (t >= k * 2.5 ms)

@@ -88,14 +88,13 @@ class BackwardPass:
                             jnp.zeros((N, nu), bool), z(), z(), z(), z(), jnp.asarray(False))
 
 
-def backward_pass(lin: Linearization, fs, du_lb, du_ub, k_init, reg, qp_iterations: int, qp_fixed: bool = False) -> BackwardPass:
+def backward_pass(lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int, qp_fixed: bool = False) -> BackwardPass:
     """Riccati recursion with projected-Newton box-QP gains.
 
     Args:
       lin: linearization at the current trajectory.
       fs: (N+1, ndx) defects to use (zeros when the trajectory is feasible).
       du_lb, du_ub: (N, nu) bounds on the control step (u_lb - u, u_ub - u; +-inf: none).
-      k_init: (N, nu) warm start of the box-QP (the previous k).
       reg: Levenberg regularization added to Quu and Vxx.
     """
     c = lin.costs
@@ -109,7 +108,7 @@ def backward_pass(lin: Linearization, fs, du_lb, du_ub, k_init, reg, qp_iteratio
 
     def node(carry, inp):
         Vx, Vxx = carry
-        Fx, Fu, lx, lu, lxx, lxu, luu, f, lb, ub, k0 = inp
+        Fx, Fu, lx, lu, lxx, lxu, luu, f, lb, ub = inp
         F = jnp.concatenate([Fx, Fu], axis=1)  # (ndx, ndx + nu)
         Q = F.T @ (Vxx @ F)
         g = F.T @ Vx
@@ -118,17 +117,12 @@ def backward_pass(lin: Linearization, fs, du_lb, du_ub, k_init, reg, qp_iteratio
         Qxu = lxu + Q[:ndx, ndx:]
         Quu = luu + Q[ndx:, ndx:] + reg * eye_u
         Quu = 0.5 * (Quu + Quu.T)
-        # The box-QP runs only when the unconstrained step leaves the box.
-        L = linalg.cholesky(Quu)
-        k_free = -linalg.cho_solve(L, Qu)
-        inside = jnp.all((k_free >= lb) & (k_free <= ub))
-
-        def constrained():
-            qp = solve_box_qp(Quu, Qu, lb, ub, k0, qp_iterations, fixed=qp_fixed)
-            return qp.x, qp.free, qp.chol
-
-        k, free, chol = jax.lax.cond(inside, lambda: (k_free, jnp.ones_like(lb, bool), L), constrained)
-        K = -linalg.cho_solve(chol, Qxu.T * free[:, None])
+        # Warm-started at the unconstrained step, the box-QP's loop runs zero iterations
+        # when no bound is active (a per-node lax.cond instead costs ~7 us on XLA:CPU).
+        k_free = -linalg.cho_solve(linalg.cholesky(Quu), Qu)
+        qp = solve_box_qp(Quu, Qu, lb, ub, k_free, qp_iterations, fixed=qp_fixed)
+        k, free = qp.x, qp.free
+        K = -linalg.cho_solve(qp.chol, Qxu.T * free[:, None])
         Qu_c = Qu * free
         Vx_new = Qx + K.T @ Qu_c
         Vxx_new = Qxx + Qxu @ K
@@ -138,7 +132,7 @@ def backward_pass(lin: Linearization, fs, du_lb, du_ub, k_init, reg, qp_iteratio
         dq_k = -(k @ (Quu @ k))
         return (Vx_new, Vxx_new), (k, K, Vx_new, Vxx_new, Qu_c, free, dg_k, dq_k)
 
-    inputs = (lin.Fx, lin.Fu, c.lx, c.lu, c.lxx, c.lxu, c.luu, fs[:-1], du_lb, du_ub, k_init)
+    inputs = (lin.Fx, lin.Fu, c.lx, c.lu, c.lxx, c.lxu, c.luu, fs[:-1], du_lb, du_ub)
     _, (k, K, Vx, Vxx, Qu, free, dg_k, dq_k) = jax.lax.scan(node, (VxN, VxxN), inputs, reverse=True)
     Vx = jnp.concatenate([Vx, VxN[None]], axis=0)
     Vxx = jnp.concatenate([Vxx, VxxN[None]], axis=0)

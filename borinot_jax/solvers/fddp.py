@@ -140,7 +140,7 @@ def _direction(problem: Problem, solver: FDDP, s: SolverState, lin: Linearizatio
     du_ub = jnp.where(use_box, problem.u_ub - s.us, inf)
 
     def attempt(reg):
-        return backward_pass(lin, fs, du_lb, du_ub, s.k, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled)
+        return backward_pass(lin, fs, du_lb, du_ub, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled)
 
     if solver.unrolled:
         return s.reg, attempt(s.reg)
@@ -302,7 +302,8 @@ def finish(problem: Problem, solver: FDDP, s: SolverState) -> Solution:
         converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop)
         s = s.replace(status=jnp.where(converged, Status.CONVERGED, s.status))
     status = jnp.where(s.status == RUNNING, Status.MAX_ITERATIONS, s.status)
-    gap = jnp.max(jnp.abs(gaps(problem, s.xs, s.us)))
+    # a feasible trajectory has no gaps: skip the N dynamics evaluations then
+    gap = jax.lax.cond(s.is_feasible, lambda: jnp.zeros((), s.cost.dtype), lambda: jnp.max(jnp.abs(gaps(problem, s.xs, s.us))))
     return Solution(
         xs=s.xs, us=s.us, K=s.K, k=s.k, cost=s.cost, stop=s.stop, gap=gap, iterations=s.iteration,
         status=status, feasible=s.is_feasible, reg=s.reg, log=s.log,

@@ -29,7 +29,10 @@ def main() -> None:
     ap.add_argument("--batch", type=int, nargs="+", default=[1, 8])
     ap.add_argument("--mass-range", type=float, nargs=2, default=[0.05, 0.6], help="tail mass sweep [kg]")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--max-iter", type=int, default=100)
+    ap.add_argument("--max-iter", type=int, default=150)
+    ap.add_argument("--th-stop", type=float, default=1e-18,
+                    help="stop criterion; the gradient is as exact as the optimum is stationary (1e-12 leaves ~4e-4 relative error)")
+    ap.add_argument("--no-check", action="store_true", help="skip the finite-difference check (two more compilations)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     _common.setup(gpu=args.gpu)
@@ -45,7 +48,7 @@ def main() -> None:
     model = bd.load_model_file(args.model_npz) if args.model_npz else bd.build_model(bd.load_description("borinot"))
     problem, xs0, us0 = bench_sagittal.ours(model)
     xs0, us0 = jnp.asarray(xs0), jnp.asarray(us0)
-    solver = solvers.BoxFDDP(max_iter=args.max_iter, th_stop=1e-12,
+    solver = solvers.BoxFDDP(max_iter=args.max_iter, th_stop=args.th_stop,
                              line_search="parallel" if args.gpu else "sequential")
     nominal = float(model.body_mass[TAIL_BODY])
 
@@ -75,12 +78,12 @@ def main() -> None:
             results["sweep"] = [{"tail_mass_kg": float(m), "optimal_cost": float(c), "dcost_dmass": float(g),
                                  "status": int(s)} for m, c, g, s in zip(masses, cost, grad, status)]
 
-    # gradient check at the nominal mass: implicit adjoint vs a central difference of J*
-    eps = 1e-5
-    (c0, _), g0 = jax.jit(value_and_grad)(jnp.asarray(nominal))
-    fd = (float(cost_only(nominal + eps)) - float(cost_only(nominal - eps))) / (2 * eps)
-    results["gradient_check"] = {"mass_kg": nominal, "implicit": float(g0), "central_difference": fd,
-                                 "relative_error": abs(float(g0) - fd) / max(abs(fd), 1e-12)}
+    if not args.no_check:  # implicit adjoint vs a central difference of J* at the nominal mass
+        eps = 1e-5
+        (c0, _), g0 = jax.jit(value_and_grad)(jnp.asarray(nominal))
+        fd = (float(cost_only(nominal + eps)) - float(cost_only(nominal - eps))) / (2 * eps)
+        results["gradient_check"] = {"mass_kg": nominal, "implicit": float(g0), "central_difference": fd,
+                                     "relative_error": abs(float(g0) - fd) / max(abs(fd), 1e-12)}
 
     if results["sweep"]:
         print(f"\noptimal cost vs tail mass (bench_sagittal; nominal {nominal:.3f} kg)")
@@ -89,9 +92,10 @@ def main() -> None:
         best = min(results["sweep"], key=lambda r: r["optimal_cost"])
         results["cheapest_tail_mass_kg"] = best["tail_mass_kg"]
         print(f"cheapest on the grid: {best['tail_mass_kg']:.3f} kg")
-    gc = results["gradient_check"]
-    print(f"\ngradient at {nominal:.3f} kg: implicit {gc['implicit']:.6e}, central difference {gc['central_difference']:.6e}"
-          f" (relative error {gc['relative_error']:.1e})")
+    gc = results.get("gradient_check")
+    if gc:
+        print(f"\ngradient at {nominal:.3f} kg: implicit {gc['implicit']:.6e}, central difference {gc['central_difference']:.6e}"
+              f" (relative error {gc['relative_error']:.1e})")
     print("\nbatched design sweep (vmap of value_and_grad through the solver)")
     _common.print_table(results["timing"], [("batch", "B", "d"), ("first_call_s", "first call [s]", ".1f"), ("run_s", "run [s]", ".3f"),
                                             ("designs_per_s", "designs/s", ".1f"), ("converged", "converged", "d")])

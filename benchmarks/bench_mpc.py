@@ -54,6 +54,7 @@ class CrocoddylRail:
             models.append(integrated_model(desc, dt if k < horizon else 0.0, "euler", costs, self.state, actuation))
         self.problem = crocoddyl.ShootingProblem(self.state.zero(), models[:-1], models[-1])
         self.solver = crocoddyl.SolverBoxFDDP(self.problem)
+        self.solver.th_stop = 1e-300  # exactly `iterations` per tick, as ours (constant latency)
         self.xs = [self.state.zero()] * (horizon + 1)
         self.us = [self.u_hover.copy() for _ in range(horizon)]
         self.t_plan = None

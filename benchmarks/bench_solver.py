@@ -26,6 +26,43 @@ import problems as bench_problems
 SOLVER_OPTIONS = dict(max_iter=200)
 
 
+def phases(problem, xs, us, croc_builder, repeats: int) -> dict:
+    """Median ms of linearize / backward pass (box-QP gains) / forward pass (alpha = 1), ours
+    and Crocoddyl's, timed round-robin at a feasible trajectory (the converged solution: the
+    cold start's full step diverges on the mission, which Crocoddyl reports by raising)."""
+    import jax
+    import numpy as np
+
+    from borinot_jax.solvers._forward import forward_pass
+    from borinot_jax.solvers._riccati import backward_pass, linearize
+
+    lin_fn = jax.jit(lambda p, x, u: linearize(p, x, u))
+    bw_fn = jax.jit(lambda lin, lb, ub: backward_pass(lin, lin.fs, lb, ub, 1e-9, 10))
+    fw_fn = jax.jit(lambda p, x, u, bw, fs: forward_pass(p, x, u, bw.k, bw.K, fs, bw.Vxx, 1.0, True, True))
+    lb, ub = problem.u_lb - us, problem.u_ub - us
+    lin = jax.block_until_ready(lin_fn(problem, xs, us))
+    bw = jax.block_until_ready(bw_fn(lin, lb, ub))
+    jax.block_until_ready(fw_fn(problem, xs, us, bw, lin.fs))
+    fns = {"linearize": lambda: jax.block_until_ready(lin_fn(problem, xs, us)),
+           "backward": lambda: jax.block_until_ready(bw_fn(lin, lb, ub)),
+           "forward": lambda: jax.block_until_ready(fw_fn(problem, xs, us, bw, lin.fs))}
+    if croc_builder is not None:
+        import crocoddyl
+
+        cp, cxs, cus = croc_builder()
+        croc = crocoddyl.SolverBoxFDDP(cp)
+        croc.setCandidate([np.asarray(x, float) for x in xs], [np.asarray(u, float) for u in us], True)
+        croc.calcDiff()
+        croc.backwardPass()
+        fns.update({"c_linearize": croc.calcDiff, "c_backward": croc.backwardPass, "c_forward": lambda: croc.forwardPass(1.0)})
+    t = _common.round_robin(fns, repeats, warmup=3)
+    out = {"ours": {k: 1e3 * _common.median(t[k]) for k in ("linearize", "backward", "forward")}}
+    if croc_builder is not None:
+        out["crocoddyl"] = {k: 1e3 * _common.median(t["c_" + k]) for k in ("linearize", "backward", "forward")}
+        out["ratio"] = {k: _common.ratio_of_medians_per_round(t[k], t["c_" + k]) for k in ("linearize", "backward", "forward")}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--gpu", action="store_true")
@@ -108,12 +145,30 @@ def main() -> None:
     print("solving the 35-node tracking problem ...", flush=True)
     xs_ref = np.asarray(sol_mission.xs, float)
     track, txs0, tus0 = bench_problems.tracking_ours(model, xs_ref, u_hover)
-    run_case("tracking_35", track, txs0, tus0, lambda: bench_problems.tracking_crocoddyl(desc, xs_ref, u_hover))
+    sol_track = run_case("tracking_35", track, txs0, tus0, lambda: bench_problems.tracking_crocoddyl(desc, xs_ref, u_hover))
+
+    print("timing the phases of one iteration ...", flush=True)
+    phase_rows = []
+    sols = {"bench_sagittal": sol_mission, "tracking_35": sol_track}
+    for name, problem, croc_builder in (
+            ("tracking_35", track, lambda: bench_problems.tracking_crocoddyl(desc, xs_ref, u_hover)),
+            ("bench_sagittal", mission, lambda: bench_sagittal.crocoddyl_problem(desc, u_hover))):
+        ph = phases(problem, sols[name].xs, sols[name].us, croc_builder if use_croc else None, args.repeats * 20)
+        results["problems"][name]["phases_ms"] = ph
+        for phase in ("linearize", "backward", "forward"):
+            row = {"problem": name, "phase": phase, "ours_ms": ph["ours"][phase]}
+            if "crocoddyl" in ph:
+                row.update(crocoddyl_ms=ph["crocoddyl"][phase], ratio=ph["ratio"][phase])
+            phase_rows.append(row)
 
     print("\nbox-FDDP, cold start, until converged (th_stop 5e-5); per-iteration ratio vs Crocoddyl in the same run")
     _common.print_table(rows, [("problem", "problem", "s"), ("solver", "solver", "s"), ("nodes", "N", "d"), ("compile_s", "compile [s]", ".1f"),
                                ("iterations", "iters", "d"), ("cost", "cost", ".6g"), ("solve_ms", "solve [ms]", ".2f"),
                                ("per_iteration_ms", "per iter [ms]", ".3f"), ("ratio", "x Crocoddyl / iter", ".2f")])
+
+    print("\nphases of one iteration at the converged solution (box-QP gains, alpha = 1; Crocoddyl: calcDiff incl. calc, backwardPass, forwardPass)")
+    _common.print_table(phase_rows, [("problem", "problem", "s"), ("phase", "phase", "s"), ("ours_ms", "ours [ms]", ".3f"),
+                                     ("crocoddyl_ms", "Crocoddyl [ms]", ".3f"), ("ratio", "x Crocoddyl", ".2f")])
 
     croc_ref = {k: v.get("crocoddyl") for k, v in results["problems"].items()}
     if args.crocoddyl_reference:

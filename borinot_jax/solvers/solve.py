@@ -3,7 +3,11 @@
 Differentiation through a solve is an explicit choice (``adjoint=``):
 
 - :class:`ImplicitAdjoint` (default): implicit function theorem at the converged solution,
-  one extra LQR sweep (see ``_adjoint.py``); exact for a converged, feasible solution.
+  one extra LQR sweep (see ``_adjoint.py``); exact for a converged, feasible solution,
+  and as accurate as the solution is stationary: the default stop (``th_stop`` 5e-5 on the
+  expected improvement) is loose for gradients. On ``bench_sagittal``, d(optimal cost)/d(tail
+  mass) is 4e-4 off a finite difference at ``th_stop=1e-12`` (control-gradient residual
+  1.5e-6) and 1e-10 off at ``th_stop=1e-18``; use a tight ``th_stop`` for design studies.
 - :class:`UnrolledAdjoint`: reverse-mode through every iteration (fixed-count loops,
   checkpointed); the reference, and usable when a solve is stopped early.
 """

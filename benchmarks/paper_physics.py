@@ -1,0 +1,101 @@
+"""Physics sanity on the Borinot paper's E1/E2 claims (a report: nothing here is tuned to them).
+
+Solves the bundled ``sagittal_2.0``, ``sagittal_1.8``, ``sagittal_1.6`` and ``coronal_2.0``
+missions offline (one compiled program: same cost slots and 256-node bucket) and reports,
+per mission, in the plane of motion (pitch for sagittal, roll for coronal):
+
+- peak tilt angle and peak tilt rate;
+- peak propeller torque on the platform about the tilt axis (thrusts and drag only);
+- peak |joint-1 torque| and the fraction of the first 10 % of the mission where it is
+  saturated (|tau_1| >= 99 % of its bound);
+- peak electrical power and total energy (the power model of ``borinot_jax.analysis``).
+
+The paper (``../shared/docs/paper_experiments.md``): sagittal tilts faster with *less*
+propeller torque, the tail's joint 1 contributes > 2 N m and saturates at +-2.5 N m in the
+first ~5 % of the 2.0 s run (longer when faster); tilt near 60 deg at 1.6 s; energy about
+the same for the three durations.
+
+    python benchmarks/paper_physics.py [--figures docs/figures]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import _common
+
+MISSIONS = ("sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--figures", default=str(_common.ROOT / "docs" / "figures"))
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    _common.setup()
+
+    import numpy as np
+
+    from borinot_jax import analysis, missions, plots, solvers
+    from borinot_jax import dynamics as bd
+
+    model = bd.load_robot("borinot")
+    specs = {n: missions.load_mission(n) for n in MISSIONS}
+    slots = missions.union_slots(list(specs.values()))
+    tau_max = float(np.asarray(model.u_ub)[model.nr])
+    rows, series = [], {}
+    for name, spec in specs.items():
+        m = missions.compile_mission(spec, model, bucket=256, extra_slots=slots)
+        sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
+        xs, us = m.trim(sol.xs, sol.us)
+        a = analysis.analyse(model, xs, us, spec.dt)
+        axis = 0 if name.startswith("coronal") else 1  # roll about x / pitch about y
+        tau1 = a.torques[:, 0]
+        first = a.tu < 0.1 * a.tu[-1]
+        rows.append({
+            "mission": name, "status": solvers.Status(int(sol.status)).name, "iterations": int(sol.iterations),
+            "cost": float(sol.cost),
+            "tilt": "roll" if axis == 0 else "pitch",
+            "peak_tilt_deg": float(np.degrees(np.max(np.abs(a.rpy[:, axis])))),
+            "peak_tilt_rate_degps": float(np.degrees(np.max(np.abs(a.angular_velocity[:, axis])))),
+            "peak_propeller_torque_nm": float(np.max(np.abs(a.propeller_torque[:, axis]))),
+            "peak_joint1_torque_nm": float(np.max(np.abs(tau1))),
+            "joint1_saturated_first10pct": float(np.mean(np.abs(tau1[first]) >= 0.99 * tau_max)),
+            "peak_power_w": float(np.max(a.power)), "energy_j": float(a.energy[-1]),
+        })
+        series[name] = (a, axis)
+        print(f"  {name}: {rows[-1]['status']} in {rows[-1]['iterations']} iterations", flush=True)
+
+    print("\nE1/E2 physics (offline optima; tilt in the plane of motion)")
+    _common.print_table(rows, [("mission", "mission", "s"), ("tilt", "axis", "s"), ("peak_tilt_deg", "peak tilt [deg]", ".1f"),
+                               ("peak_tilt_rate_degps", "peak rate [deg/s]", ".0f"),
+                               ("peak_propeller_torque_nm", "peak prop. torque [N m]", ".2f"),
+                               ("peak_joint1_torque_nm", "peak |tau1| [N m]", ".2f"),
+                               ("joint1_saturated_first10pct", "tau1 sat. (first 10 %)", ".2f"),
+                               ("peak_power_w", "peak power [W]", ".0f"), ("energy_j", "energy [J]", ".0f")])
+
+    fig_dir = Path(args.figures)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    deg = np.degrees
+    e1 = {"sagittal_2.0": series["sagittal_2.0"], "coronal_2.0": series["coronal_2.0"]}
+    plots.comparison_figure({n: (a.t, deg(a.angular_velocity[:, ax])) for n, (a, ax) in e1.items()},
+                            "tilt rate [deg/s]", fig_dir / "e1_tilt_rate.png", "E1: platform angular speed in the plane of motion")
+    plots.comparison_figure({n: (a.tu, a.propeller_torque[:, ax]) for n, (a, ax) in e1.items()},
+                            "propeller torque [N m]", fig_dir / "e1_propeller_torque.png", "E1: torque on the platform from the propellers")
+    plots.comparison_figure({n: (a.tu, a.torques[:, 0]) for n, (a, ax) in e1.items()},
+                            "joint-1 torque [N m]", fig_dir / "e1_joint1_torque.png", "E1: tail joint-1 torque")
+    e2 = {n: series[n] for n in MISSIONS[:3]}
+    for key, label, fn in (("tilt_rate", "pitch rate [deg/s]", lambda a, ax: (a.t, deg(a.angular_velocity[:, ax]))),
+                           ("propeller_torque", "propeller torque [N m]", lambda a, ax: (a.tu, a.propeller_torque[:, ax])),
+                           ("joint1_torque", "joint-1 torque [N m]", lambda a, ax: (a.tu, a.torques[:, 0])),
+                           ("power", "electrical power [W]", lambda a, ax: (a.tu, a.power)),
+                           ("energy", "energy [J]", lambda a, ax: (a.t, a.energy))):
+        plots.comparison_figure({n: fn(a, ax) for n, (a, ax) in e2.items()}, label, fig_dir / f"e2_{key}.png",
+                                f"E2: {label.split(' [')[0]} (time normalised by the mission)", normalise=True)
+    print(f"figures in {fig_dir}")
+    _common.write_json("paper_physics", {"machine": _common.machine_info(), "rows": rows}, args.out)
+
+
+if __name__ == "__main__":
+    main()

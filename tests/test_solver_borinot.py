@@ -45,8 +45,9 @@ def test_bench_sagittal_solution_is_physical(bench_solutions, borinot):
     assert float(ours.gap) < 1e-10
 
 
-def tail_problem(model):
-    """A 12-node lift-and-reach problem whose optimum depends on every limb parameter."""
+def tail_problem(model, padding: int = 0):
+    """A 12-node lift-and-reach problem whose optimum depends on every limb parameter;
+    ``padding`` appends that many zero-duration, cost-free nodes (a mission's bucket padding)."""
     x0 = np.asarray(bd.zero_state(model.nj))
     u_hover = np.asarray(bd.hover_controls(model, jnp.asarray(x0)))
     base, ee = model.frame_id("borinot__base_link"), model.frame_id("flying_arm_2__ee")
@@ -58,7 +59,9 @@ def tail_problem(model):
     values = [dict(reg_state=TermValues(1.0, x0), reg_control=TermValues(0.1, u_hover)) for _ in range(N)]
     terminal_values = dict(base=TermValues(100.0, np.array([0.3, 0.1, 0.2, 0, 0, 0, 1.0])),
                            base_velocity=TermValues(10.0, np.zeros(6)), ee=TermValues(10.0, np.array([0.45, 0.05, -0.05])))
-    problem = assemble_problem(model, x0, [0.05] * N, running, values, terminal, terminal_values)
+    values += [{}] * padding
+    problem = assemble_problem(model, x0, [0.05] * N + [0.0] * padding, running, values, terminal, terminal_values)
+    N += padding
     return problem, np.tile(x0, (N + 1, 1)), np.tile(u_hover, (N, 1))
 
 
@@ -95,3 +98,20 @@ def test_gradient_wrt_robot_parameters_through_the_solver(tail_gradient, name, g
     g = float(get(grad.params))
     assert abs(g - fd) <= 1e-4 * max(1.0, abs(fd)), f"{name}: implicit {g:.8e} vs FD {fd:.8e}"
     assert abs(fd) > 1e-6, f"{name}: the loss should depend on it"
+
+
+def test_gradient_through_a_padded_horizon_equals_the_unpadded_one(borinot, tail_gradient):
+    """Zero-duration padding nodes (missions' horizon buckets) change neither the optimum nor
+    its gradient; their controls act on nothing, which once made the adjoint's Quu singular."""
+    _, _, grad, _ = tail_gradient
+    problem, xs0, us0 = tail_problem(borinot, padding=4)
+
+    def loss(pb):  # the same loss as tail_gradient's, on the first 12 nodes and the end state
+        sol = solvers.solve(pb, SOLVER, xs0, us0)
+        return jnp.sum(sol.xs[:13, 7]) + 10.0 * sol.xs[-1, 0] + 0.01 * jnp.sum(sol.us[:12, :6] ** 2)
+
+    padded = jax.grad(loss)(problem)
+    for name, get, _ in LEAVES:
+        g, g_ref = float(get(padded.params)), float(get(grad.params))
+        assert np.isfinite(g), name
+        assert abs(g - g_ref) <= 1e-6 * max(1.0, abs(g_ref)), f"{name}: padded {g:.8e} vs {g_ref:.8e}"

@@ -103,6 +103,9 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     free = ~((us <= problem.u_lb + scale) | (us >= problem.u_ub - scale))
     if not box:
         free = jnp.ones_like(free)
+    # A node of zero duration (a mission's horizon padding) has controls that act on
+    # nothing (Fu = 0, running cost scaled by dt = 0): hold them fixed too, or its Quu = 0.
+    free = free & (problem.dt > 0)[:, None]
 
     # Adjoint LQR: min 1/2 w^T H w - g^T w  s.t. dx_{k+1} = Fx dx_k + Fu du_k, dx_0 = 0.
     def riccati(carry, inp):

@@ -7,7 +7,8 @@ Differentiation through a solve is an explicit choice (``adjoint=``):
   and as accurate as the solution is stationary: the default stop (``th_stop`` 5e-5 on the
   expected improvement) is loose for gradients. On ``bench_sagittal``, d(optimal cost)/d(tail
   mass) is 4e-4 off a finite difference at ``th_stop=1e-12`` (control-gradient residual
-  1.5e-6) and 1e-10 off at ``th_stop=1e-18``; use a tight ``th_stop`` for design studies.
+  1.5e-6), 3e-7 off at ``th_stop=1e-18`` and 6e-11 after 80 iterations; use a tight
+  ``th_stop`` for design studies (``benchmarks/bench_design.py``).
 - :class:`UnrolledAdjoint`: reverse-mode through every iteration (fixed-count loops,
   checkpointed); the reference, and usable when a solve is stopped early.
 """

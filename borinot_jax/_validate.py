@@ -24,6 +24,21 @@ class ConfigError(ValueError):
         super().__init__(f"{self.file}: {self.path}: {message}")
 
 
+def bundled_yaml_files(folder: Path) -> dict[str, Path]:
+    """The YAML files shipped in ``folder``, by name (file stem)."""
+    return {p.stem: p for p in sorted(folder.glob("*.yaml"))}
+
+
+def resolve_file(name: str | Path, bundled: dict[str, Path], suffixes: Sequence[str] | None = None) -> Path | None:
+    """A bundled file by name, else an existing path (with one of ``suffixes`` if given), else None."""
+    if isinstance(name, str) and name in bundled:
+        return bundled[name]
+    path = Path(name)
+    if path.exists() and (suffixes is None or path.suffix in suffixes):
+        return path
+    return None
+
+
 def load_yaml(file: str | Path) -> Any:
     """Read a YAML file, turning I/O and syntax problems into ConfigError."""
     import yaml

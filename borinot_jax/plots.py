@@ -26,14 +26,20 @@ def _stages(ax, stages):
         ax.axvline(t0, color="0.7", lw=0.6, zorder=0)
 
 
+def _save(fig, path) -> Path:
+    """Lay out, write as PNG and close a figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return Path(path)
+
+
 def _finish(fig, axes, stages, path):
     for ax in np.atleast_1d(axes):
         _stages(ax, stages)
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    return _save(fig, path)
 
 
 def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_bounds, torque_bounds, joint_names) -> list[Path]:
@@ -59,7 +65,6 @@ def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_b
     ax[1].legend(loc="best")
     ax[0].set_title(f"{title}: base pose")
     paths.append(_finish(fig, ax, stages, out / "base_pose.png"))
-    plt.close(fig)
 
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for i, c in enumerate("xyz"):
@@ -71,7 +76,6 @@ def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_b
     ax[1].legend(loc="best")
     ax[0].set_title(f"{title}: platform rotation")
     paths.append(_finish(fig, ax, stages, out / "angular_velocity_and_torque.png"))
-    plt.close(fig)
 
     nj = a.joints.shape[1]
     if nj:
@@ -86,7 +90,6 @@ def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_b
         ax[0].legend(loc="best", fontsize=8)
         ax[0].set_title(f"{title}: limb")
         paths.append(_finish(fig, ax, stages, out / "joints.png"))
-        plt.close(fig)
 
     fig, ax = plt.subplots(1, 1, figsize=(9, 4))
     for k in range(a.thrusts.shape[1]):
@@ -97,7 +100,6 @@ def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_b
     ax.legend(loc="best", ncol=4, fontsize=8)
     ax.set_title(f"{title}: rotor thrusts")
     paths.append(_finish(fig, ax, stages, out / "thrusts.png"))
-    plt.close(fig)
 
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     ax[0].step(a.tu, a.power, where="post", label="total")
@@ -108,7 +110,6 @@ def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_b
     ax[1].set_ylabel("energy [kJ]")
     ax[0].set_title(f"{title}: power (model: borinot_jax.analysis)")
     paths.append(_finish(fig, ax, stages, out / "power_energy.png"))
-    plt.close(fig)
     return paths
 
 
@@ -124,10 +125,7 @@ def comparison_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], ylabel: 
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def closed_loop_figures(res, out_dir, title: str, model) -> list[Path]:
@@ -148,10 +146,7 @@ def closed_loop_figures(res, out_dir, title: str, model) -> list[Path]:
     ax[0].set_title(f"{title}: tracking")
     for a in ax:
         a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "tracking.png", dpi=110)
-    paths.append(out / "tracking.png")
-    plt.close(fig)
+    paths.append(_save(fig, out / "tracking.png"))
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     nr = model.nr
     for k in range(nr):
@@ -165,10 +160,7 @@ def closed_loop_figures(res, out_dir, title: str, model) -> list[Path]:
     ax[0].set_title(f"{title}: applied controls")
     for a in ax:
         a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "controls.png", dpi=110)
-    paths.append(out / "controls.png")
-    plt.close(fig)
+    paths.append(_save(fig, out / "controls.png"))
     fig, ax = plt.subplots(1, 1, figsize=(7, 4))
     ax.hist(res.solve_ms, bins=50)
     ax.axvline(1e3 * res.mpc_period_s, color="r", ls="--", label="budget")
@@ -176,8 +168,5 @@ def closed_loop_figures(res, out_dir, title: str, model) -> list[Path]:
     ax.set_ylabel("ticks")
     ax.legend()
     ax.set_title(f"{title}: solve times (median {np.median(res.solve_ms):.2f} ms)")
-    fig.tight_layout()
-    fig.savefig(out / "solve_times.png", dpi=110)
-    paths.append(out / "solve_times.png")
-    plt.close(fig)
+    paths.append(_save(fig, out / "solve_times.png"))
     return paths

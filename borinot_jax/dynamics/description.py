@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import ConfigError, Node, load_yaml
+from .._validate import ConfigError, Node, bundled_yaml_files, load_yaml, resolve_file
 
 PLATFORM_DIR = Path(__file__).parent / "platforms"
 
@@ -85,17 +85,15 @@ class RobotDescription:
 
 def bundled_platforms() -> dict[str, Path]:
     """Names and files of the platform files shipped with borinot_jax."""
-    return {p.stem: p for p in sorted(PLATFORM_DIR.glob("*.yaml"))}
+    return bundled_yaml_files(PLATFORM_DIR)
 
 
 def load_description(robot: str | Path) -> RobotDescription:
     """Load a robot by bundled name (``"borinot"``, ``"borinot_platform"``) or platform file path."""
     bundled = bundled_platforms()
-    if isinstance(robot, str) and robot in bundled:
-        return load_platform_file(bundled[robot])
-    path = Path(robot)
-    if path.suffix in (".yaml", ".yml") and path.exists():
-        return load_platform_file(path)
+    file = resolve_file(robot, bundled, suffixes=(".yaml", ".yml"))
+    if file is not None:
+        return load_platform_file(file)
     raise ConfigError(
         None, "robot", f"unknown robot {str(robot)!r}; expected one of {', '.join(bundled)} or a platform .yaml file"
     )

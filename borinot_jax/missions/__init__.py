@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .._validate import ConfigError
+from .._validate import ConfigError, bundled_yaml_files, resolve_file
 from .compile import DEFAULT_BUCKET, CompiledMission, compile_mission, mission_slots, union_slots
 from .schema import MissionSpec, StageSpec, TermSpec, load_mission_file
 
@@ -20,17 +20,15 @@ LIBRARY = Path(__file__).parent / "library"
 
 def bundled_missions() -> dict[str, Path]:
     """Names and files of the missions shipped in ``borinot_jax/missions/library``."""
-    return {p.stem: p for p in sorted(LIBRARY.glob("*.yaml"))}
+    return bundled_yaml_files(LIBRARY)
 
 
 def load_mission(mission: str | Path) -> MissionSpec:
     """A bundled mission by name, or a mission file by path (validated)."""
     bundled = bundled_missions()
-    if isinstance(mission, str) and mission in bundled:
-        return load_mission_file(bundled[mission])
-    path = Path(mission)
-    if path.exists():
-        return load_mission_file(path)
+    file = resolve_file(mission, bundled)
+    if file is not None:
+        return load_mission_file(file)
     raise ConfigError(None, "mission", f"no bundled mission or file named {str(mission)!r}; bundled: {', '.join(bundled)}")
 
 

@@ -129,7 +129,7 @@ def _node_times(cfg: MPCConfig, t):
     return t + cfg.dt * jnp.arange(cfg.horizon + 1)
 
 
-def rail_data(cfg: MPCConfig, p: MPCParams, t, ref_samples):
+def rail_data(cfg: MPCConfig, p: MPCParams, times, ref_samples):
     xr, _ = ref_samples
     N, nu = cfg.horizon, p.control_w.shape[0]
     u_ref = jnp.broadcast_to(p.reference.u_hover, (N, nu))
@@ -146,8 +146,7 @@ def _stage_index(p: MPCParams, times):
     return jnp.clip(s, 0, p.stage_start.shape[0] - 1)
 
 
-def weighted_data(cfg: MPCConfig, p: MPCParams, t, ref_samples):
-    times = _node_times(cfg, t)
+def weighted_data(cfg: MPCConfig, p: MPCParams, times, ref_samples):
     s = _stage_index(p, times)
     # navigation stages are merged into the next task stage (its data and end time)
     target = p.stage_task[s]  # index of the task stage governing each node
@@ -163,8 +162,7 @@ def weighted_data(cfg: MPCConfig, p: MPCParams, t, ref_samples):
     return running, terminal
 
 
-def carrot_data(cfg: MPCConfig, p: MPCParams, t, ref_samples):
-    times = _node_times(cfg, t)
+def carrot_data(cfg: MPCConfig, p: MPCParams, times, ref_samples):
     xr, _ = ref_samples
     s = _stage_index(p, times)
     in_task = p.stage_task[s] == s
@@ -206,8 +204,9 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     non-finite control, the previous plan shifted to t is kept and its first control is
     output (the hover controls if there is none yet); ``stats.fallback`` says so.
     """
-    ref_samples = resample(params.reference, _node_times(cfg, t))  # once per tick
-    running, terminal = _DATA[cfg.kind](cfg, params, t, ref_samples)
+    times = _node_times(cfg, t)
+    ref_samples = resample(params.reference, times)  # once per tick: node data and warm start
+    running, terminal = _DATA[cfg.kind](cfg, params, times, ref_samples)
     problem = template.replace(x0=x_meas, running=running, terminal=terminal,
                                u_lb=jnp.broadcast_to(params.u_lb, template.u_lb.shape),
                                u_ub=jnp.broadcast_to(params.u_ub, template.u_ub.shape))

@@ -9,7 +9,7 @@ from borinot_jax._validate import ConfigError
 
 GOOD = """
 name: test
-urdf: {example_robot_data: borinot}
+urdf: {package: example-robot-data, file: robots/borinot_description/urdf/borinot_flying_arm_2.urdf}
 base_frame: borinot__base_link
 moment_ratio_m: 0.0169
 thrust_bounds_n: [0.0, 16.1]
@@ -45,7 +45,7 @@ BAD_CASES = [
     ("reversed thrust bounds", GOOD.replace("[0.0, 16.1]", "[16.1, 0.0]"), "thrust_bounds_n", "lower <= upper"),
     ("short position", GOOD.replace("[0.0, 0.185, 0.05]", "[0.0, 0.185]"), "rotors[1].position_m", "expected 3 numbers"),
     ("zero axis", GOOD.replace("axis: [0, 0, 1]", "axis: [0, 0, 0]"), "rotors[0].axis", "non-zero"),
-    ("urdf missing", GOOD.replace("{example_robot_data: borinot}", "{path: nowhere.urdf}"), "urdf.path", "not found"),
+    ("urdf missing", GOOD.replace("{package: example-robot-data, file: robots/borinot_description/urdf/borinot_flying_arm_2.urdf}", "{path: nowhere.urdf}"), "urdf.path", "not found"),
     ("number as string", GOOD.replace("moment_ratio_m: 0.0169", "moment_ratio_m: fast"), "moment_ratio_m", "expected a number"),
     ("duplicate rotor", GOOD.replace("name: r1", "name: r0"), "rotors[1].name", "duplicate"),
     ("invalid yaml", GOOD.replace("rotors:", "rotors: ["), "<root>", "invalid YAML"),

@@ -11,7 +11,9 @@ Nothing here imports JAX, and Pinocchio is imported only when a URDF is read; :f
 Platform file schema (all keys but ``urdf``, ``base_frame`` and ``rotors`` optional)::
 
     name: borinot
-    urdf: {example_robot_data: borinot}     # or {path: relative/to/this/file.urdf}
+    urdf:                                    # a data file of an installed package, or {path: FILE}
+      package: example-robot-data            # (relative to this file); see robot_files.py
+      file: robots/borinot_description/urdf/borinot_flying_arm_2.urdf
     base_frame: borinot__base_link           # frame the rotor data is expressed in
     moment_ratio_m: 0.016894178              # c = cm / cf [m]: yaw moment = spin * c * thrust
     thrust_bounds_n: [0.0, 16.1]             # per rotor [N]
@@ -37,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .._validate import ConfigError, Node, bundled_yaml_files, load_yaml, resolve_file
+from . import robot_files
 
 PLATFORM_DIR = Path(__file__).parent / "platforms"
 
@@ -69,6 +72,8 @@ class RobotDescription:
       torque_bounds: (nj, 2) joint torque bounds [N m] (prismatic: [N]).
       source: the platform file it came from ("" when built in code).
       urdf: the URDF file path.
+      package_dirs: folders that resolve the URDF's ``package://`` mesh URIs (Pinocchio's
+        ``package_dirs`` for its geometry loaders; a viewer's mesh search path).
     """
 
     name: str
@@ -77,6 +82,7 @@ class RobotDescription:
     torque_bounds: np.ndarray
     source: str = ""
     urdf: str = ""
+    package_dirs: tuple[str, ...] = ()
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -193,6 +199,7 @@ def load_platform_file(file: str | Path) -> RobotDescription:
         torque_bounds=np.asarray(torque_bounds, dtype=float),
         source=str(file),
         urdf=urdf_path,
+        package_dirs=robot_files.mesh_package_dirs(urdf_path),
     )
 
 
@@ -222,34 +229,66 @@ def _frame_list(model) -> str:
 
 
 def _load_urdf(node: Node, platform_file: Path):
+    """Pinocchio model (free-flyer root) and resolved URDF path of a platform file's ``urdf`` entry.
+
+    Three forms: ``{path: FILE}`` (relative to the platform file), ``{package: DIST, file: REL}``
+    (a data file of an installed distribution, found without importing it; see
+    :mod:`.robot_files`), and ``{example_robot_data: LOADER}`` (a loader name of the optional
+    ``example_robot_data`` module, kept for existing files).
+    """
     import pinocchio as pin
 
-    spec = node.mapping(optional=("example_robot_data", "path"))
-    if len(spec) != 1:
-        raise node.error("expected exactly one of 'example_robot_data' (a loader name) or 'path' (a URDF file)")
+    spec = node.mapping(optional=("path", "package", "file", "example_robot_data"))
+    forms = [k for k in ("path", "package", "example_robot_data") if k in spec]
+    if len(forms) != 1 or ("file" in spec) != ("package" in spec):
+        raise node.error(
+            "expected exactly one of {path: URDF file}, {package: distribution, file: path inside its data} "
+            "or {example_robot_data: loader name}"
+        )
     if "path" in spec:
-        path = Path(spec["path"].string())
+        where = spec["path"]
+        path = Path(where.string())
         if not path.is_absolute():
             path = platform_file.parent / path
         if not path.exists():
-            raise spec["path"].error(f"URDF file not found: {path}")
+            raise where.error(f"URDF file not found: {path}")
+    elif "package" in spec:
+        where = spec["file"]
         try:
-            model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
-        except Exception as err:  # Pinocchio raises plain RuntimeError/ValueError
-            raise spec["path"].error(f"Pinocchio could not parse the URDF: {err}") from None
-        urdf = str(path)
+            path = robot_files.find_package_file(spec["package"].string(), where.string())
+        except robot_files.RobotFileNotFound as err:
+            raise where.error(str(err)) from None
     else:
-        import example_robot_data
-
-        loader_name = spec["example_robot_data"].string()
-        try:
-            robot, _, urdf, _ = example_robot_data.load_full(loader_name)
-        except Exception as err:
-            raise spec["example_robot_data"].error(f"example-robot-data cannot load {loader_name!r}: {err}") from None
-        model = robot.model.copy()
-        urdf = str(Path(urdf).resolve())
+        where = spec["example_robot_data"]
+        path = _example_robot_data_loader_urdf(where)
+    try:
+        model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    except Exception as err:  # Pinocchio raises plain RuntimeError/ValueError
+        raise where.error(f"Pinocchio could not parse the URDF {path}: {err}") from None
     _check_topology(model, node)
-    return model, urdf
+    return model, str(Path(path).resolve())
+
+
+def _example_robot_data_loader_urdf(node: Node) -> Path:
+    """The URDF behind an ``example_robot_data`` loader name (needs the optional loader module)."""
+    name = node.string()
+    try:
+        import example_robot_data
+    except ImportError:
+        raise node.error(
+            f"a loader name needs the Python module 'example_robot_data' (pip install example-robot-data-loaders), "
+            f"which is not installed; or name the file, e.g. {{package: example-robot-data, "
+            f"file: robots/{name}_description/urdf/{name}.urdf}}"
+        ) from None
+    try:
+        loader = example_robot_data.robots_loader.ROBOTS[name]
+    except (AttributeError, KeyError):
+        known = ", ".join(sorted(getattr(getattr(example_robot_data, "robots_loader", None), "ROBOTS", {})))
+        raise node.error(f"example_robot_data has no loader {name!r}; loaders: {known}") from None
+    try:
+        return Path(example_robot_data.load_full(name)[2])
+    except Exception as err:
+        raise node.error(f"example_robot_data cannot load {name!r} ({loader.__name__}): {err}") from None
 
 
 def _check_topology(model, node: Node) -> None:

@@ -6,8 +6,9 @@ name: borinot
 description: >-
   Borinot hexacopter (6 x 16.1 N) with the 2-DoF flying_arm_2 limb; example-robot-data URDF
   plus the six 5 g rotor bodies of the hidro_robots URDF (total mass 2.940538 kg).
-urdf:
-  example_robot_data: borinot          # -> borinot_flying_arm_2.urdf, free-flyer root
+urdf:                                  # found in the installed data files; no loader module
+  package: example-robot-data          # (example-robot-data 4.4.0, 5.0.0 and 6.0.0 ship it unchanged)
+  file: robots/borinot_description/urdf/borinot_flying_arm_2.urdf
 base_frame: borinot__base_link         # FLU: x forward, y left, z up
 # c = cm / cf [m]. hidro-iri/hidro_robots robots/common/xacro/multicopter.xacro
 # "momentConstant" 0.016894178436859097 ("this is for borinot"); equals the eagle-mpc

@@ -20,7 +20,8 @@ W_CONTROL, W_TERMINAL = 0.01, 10.0
 
 def tracking_ours(model, xs_ref, us_hover):
     """(Problem, xs_init, us_init) tracking xs_ref[TRACK_K0 : TRACK_K0 + TRACK_N + 1]."""
-    from borinot_jax.costs import CostStack, Residual, TermValues, assemble_problem
+    from borinot_jax.costs import CostStack, Residual, TermValues
+from borinot_jax.problem import assemble_problem
 
     ref = np.asarray(xs_ref[TRACK_K0 : TRACK_K0 + TRACK_N + 1])
     running = CostStack(("track", "reg_control"), (Residual("state"), Residual("control")))
@@ -62,9 +63,9 @@ def batch_of_bench(problem, size: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     offsets = rng.normal(scale=0.3, size=(size, 3))
     offsets[0] = 0.0
-    refs = np.asarray(problem.running.refs["base_placement"])
+    refs = np.asarray(problem.cost.running.refs["base_placement"])
     batch = np.repeat(refs[None], size, axis=0)
     batch[:, hold, :3] += offsets[:, None, :]
     stacked = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (size,) + a.shape), problem)
-    running = stacked.running.replace(refs=dict(stacked.running.refs, base_placement=jnp.asarray(batch)))
-    return stacked.replace(running=running)
+    running = stacked.cost.running.replace(refs=dict(stacked.cost.running.refs, base_placement=jnp.asarray(batch)))
+    return stacked.replace(cost=stacked.cost.replace(running=running))

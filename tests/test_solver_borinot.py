@@ -9,7 +9,8 @@ import pytest
 
 from borinot_jax import dynamics as bd
 from borinot_jax import solvers
-from borinot_jax.costs import CostStack, Residual, TermValues, assemble_problem
+from borinot_jax.costs import CostStack, Residual, TermValues
+from borinot_jax.problem import assemble_problem
 from borinot_jax.reference import bench_sagittal
 
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from borinot_jax import solvers
-from borinot_jax.problem import CostData, EuclideanDynamics, Problem
+from borinot_jax.costs import Cost, CostData
+from borinot_jax.problem import EuclideanDynamics, Problem
 
 N, NX, NU = 12, 4, 2
 
@@ -38,6 +39,11 @@ LINEAR = EuclideanDynamics(linear)
 PENDULUM = EuclideanDynamics(pendulum)
 
 
+def with_cost(p, **changes):
+    """The problem with some fields of its cost replaced (running, terminal, residual...)."""
+    return p.replace(cost=p.cost.replace(**changes))
+
+
 def quadratic(n_nodes, nr, w=1.0):
     return jnp.full((n_nodes, nr), w), jnp.zeros((n_nodes, nr)), jnp.zeros((n_nodes, nr))
 
@@ -50,10 +56,12 @@ def lqr_problem(seed=0, bounds=np.inf):
     w = w * jnp.asarray(rng.uniform(0.5, 2.0, NX + NU))
     return Problem(
         x0=jnp.asarray(rng.normal(size=NX)), params={"A": jnp.asarray(A), "B": jnp.asarray(B)}, dt=jnp.ones(N),
-        running=CostData({"x": jnp.asarray(rng.normal(size=(N, NX)))}, w, lb, ub),
-        terminal=CostData({"x": jnp.asarray(rng.normal(size=NX))}, 5.0 * jnp.ones(NX), jnp.zeros(NX), jnp.zeros(NX)),
-        u_lb=jnp.full((N, NU), -bounds), u_ub=jnp.full((N, NU), bounds),
-        dynamics=LINEAR, residual=tracking_residual, terminal_residual=terminal_residual,
+        cost=Cost(
+            CostData({"x": jnp.asarray(rng.normal(size=(N, NX)))}, w, lb, ub),
+            CostData({"x": jnp.asarray(rng.normal(size=NX))}, 5.0 * jnp.ones(NX), jnp.zeros(NX), jnp.zeros(NX)),
+            tracking_residual, terminal_residual,
+        ),
+        u_lb=jnp.full((N, NU), -bounds), u_ub=jnp.full((N, NU), bounds), dynamics=LINEAR,
     )
 
 
@@ -63,19 +71,21 @@ def pendulum_problem(N_=30):
     return Problem(
         x0=jnp.array([0.1, 0.0]), params={"m": jnp.asarray(1.0), "l": jnp.asarray(0.8), "c": jnp.asarray(0.1)},
         dt=jnp.full(N_, 0.05),
-        running=CostData({"x": jnp.tile(jnp.array([np.pi, 0.0]), (N_, 1))}, w, lb, ub),
-        terminal=CostData({"x": jnp.array([np.pi, 0.0])}, jnp.array([100.0, 10.0]), jnp.zeros(2), jnp.zeros(2)),
-        u_lb=jnp.full((N_, 1), -4.0), u_ub=jnp.full((N_, 1), 4.0),
-        dynamics=PENDULUM, residual=tracking_residual, terminal_residual=terminal_residual,
+        cost=Cost(
+            CostData({"x": jnp.tile(jnp.array([np.pi, 0.0]), (N_, 1))}, w, lb, ub),
+            CostData({"x": jnp.array([np.pi, 0.0])}, jnp.array([100.0, 10.0]), jnp.zeros(2), jnp.zeros(2)),
+            tracking_residual, terminal_residual,
+        ),
+        u_lb=jnp.full((N_, 1), -4.0), u_ub=jnp.full((N_, 1), 4.0), dynamics=PENDULUM,
     )
 
 
 def dense_kkt(problem: Problem):
     """Solve the LQR as one equality-constrained QP with a dense KKT system (numpy)."""
     A, B = np.asarray(problem.params["A"]), np.asarray(problem.params["B"])
-    w = np.asarray(problem.running.weights)
-    xr, xT = np.asarray(problem.running.refs["x"]), np.asarray(problem.terminal.refs["x"])
-    wT = np.asarray(problem.terminal.weights)
+    w = np.asarray(problem.cost.running.weights)
+    xr, xT = np.asarray(problem.cost.running.refs["x"]), np.asarray(problem.cost.terminal.refs["x"])
+    wT = np.asarray(problem.cost.terminal.weights)
     nz = (N + 1) * NX + N * NU
     H, g = np.zeros((nz, nz)), np.zeros(nz)
     xi = lambda k: slice(k * NX, (k + 1) * NX)  # noqa: E731
@@ -150,7 +160,7 @@ def test_nan_in_data_gives_nonfinite_status():
     bad = pb.replace(x0=pb.x0.at[0].set(jnp.nan))
     sol = solvers.solve(bad, solvers.BoxFDDP())
     assert int(sol.status) == solvers.Status.NONFINITE
-    bad_ref = pb.replace(terminal=pb.terminal.replace(refs={"x": jnp.array([jnp.nan, 0.0])}))
+    bad_ref = with_cost(pb, terminal=pb.cost.terminal.replace(refs={"x": jnp.array([jnp.nan, 0.0])}))
     assert int(solvers.solve(bad_ref, solvers.BoxFDDP()).status) == solvers.Status.NONFINITE
 
 
@@ -181,18 +191,18 @@ class CountingResidual:
 
 
 def test_no_retrace_when_only_data_changes():
-    pb = pendulum_problem().replace(residual=CountingResidual())
+    pb = with_cost(pendulum_problem(), residual=CountingResidual())
     s = solvers.BoxFDDP(max_iter=50)
     solvers.solve(pb, s)
     after_first = TRACE_COUNT[0]
     assert after_first > 0
     solvers.solve(pb.replace(x0=jnp.array([0.4, 0.3])), s)  # new initial state
     solvers.solve(pb.replace(params=dict(pb.params, m=jnp.asarray(1.3))), s)  # new parameters
-    solvers.solve(pb.replace(running=pb.running.replace(weights=2 * pb.running.weights)), s)  # weights
-    solvers.solve(pb.replace(terminal=pb.terminal.replace(refs={"x": jnp.array([3.0, 0.1])})), s)  # references
+    solvers.solve(with_cost(pb, running=pb.cost.running.replace(weights=2 * pb.cost.running.weights)), s)  # weights
+    solvers.solve(with_cost(pb, terminal=pb.cost.terminal.replace(refs={"x": jnp.array([3.0, 0.1])})), s)  # references
     solvers.solve(pb.replace(dt=pb.dt * 0.9), s)  # time steps
     solvers.solve(pb, s.replace(th_stop=1e-7, reg_init=1e-6))  # tolerances are data too
-    solvers.solve(pb.replace(residual=CountingResidual()), s)  # an equal (not identical) structure
+    solvers.solve(with_cost(pb, residual=CountingResidual()), s)  # an equal (not identical) structure
     assert TRACE_COUNT[0] == after_first
     solvers.solve(pb, s.replace(max_iter=51))  # a structural change does retrace
     assert TRACE_COUNT[0] > after_first
@@ -209,12 +219,12 @@ PARAM_CASES = [
     ("mass", lambda p: p.params["m"], lambda p, v: p.replace(params=dict(p.params, m=v)), lambda g: g.params["m"]),
     ("length", lambda p: p.params["l"], lambda p, v: p.replace(params=dict(p.params, l=v)), lambda g: g.params["l"]),
     ("x0 angle", lambda p: p.x0[0], lambda p, v: p.replace(x0=p.x0.at[0].set(v)), lambda g: g.x0[0]),
-    ("terminal ref", lambda p: p.terminal.refs["x"][0],
-     lambda p, v: p.replace(terminal=p.terminal.replace(refs={"x": p.terminal.refs["x"].at[0].set(v)})),
-     lambda g: g.terminal.refs["x"][0]),
-    ("control weight", lambda p: p.running.weights[0, 2],
-     lambda p, v: p.replace(running=p.running.replace(weights=p.running.weights.at[0, 2].set(v))),
-     lambda g: g.running.weights[0, 2]),
+    ("terminal ref", lambda p: p.cost.terminal.refs["x"][0],
+     lambda p, v: with_cost(p, terminal=p.cost.terminal.replace(refs={"x": p.cost.terminal.refs["x"].at[0].set(v)})),
+     lambda g: g.cost.terminal.refs["x"][0]),
+    ("control weight", lambda p: p.cost.running.weights[0, 2],
+     lambda p, v: with_cost(p, running=p.cost.running.replace(weights=p.cost.running.weights.at[0, 2].set(v))),
+     lambda g: g.cost.running.weights[0, 2]),
 ]
 
 

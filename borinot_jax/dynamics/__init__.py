@@ -6,7 +6,7 @@ Data flow: platform file + URDF --:func:`load_description`--> :class:`RobotDescr
 """
 
 from .actuation import actuation_matrix, allocation_matrix, generalized_force, hover_controls
-from .derivatives import acceleration_derivatives, step_jacobians
+from .derivatives import JacobianMethod, acceleration_derivatives, step_jacobians
 from .description import (
     RobotDescription,
     RotorDescription,
@@ -15,7 +15,7 @@ from .description import (
     load_description,
     load_platform_file,
 )
-from .integrators import INTEGRATORS, acceleration, euler_step, forward_dynamics, rk4_step, state_derivative, step
+from .integrators import INTEGRATORS, Integrator, acceleration, euler_step, forward_dynamics, rk4_step, state_derivative, step
 from .kinematics import frame_placement, frame_velocity_local, frame_velocity_world_aligned
 from .model import RobotModel, build_model, load_model_file, load_robot, save_model
 from .rigid_body import aba, center_of_mass, centroidal_momentum, crba, forward_kinematics, nonlinear_effects, rnea
@@ -25,6 +25,8 @@ from .state import zero as zero_state
 
 __all__ = [
     "INTEGRATORS",
+    "Integrator",
+    "JacobianMethod",
     "RobotDescription",
     "RobotModel",
     "RotorDescription",

@@ -9,9 +9,9 @@ tangent at x' = f(x, u)):
 
       da/du = M^-1 B,   da/dq = -M^-1 dID/dq |_a,   da/dv = -M^-1 dID/dv |_a,
 
-  where ``ID = rnea`` is differentiated by forward-mode autodiff (2 nv directions, far
-  cheaper than differentiating the forward dynamics) and all three use one Cholesky
-  factorisation of M. The step's manifold Jacobians (exp6 and its adjoint) are applied in
+  where ``dID/dq`` and ``dID/dv`` are the analytical RNEA derivatives of
+  :mod:`.rnea_derivatives` (Carpentier & Mansard's recursion, as Pinocchio's
+  ``computeRNEADerivatives``), and all three use one Cholesky factorisation of M. The step's manifold Jacobians (exp6 and its adjoint) are applied in
   closed form on the 6x6 base block.
 - ``method="autodiff"`` (reference): ``jax.jacfwd`` of ``x (+) dx -> step(...) (-) x'``.
 
@@ -20,18 +20,30 @@ Both are verified against Crocoddyl and finite differences in the tests.
 
 from __future__ import annotations
 
+import enum
+
 import jax
 import jax.numpy as jnp
 
-from . import linalg
+from .. import linalg
+from .._choices import parse
 from . import spatial as sp
 from .actuation import actuation_matrix
-from .integrators import RK4_C, step
+from .integrators import RK4_C, Integrator, step
 from .model import RobotModel
 from .rnea_derivatives import inverse_dynamics, rnea_derivatives, world_kinematics
 from .state import difference, integrate
 
-METHODS = ("structured", "autodiff")
+
+
+class JacobianMethod(enum.StrEnum):
+    """How step Jacobians are computed (a static choice)."""
+
+    STRUCTURED = "structured"
+    AUTODIFF = "autodiff"
+
+
+METHODS = tuple(m.value for m in JacobianMethod)
 
 
 def acceleration_derivatives(model: RobotModel, x, u):
@@ -126,7 +138,7 @@ def rk4_step_jacobians(model: RobotModel, x, u, dt):
     return integrate(x, dx), apply_x(eye) + apply_dx(dx_x), apply_dx(dx_u)
 
 
-def step_jacobians_autodiff(model: RobotModel, x, u, dt, integrator: str = "euler"):
+def step_jacobians_autodiff(model: RobotModel, x, u, dt, integrator: Integrator = Integrator.EULER):
     """Reference: Jacobians of ``step`` by ``jax.jacfwd`` in the tangent space."""
     x_next = step(model, x, u, dt, integrator)
 
@@ -139,14 +151,18 @@ def step_jacobians_autodiff(model: RobotModel, x, u, dt, integrator: str = "eule
     return x_next, Fx, Fu
 
 
-def step_jacobians(model: RobotModel, x, u, dt, integrator: str = "euler", method: str = "structured"):
+def step_jacobians(
+    model: RobotModel,
+    x,
+    u,
+    dt,
+    integrator: Integrator = Integrator.EULER,
+    method: JacobianMethod = JacobianMethod.STRUCTURED,
+):
     """Discrete step and its tangent-space Jacobians: (x' (nx,), Fx (ndx, ndx), Fu (ndx, nu))."""
-    if method == "autodiff":
+    integrator = parse(Integrator, integrator)
+    if parse(JacobianMethod, method) is JacobianMethod.AUTODIFF:
         return step_jacobians_autodiff(model, x, u, dt, integrator)
-    if method != "structured":
-        raise ValueError(f"unknown derivative method {method!r}; expected one of {METHODS}")
-    if integrator == "euler":
+    if integrator is Integrator.EULER:
         return euler_step_jacobians(model, x, u, dt)
-    if integrator == "rk4":
-        return rk4_step_jacobians(model, x, u, dt)
-    raise ValueError(f"unknown integrator {integrator!r}; expected 'euler' or 'rk4'")
+    return rk4_step_jacobians(model, x, u, dt)

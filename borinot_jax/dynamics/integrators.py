@@ -12,15 +12,27 @@ Discrete steps, with an explicit time step ``dt`` [s], follow Crocoddyl exactly:
 
 from __future__ import annotations
 
+import enum
+
 import jax.numpy as jnp
 
-from . import linalg
+from .. import linalg
+from .._choices import parse
 from .actuation import actuation_matrix
 from .model import RobotModel
 from .rigid_body import aba, crba, nonlinear_effects
 from .state import integrate
 
-INTEGRATORS = ("euler", "rk4")
+
+
+class Integrator(enum.StrEnum):
+    """Discretisation of the dynamics (a static choice; spelled as its string in files)."""
+
+    EULER = "euler"
+    RK4 = "rk4"
+
+
+INTEGRATORS = tuple(i.value for i in Integrator)
 RK4_C = (0.0, 0.5, 0.5, 1.0)
 
 
@@ -65,10 +77,8 @@ def rk4_step(model: RobotModel, x, u, dt):
     return integrate(x, dt / 6.0 * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3]))
 
 
-def step(model: RobotModel, x, u, dt, integrator: str = "euler"):
-    """One discrete step x' = f(x, u) with the named integrator ('euler' or 'rk4')."""
-    if integrator == "euler":
+def step(model: RobotModel, x, u, dt, integrator: Integrator = Integrator.EULER):
+    """One discrete step x' = f(x, u) with the given :class:`Integrator`."""
+    if parse(Integrator, integrator) is Integrator.EULER:
         return euler_step(model, x, u, dt)
-    if integrator == "rk4":
-        return rk4_step(model, x, u, dt)
-    raise ValueError(f"unknown integrator {integrator!r}; expected one of {INTEGRATORS}")
+    return rk4_step(model, x, u, dt)

@@ -20,11 +20,11 @@ from collections import Counter
 import jax.numpy as jnp
 import numpy as np
 
-from ..costs import CostStack, Residual, TermValues, assemble_problem
+from ..costs import CostStack, Residual, TermValues
 from ..costs.residuals import KINDS
 from ..dynamics import hover_controls
 from ..dynamics.model import RobotModel, build_model
-from ..problem import Problem, RobotDynamics
+from ..problem import Problem, RobotDynamics, assemble_problem
 from .schema import MissionSpec, TermSpec
 
 DEFAULT_BUCKET = 64

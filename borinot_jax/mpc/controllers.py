@@ -29,8 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._struct import static_field, struct
-from ..costs import CostStack, Residual
-from ..problem import CostData, Problem, RobotDynamics
+from ..costs import Cost, CostData, CostStack, Residual
+from ..problem import Problem, RobotDynamics
 from ..solvers import BoxFDDP, Status
 from ..solvers import fddp as _fddp
 from .reference import Reference, hover_hold, resample, shift_plan, state_at
@@ -207,7 +207,7 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     times = _node_times(cfg, t)
     ref_samples = resample(params.reference, times)  # once per tick: node data and warm start
     running, terminal = _DATA[cfg.kind](cfg, params, times, ref_samples)
-    problem = template.replace(x0=x_meas, running=running, terminal=terminal,
+    problem = template.replace(x0=x_meas, cost=template.cost.replace(running=running, terminal=terminal),
                                u_lb=jnp.broadcast_to(params.u_lb, template.u_lb.shape),
                                u_ub=jnp.broadcast_to(params.u_ub, template.u_ub.shape))
     xs_ws, us_ws = shift_plan(state.xs, state.us, state.t, cfg.dt, t, params.reference, ref_samples)
@@ -315,10 +315,10 @@ def _template(model, cfg: MPCConfig, running: CostStack, terminal: CostStack, x0
     z = lambda *s: jnp.zeros(s, dtype)  # noqa: E731
     return Problem(
         x0=jnp.asarray(x0, dtype), params=model, dt=jnp.full(N, cfg.dt, dtype),
-        running=CostData(zero_refs(running, (N,)), z(N, nr), z(N, nr), z(N, nr)),
-        terminal=CostData(zero_refs(terminal, ()), z(nt), z(nt), z(nt)),
+        cost=Cost(CostData(zero_refs(running, (N,)), z(N, nr), z(N, nr), z(N, nr)),
+                  CostData(zero_refs(terminal, ()), z(nt), z(nt), z(nt)), running, terminal),
         u_lb=jnp.broadcast_to(model.u_lb, (N, model.nu)), u_ub=jnp.broadcast_to(model.u_ub, (N, model.nu)),
-        dynamics=RobotDynamics(cfg.integrator), residual=running, terminal_residual=terminal,
+        dynamics=RobotDynamics(cfg.integrator),
     )
 
 
@@ -366,11 +366,11 @@ def weighted_mpc(mission, xs_ref, us_ref, *, horizon: int = 35, dt: float = 0.02
     model = mission.model
     cfg = MPCConfig("weighted", horizon, iterations, dt, mission.spec.integrator)
     pb = mission.problem
-    running = pb.residual
+    running = pb.cost.residual
     term_names = tuple(n for n, r in zip(running.names, running.residuals) if r.kind != "control")
     terminal = CostStack(term_names, tuple(r for r in running.residuals if r.kind != "control"), terminal=True)
     starts, ends, task, first = _mission_stage_tables(mission)
-    rd = pb.running
+    rd = pb.cost.running
     take = lambda a: jnp.asarray(np.asarray(a)[first])  # noqa: E731
     sl = running.slices(model)
     task_mask = np.zeros((len(first), running.dim(model)), bool)

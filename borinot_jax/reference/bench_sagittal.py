@@ -47,7 +47,8 @@ def hover_state_and_controls(model):
 
 def ours(model, dynamics=None):
     """(Problem, xs_init, us_init) with the borinot_jax cost library."""
-    from ..costs import CostStack, Residual, TermValues, assemble_problem
+    from ..costs import CostStack, Residual, TermValues
+    from ..problem import assemble_problem
 
     x0, u_hover = hover_state_and_controls(model)
     x0, u_hover = np.asarray(x0), np.asarray(u_hover)

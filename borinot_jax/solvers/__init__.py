@@ -1,10 +1,12 @@
 """Box-FDDP and friends, in JAX: jitted, batched (vmap / sharding) and differentiable."""
 
 from ._results import IterationLog, Solution, Status
-from .fddp import DDP, FDDP, BoxDDP, BoxFDDP, UnconstrainedFDDP
+from ..costs.derivatives import Hessian
+from .fddp import DDP, FDDP, BoxDDP, BoxFDDP, LineSearch, UnconstrainedFDDP
 from .solve import ImplicitAdjoint, UnrolledAdjoint, default_guess, solve, solve_batch, stack_problems
 
 __all__ = [
-    "DDP", "FDDP", "BoxDDP", "BoxFDDP", "ImplicitAdjoint", "IterationLog", "Solution", "Status", "UnconstrainedFDDP",
+    "DDP", "FDDP", "BoxDDP", "BoxFDDP", "Hessian", "ImplicitAdjoint", "IterationLog", "LineSearch", "Solution", "Status",
+    "UnconstrainedFDDP",
     "UnrolledAdjoint", "default_guess", "solve", "solve_batch", "stack_problems",
 ]

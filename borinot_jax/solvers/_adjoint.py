@@ -27,8 +27,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..dynamics import linalg
-from ..problem import Problem, running_cost, terminal_cost
+from .. import linalg
+from ..costs.cost import node_cost, terminal_cost
+from ..problem import Problem
 
 
 def _node(tree, k):
@@ -44,13 +45,13 @@ def _stage_lagrangian(problem: Problem, x, u, x_next_bar, lam_next, data, dt):
         xx = dyn.integrate(x, z[:ndx])
         uu = u + z[ndx:]
         x1 = dyn.step(problem.params, xx, uu, dt)
-        return running_cost(problem, xx, uu, data, dt) + lam_next @ dyn.difference(x_next_bar, x1)
+        return node_cost(problem.cost, problem.params, xx, uu, data, dt) + lam_next @ dyn.difference(x_next_bar, x1)
 
     return fn
 
 
 def _terminal_fn(problem: Problem, x):
-    return lambda dx: terminal_cost(problem, problem.dynamics.integrate(x, dx))
+    return lambda dx: terminal_cost(problem.cost, problem.params, problem.dynamics.integrate(x, dx))
 
 
 def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = True):
@@ -78,9 +79,11 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     _, Fx, Fu = jax.vmap(lambda x, u, dt: dyn.step_jacobians(problem.params, x, u, dt))(xs[:-1], us, problem.dt)
 
     def cost_grad(x, u, data, dt):
-        return jax.grad(lambda z: running_cost(problem, dyn.integrate(x, z[:ndx]), u + z[ndx:], data, dt))(zeros)
+        return jax.grad(lambda z: node_cost(problem.cost, problem.params, dyn.integrate(x, z[:ndx]), u + z[ndx:], data, dt))(
+            zeros
+        )
 
-    lg = jax.vmap(cost_grad)(xs[:-1], us, problem.running, problem.dt)
+    lg = jax.vmap(cost_grad)(xs[:-1], us, problem.cost.running, problem.dt)
     lxN = jax.grad(_terminal_fn(problem, xs[-1]))(jnp.zeros(ndx, dtype))
 
     def costate(lam_next, inp):
@@ -95,7 +98,7 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     def stage_hessian(x, u, x_next, lam_next, data, dt):
         return jax.hessian(_stage_lagrangian(problem, x, u, x_next, lam_next, data, dt))(zeros)
 
-    H = jax.vmap(stage_hessian)(xs[:-1], us, xs[1:], lam[1:], problem.running, problem.dt)
+    H = jax.vmap(stage_hessian)(xs[:-1], us, xs[1:], lam[1:], problem.cost.running, problem.dt)
     HN = jax.hessian(_terminal_fn(problem, xs[-1]))(jnp.zeros(ndx, dtype))
 
     # Controls on an active bound are fixed in the sensitivity problem.
@@ -156,11 +159,11 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
             fn = _stage_lagrangian(pb, x, u, x_next, lam_next, data, dt)
             jvp = jax.jvp(fn, (zeros,), (w_k,))[1]
             defect = dyn.difference(x_next, dyn.step(pb.params, x, u, dt))
-            return jvp + mu_next @ defect - g_cost * running_cost(pb, x, u, data, dt)
+            return jvp + mu_next @ defect - g_cost * node_cost(pb.cost, pb.params, x, u, data, dt)
 
-        total = jnp.sum(jax.vmap(stage)(xs[:-1], us, xs[1:], lam[1:], nu_c[1:], w, pb.running, pb.dt))
+        total = jnp.sum(jax.vmap(stage)(xs[:-1], us, xs[1:], lam[1:], nu_c[1:], w, pb.cost.running, pb.dt))
         total += jax.jvp(_terminal_fn(pb, xs[-1]), (jnp.zeros(ndx, dtype),), (dxN,))[1]
-        total -= g_cost * terminal_cost(pb, xs[-1])
+        total -= g_cost * terminal_cost(pb.cost, pb.params, xs[-1])
         total += nu_c[0] @ dyn.difference(xs[0], pb.x0)
         return -total
 

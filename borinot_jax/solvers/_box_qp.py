@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from .._struct import struct
-from ..dynamics import linalg
+from .. import linalg
 
 N_ALPHAS = 10
 ARMIJO = 0.1

@@ -12,8 +12,9 @@ import jax
 import jax.numpy as jnp
 
 from .._struct import struct
-from ..dynamics import linalg
-from ..problem import CostDerivatives, Problem, cost_derivatives
+from .. import linalg
+from ..costs.derivatives import CostDerivatives, Hessian, cost_derivatives
+from ..problem import Problem
 from ._box_qp import solve_box_qp
 
 
@@ -24,7 +25,7 @@ class Linearization:
     Attributes:
       x_next: (N, nx) f(xs_k, us_k). Fx: (N, ndx, ndx). Fu: (N, ndx, nu).
       fs: (N+1, ndx) defects, fs_0 = x0 (-) xs_0, fs_{k+1} = f(xs_k, us_k) (-) xs_{k+1}.
-      costs: :class:`~borinot_jax.problem.CostDerivatives`. cost: total objective.
+      costs: :class:`~borinot_jax.costs.CostDerivatives`. cost: total objective.
     """
 
     x_next: jax.Array
@@ -46,11 +47,11 @@ class Linearization:
         return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
 
 
-def linearize(problem: Problem, xs, us, hessian: str = "gauss_newton") -> Linearization:
+def linearize(problem: Problem, xs, us, hessian: Hessian = Hessian.GAUSS_NEWTON) -> Linearization:
     dyn = problem.dynamics
     x_next, Fx, Fu = jax.vmap(lambda x, u, dt: dyn.step_jacobians(problem.params, x, u, dt))(xs[:-1], us, problem.dt)
     fs = jnp.concatenate([dyn.difference(xs[0], problem.x0)[None], jax.vmap(dyn.difference)(xs[1:], x_next)], axis=0)
-    costs = cost_derivatives(problem, xs, us, hessian)
+    costs = cost_derivatives(problem.cost, problem.params, dyn, xs, us, problem.dt, hessian)
     return Linearization(x_next, Fx, Fu, fs, costs, jnp.sum(costs.l) + costs.l_T)
 
 

@@ -23,16 +23,27 @@ Failures are :class:`~borinot_jax.solvers.Status` codes in the solution, never e
 
 from __future__ import annotations
 
+import enum
+
 import jax
 import jax.numpy as jnp
 
+from .._choices import parse
 from .._struct import static_field, struct
+from ..costs.derivatives import Hessian
 from ..problem import Problem, gaps
 from ._forward import Trial, forward_pass
 from ._results import IterationLog, Solution, Status
 from ._riccati import BackwardPass, Linearization, backward_pass, linearize
 
 RUNNING = -1
+
+
+class LineSearch(enum.StrEnum):
+    """How step lengths are tried (a static solver setting)."""
+
+    SEQUENTIAL = "sequential"
+    PARALLEL = "parallel"
 
 
 @struct
@@ -52,9 +63,11 @@ class FDDP:
       multiple_shooting: FDDP gap-closing rollouts (True) or DDP single shooting (static).
       terminate: stop at convergence (True), or always run max_iter iterations for a
         constant latency (MPC) (static).
-      line_search: ``"sequential"`` (stop at the first accepted alpha; best on CPU) or
-        ``"parallel"`` (all alphas at once; GPUs, and reverse-mode differentiation) (static).
-      hessian: ``"gauss_newton"`` or ``"exact"`` cost Hessians (static).
+      line_search: :class:`LineSearch` ``"sequential"`` (stop at the first accepted alpha;
+        best on CPU) or ``"parallel"`` (all alphas at once; GPUs, and reverse-mode
+        differentiation) (static).
+      hessian: :class:`~borinot_jax.costs.Hessian` ``"gauss_newton"`` or ``"exact"`` cost
+        Hessians (static).
       qp_iterations: projected-Newton iterations per node (static).
       n_alphas: number of step lengths 1, 1/2, ... tried (static).
       qp_fixed: run exactly ``qp_iterations`` box-QP iterations (static).
@@ -79,13 +92,17 @@ class FDDP:
     box: bool = static_field(default=True)
     multiple_shooting: bool = static_field(default=True)
     terminate: bool = static_field(default=True)
-    line_search: str = static_field(default="sequential")
-    hessian: str = static_field(default="gauss_newton")
+    line_search: LineSearch = static_field(default=LineSearch.SEQUENTIAL)
+    hessian: Hessian = static_field(default=Hessian.GAUSS_NEWTON)
     qp_iterations: int = static_field(default=10)
     n_alphas: int = static_field(default=10)
     qp_fixed: bool = static_field(default=False)
     unrolled: bool = static_field(default=False)
     verbose: bool = static_field(default=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "line_search", parse(LineSearch, self.line_search))
+        object.__setattr__(self, "hessian", parse(Hessian, self.hessian))
 
 
 def BoxFDDP(**options) -> FDDP:
@@ -192,13 +209,11 @@ def _line_search(problem: Problem, solver: FDDP, s: SolverState, fs, bw: Backwar
         return _accept(solver, s, trial, d0, dVexp), trial, d0, d1
 
     alphas = 0.5 ** jnp.arange(solver.n_alphas, dtype=s.cost.dtype)
-    if solver.line_search == "parallel" or solver.unrolled:
+    if solver.line_search is LineSearch.PARALLEL or solver.unrolled:
         ok, trials, d0s, d1s = jax.vmap(try_alpha)(alphas)
         i = jnp.where(jnp.any(ok), jnp.argmax(ok), solver.n_alphas - 1)
         pick = lambda a: a[i]  # noqa: E731
         return ok[i], alphas[i], jax.tree_util.tree_map(pick, trials), d0s[i], d1s[i]
-    if solver.line_search != "sequential":
-        raise ValueError(f"unknown line_search {solver.line_search!r}; expected 'sequential' or 'parallel'")
 
     # One forward pass in the compiled program: the loop starts before alpha_0.
     zero = jnp.zeros((), s.cost.dtype)

@@ -20,12 +20,12 @@ W_CONTROL, W_TERMINAL = 0.01, 10.0
 
 def tracking_ours(model, xs_ref, us_hover):
     """(Problem, xs_init, us_init) tracking xs_ref[TRACK_K0 : TRACK_K0 + TRACK_N + 1]."""
-    from borinot_jax.costs import CostStack, Residual, TermValues
+    from borinot_jax.costs import CostStack, TermValues, make_residual
 from borinot_jax.problem import assemble_problem
 
     ref = np.asarray(xs_ref[TRACK_K0 : TRACK_K0 + TRACK_N + 1])
-    running = CostStack(("track", "reg_control"), (Residual("state"), Residual("control")))
-    terminal = CostStack(("track",), (Residual("state"),), terminal=True)
+    running = CostStack(("track", "reg_control"), (make_residual("state"), make_residual("control")))
+    terminal = CostStack(("track",), (make_residual("state"),), terminal=True)
     values = [dict(track=TermValues(1.0, ref[k], act_weights=TRACK_W), reg_control=TermValues(W_CONTROL, us_hover))
               for k in range(TRACK_N)]
     tv = dict(track=TermValues(W_TERMINAL, ref[-1], act_weights=TRACK_W))

@@ -13,7 +13,7 @@ import pytest
 from borinot_jax import dynamics as bd
 from borinot_jax import missions, solvers
 from borinot_jax._validate import ConfigError
-from borinot_jax.costs import Residual
+from borinot_jax.costs import KINDS, make_residual
 from borinot_jax.reference import bench_sagittal
 
 from .helpers import random_states, solve_bundled
@@ -174,13 +174,13 @@ def _residual_cases(model):
     x_ref = np.asarray(bd.zero_state(model.nj)).copy()
     x_ref[:3] = [0.3, -0.1, 0.2]
     x_ref[3:7] = quat
-    cases = [(Residual("state"), x_ref), (Residual("control"), np.linspace(1, 2, model.nu)),
-             (Residual("com_position"), np.array([0.1, 0.2, 0.3])), (Residual("joint_position"), np.array([0.1, -0.2])),
-             (Residual("joint_velocity"), np.array([0.3, 0.1]))]
+    cases = [(make_residual("state"), x_ref), (make_residual("control"), np.linspace(1, 2, model.nu)),
+             (make_residual("com_position"), np.array([0.1, 0.2, 0.3])), (make_residual("joint_position"), np.array([0.1, -0.2])),
+             (make_residual("joint_velocity"), np.array([0.3, 0.1]))]
     for f in (base, ee, l1):
-        cases += [(Residual("frame_placement", f), np.concatenate([[0.2, 0.1, -0.3], quat])),
-                  (Residual("frame_translation", f), np.array([0.2, 0.1, -0.3])),
-                  (Residual("frame_rotation", f), quat), (Residual("frame_velocity", f), np.arange(6.0) / 6)]
+        cases += [(make_residual("frame_placement", f), np.concatenate([[0.2, 0.1, -0.3], quat])),
+                  (make_residual("frame_translation", f), np.array([0.2, 0.1, -0.3])),
+                  (make_residual("frame_rotation", f), quat), (make_residual("frame_velocity", f), np.arange(6.0) / 6)]
     return cases
 
 
@@ -188,7 +188,9 @@ def test_residual_jacobians_match_finite_differences(borinot_desc, borinot):
     X = random_states(borinot_desc.pin_model, 3, seed=70)
     u = jnp.asarray(np.linspace(3, 6, 8))
     eps = 1e-6
-    for res, ref in _residual_cases(borinot):
+    cases = _residual_cases(borinot)
+    assert {r.kind for r, _ in cases} == set(KINDS), "every registered residual kind needs a case here"
+    for res, ref in cases:
         ref = jnp.asarray(ref)
         jac = jax.jit(lambda x, u, res=res, ref=ref: res.jacobians(borinot, x, u, ref))
         val = jax.jit(lambda x, u, res=res, ref=ref: res(borinot, x, u, ref))

@@ -9,7 +9,7 @@ import pytest
 
 from borinot_jax import dynamics as bd
 from borinot_jax import solvers
-from borinot_jax.costs import CostStack, Residual, TermValues
+from borinot_jax.costs import CostStack, TermValues, make_residual
 from borinot_jax.problem import assemble_problem
 from borinot_jax.reference import bench_sagittal
 
@@ -52,9 +52,9 @@ def tail_problem(model, padding: int = 0):
     x0 = np.asarray(bd.zero_state(model.nj))
     u_hover = np.asarray(bd.hover_controls(model, jnp.asarray(x0)))
     base, ee = model.frame_id("borinot__base_link"), model.frame_id("flying_arm_2__ee")
-    running = CostStack(("reg_state", "reg_control"), (Residual("state"), Residual("control")))
+    running = CostStack(("reg_state", "reg_control"), (make_residual("state"), make_residual("control")))
     terminal = CostStack(("base", "base_velocity", "ee"),
-                         (Residual("frame_placement", base), Residual("frame_velocity", base), Residual("frame_translation", ee)),
+                         (make_residual("frame_placement", base), make_residual("frame_velocity", base), make_residual("frame_translation", ee)),
                          terminal=True)
     N = 12
     values = [dict(reg_state=TermValues(1.0, x0), reg_control=TermValues(0.1, u_hover)) for _ in range(N)]

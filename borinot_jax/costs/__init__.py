@@ -1,6 +1,7 @@
 """The cost of a problem: residuals x activations x weights, per-node data, derivatives.
 
-- :mod:`.residuals`: the residual kinds (value and tangent-space Jacobians).
+- :mod:`.residuals`: the residual kinds, one class per kind (value, Jacobians, sizes, file
+  reader, docs), found by a registry.
 - :mod:`.stack`: named terms stacked into one residual vector; numpy-side per-node values.
 - :mod:`.activation`: the (weighted) quadratic / quadratic-barrier activation.
 - :mod:`.cost`: :class:`Cost` (per-node :class:`CostData` + static stacks) and its value.
@@ -10,11 +11,12 @@
 from .activation import activation
 from .cost import Cost, CostData, Manifold, node_cost, terminal_cost, total_cost
 from .derivatives import CostDerivatives, Hessian, cost_derivatives
-from .residuals import KINDS, Residual
+from .residuals import KINDS, REGISTRY, Residual, make_residual, residual_class
 from .stack import CostStack, TermValues, node_arrays
 
 __all__ = [
     "KINDS",
+    "REGISTRY",
     "Cost",
     "CostData",
     "CostDerivatives",
@@ -25,8 +27,10 @@ __all__ = [
     "TermValues",
     "activation",
     "cost_derivatives",
+    "make_residual",
     "node_arrays",
     "node_cost",
+    "residual_class",
     "terminal_cost",
     "total_cost",
 ]

@@ -37,8 +37,8 @@ class CostStack:
     def __post_init__(self):
         if len(self.names) != len(self.residuals) or len(set(self.names)) != len(self.names):
             raise ValueError("cost terms need unique names, one per residual")
-        if self.terminal and any(r.kind == "control" for r in self.residuals):
-            raise ValueError("a terminal cost cannot have a control residual")
+        if self.terminal and any(r.uses_control for r in self.residuals):
+            raise ValueError("a terminal cost cannot have a residual of the control")
 
     def dims(self, model: RobotModel) -> list[int]:
         return [r.dim(model) for r in self.residuals]
@@ -97,7 +97,7 @@ def node_arrays(model: RobotModel, stack: CostStack, values: dict[str, TermValue
         d, n_ref = res.dim(model), res.ref_size(model)
         tv = values.get(name)
         if tv is None:
-            refs[name] = _neutral_ref(res, model)
+            refs[name] = res.neutral_ref(model)
             w.append(np.zeros(d))
             lb.append(np.zeros(d))
             ub.append(np.zeros(d))
@@ -111,14 +111,3 @@ def node_arrays(model: RobotModel, stack: CostStack, values: dict[str, TermValue
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
     return refs, cat(w), cat(lb), cat(ub)
 
-
-def _neutral_ref(res: Residual, model: RobotModel) -> np.ndarray:
-    """A harmless reference for a switched-off term (identity quaternions where needed)."""
-    ref = np.zeros(res.ref_size(model))
-    if res.kind == "state":
-        ref[6] = 1.0
-    elif res.kind == "frame_placement":
-        ref[6] = 1.0
-    elif res.kind == "frame_rotation":
-        ref[3] = 1.0
-    return ref

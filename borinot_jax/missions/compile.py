@@ -20,7 +20,7 @@ from collections import Counter
 import jax.numpy as jnp
 import numpy as np
 
-from ..costs import CostStack, Residual, TermValues
+from ..costs import CostStack, TermValues, make_residual
 from ..costs.residuals import KINDS
 from ..dynamics import hover_controls
 from ..dynamics.model import RobotModel, build_model
@@ -69,7 +69,7 @@ def _stack(slots: list[str], model: RobotModel, terminal: bool) -> CostStack:
     residuals = []
     for s in slots:
         kind, frame, _ = _parse_slot(s)
-        residuals.append(Residual(kind, model.frame_id(frame) if frame else -1))
+        residuals.append(make_residual(kind, model.frame_id(frame) if frame else -1))
     return CostStack(tuple(slots), tuple(residuals), terminal=terminal)
 
 

@@ -37,51 +37,27 @@ key path and what was expected.
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .._validate import ConfigError, Node, load_yaml
-from ..costs.residuals import FRAME_KINDS, KINDS
+from ..costs.residuals import KINDS, REGISTRY, RobotFacts, TermInput, read_state
 from ..dynamics.description import RobotDescription, load_description
 
 INTEGRATORS = ("euler", "rk4")
 STAGE_KINDS = ("navigation", "task")
 ACTIVATIONS = ("quadratic", "barrier")
 
-_STATE_KEYS = ("base_position_m", "base_orientation_rpy_deg", "base_orientation_quat_xyzw", "joints_rad",
-               "base_linear_velocity_mps", "base_angular_velocity_radps", "joint_velocities_radps")
 _COMMON_TERM_KEYS = ("kind", "weight", "activation", "activation_weights")
-_TERM_KEYS = {
-    "state": ("ref",),
-    "control": ("ref",),
-    "joint_position": ("ref_rad", "lower_rad", "upper_rad"),
-    "joint_velocity": ("ref_radps", "lower_radps", "upper_radps"),
-    "frame_placement": ("frame", "position_m", "orientation_rpy_deg", "orientation_quat_xyzw"),
-    "frame_translation": ("frame", "position_m"),
-    "frame_rotation": ("frame", "orientation_rpy_deg", "orientation_quat_xyzw"),
-    "frame_velocity": ("frame", "linear_mps", "angular_radps"),
-    "com_position": ("position_m",),
-}
-_BARRIER_KINDS = ("joint_position", "joint_velocity")
-_STATE_WEIGHT_GROUPS = ("base_position", "base_orientation", "joints", "base_linear_velocity",
-                        "base_angular_velocity", "joint_velocities")
 
 
 @dataclasses.dataclass(frozen=True)
-class RobotInfo:
-    """What validation needs to know of the robot (names and sizes; no JAX)."""
+class RobotInfo(RobotFacts):
+    """What validation needs to know of the robot (names and sizes; no JAX) and its description."""
 
-    description: RobotDescription
-    joints: tuple[str, ...]
-    frames: tuple[str, ...]
-    nr: int
-
-    @property
-    def nj(self) -> int:
-        return len(self.joints)
+    description: RobotDescription | None = None
 
     @property
     def nx(self) -> int:
@@ -91,7 +67,7 @@ class RobotInfo:
     def of(cls, desc: RobotDescription) -> RobotInfo:
         m = desc.pin_model
         frames = tuple(dict.fromkeys(f.name for f in m.frames if f.parentJoint >= 1))
-        return cls(desc, tuple(m.names[2:]), frames, len(desc.rotors))
+        return cls(joints=tuple(m.names[2:]), frames=frames, nr=len(desc.rotors), description=desc)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,174 +128,43 @@ class MissionSpec:
 
 
 # ---------------------------------------------------------------------------------------
-# Small readers
-# ---------------------------------------------------------------------------------------
-
-
-def rpy_to_quat(rpy_rad) -> np.ndarray:
-    """Quaternion (x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll) (ROS/Pinocchio rpy)."""
-    r, p, y = (0.5 * a for a in rpy_rad)
-    cr, sr, cp, sp_, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array([sr * cp * cy - cr * sp_ * sy, cr * sp_ * cy + sr * cp * sy, cr * cp * sy - sr * sp_ * cy, cr * cp * cy + sr * sp_ * sy])
-
-
-def _orientation(keys: dict[str, Node], rpy_key: str, quat_key: str, where: Node) -> np.ndarray:
-    if rpy_key in keys and quat_key in keys:
-        raise where.error(f"give either '{rpy_key}' or '{quat_key}', not both")
-    if quat_key in keys:
-        q = np.array(keys[quat_key].vector(4))
-        n = np.linalg.norm(q)
-        if abs(n - 1.0) > 1e-6:
-            raise keys[quat_key].error(f"expected a unit quaternion (x, y, z, w), got norm {n:.6g}")
-        return q / n
-    if rpy_key in keys:
-        return rpy_to_quat(np.radians(keys[rpy_key].vector(3)))
-    return np.array([0.0, 0.0, 0.0, 1.0])
-
-
-def _per_joint(node: Node, robot: RobotInfo, default: float) -> np.ndarray:
-    """A number (all joints), a list (nj) or a mapping joint name -> number."""
-    out = np.full(robot.nj, default, float)
-    if isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
-        out[:] = node.number()
-    elif isinstance(node.value, list):
-        out[:] = node.vector(robot.nj)
-    else:
-        for name, child in node.items():
-            if name not in robot.joints:
-                raise child.error(f"unknown joint {name!r}; joints: {', '.join(robot.joints)}")
-            out[robot.joints.index(name)] = child.number()
-    return out
-
-
-def _group(node: Node, size: int) -> np.ndarray:
-    """A number (broadcast) or a list of ``size`` numbers."""
-    if isinstance(node.value, list):
-        return np.array(node.vector(size))
-    return np.full(size, node.number(min=0.0))
-
-
-def read_state(node: Node, robot: RobotInfo) -> np.ndarray:
-    """A state from named fields (missing fields: zero / identity)."""
-    keys = node.mapping(optional=_STATE_KEYS)
-    p = np.array(keys["base_position_m"].vector(3)) if "base_position_m" in keys else np.zeros(3)
-    quat = _orientation(keys, "base_orientation_rpy_deg", "base_orientation_quat_xyzw", node)
-    q = _per_joint(keys["joints_rad"], robot, 0.0) if "joints_rad" in keys else np.zeros(robot.nj)
-    v = np.array(keys["base_linear_velocity_mps"].vector(3)) if "base_linear_velocity_mps" in keys else np.zeros(3)
-    w = np.array(keys["base_angular_velocity_radps"].vector(3)) if "base_angular_velocity_radps" in keys else np.zeros(3)
-    dq = _per_joint(keys["joint_velocities_radps"], robot, 0.0) if "joint_velocities_radps" in keys else np.zeros(robot.nj)
-    return np.concatenate([p, quat, q, v, w, dq])
-
-
-# ---------------------------------------------------------------------------------------
 # Cost terms
 # ---------------------------------------------------------------------------------------
 
 
 def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray) -> TermSpec:
-    """Validate one cost term (after merging a stage override onto its default)."""
+    """Validate one cost term (after merging a stage override onto its default).
+
+    The keys every term has (kind, weight, activation, activation_weights, and frame for the
+    frame kinds) are read here; the kind's own keys by its class (``costs.residuals``).
+    """
     if not isinstance(node.value, dict):
         raise node.error(f"expected a cost term mapping (kind, weight, ...), got {node.value!r}")
     if "kind" not in node.value:
         raise node.error("missing required key 'kind'")
     kind = node.child("kind").string(KINDS)
-    keys = node.mapping(required=("kind", "weight"), optional=_COMMON_TERM_KEYS + _TERM_KEYS[kind])
+    cls = REGISTRY[kind]
+    keys = node.mapping(
+        required=("kind", "weight"), optional=_COMMON_TERM_KEYS + (("frame",) if cls.takes_frame else ()) + cls.yaml_keys
+    )
     weight = keys["weight"].number(min=0.0)
     activation = keys["activation"].string(ACTIVATIONS) if "activation" in keys else "quadratic"
-    if activation == "barrier" and kind not in _BARRIER_KINDS:
-        raise keys["activation"].error(f"a barrier activation is available for {', '.join(_BARRIER_KINDS)}, not {kind}")
+    if activation == "barrier" and not cls.allows_barrier:
+        barrier_kinds = ", ".join(k for k in KINDS if REGISTRY[k].allows_barrier)
+        raise keys["activation"].error(f"a barrier activation is available for {barrier_kinds}, not {kind}")
     frame = None
-    if kind in FRAME_KINDS:
+    if cls.takes_frame:
         if "frame" not in keys:
             raise node.error(f"a {kind} term needs a 'frame'")
         frame = keys["frame"].string()
         if frame not in robot.frames:
             raise keys["frame"].error(f"unknown frame {frame!r}; frames: {', '.join(robot.frames)}")
     aw = keys.get("activation_weights")
-    lb = ub = act = None
-    nj, nr = robot.nj, robot.nr
-    if kind == "state":
-        ref_node = keys.get("ref")
-        if ref_node is None or ref_node.value == "initial":
-            ref = x0.copy()
-        elif isinstance(ref_node.value, str):
-            raise ref_node.error(f"expected 'initial' or a state mapping ({', '.join(_STATE_KEYS)}), got {ref_node.value!r}")
-        else:
-            ref = read_state(ref_node, robot)
-        if aw is not None:
-            groups = aw.mapping(optional=_STATE_WEIGHT_GROUPS)
-            sizes = dict(zip(_STATE_WEIGHT_GROUPS, (3, 3, nj, 3, 3, nj)))
-            parts = []
-            for g in _STATE_WEIGHT_GROUPS:
-                if g not in groups:
-                    parts.append(np.ones(sizes[g]))
-                elif g in ("joints", "joint_velocities") and isinstance(groups[g].value, dict):
-                    parts.append(_per_joint(groups[g], robot, 1.0))
-                else:
-                    parts.append(_group(groups[g], sizes[g]))
-            act = np.concatenate(parts)
-    elif kind == "control":
-        ref_node = keys.get("ref")
-        if ref_node is None or ref_node.value == "hover":
-            ref = None
-        elif ref_node.value == "zero":
-            ref = np.zeros(nr + nj)
-        elif isinstance(ref_node.value, str):
-            raise ref_node.error(f"expected 'hover', 'zero' or a mapping (thrusts_n, torques_nm), got {ref_node.value!r}")
-        else:
-            rk = ref_node.mapping(optional=("thrusts_n", "torques_nm"))
-            thrusts = _group(rk["thrusts_n"], nr) if "thrusts_n" in rk else np.zeros(nr)
-            torques = _per_joint(rk["torques_nm"], robot, 0.0) if "torques_nm" in rk else np.zeros(nj)
-            ref = np.concatenate([thrusts, torques])
-        if aw is not None:
-            groups = aw.mapping(optional=("thrusts", "torques"))
-            thr = _group(groups["thrusts"], nr) if "thrusts" in groups else np.ones(nr)
-            tor = (_per_joint(groups["torques"], robot, 1.0) if isinstance(groups["torques"].value, dict) else _group(groups["torques"], nj)) \
-                if "torques" in groups else np.ones(nj)
-            act = np.concatenate([thr, tor])
-    elif kind in ("joint_position", "joint_velocity"):
-        unit = "rad" if kind == "joint_position" else "radps"
-        ref = _per_joint(keys[f"ref_{unit}"], robot, 0.0) if f"ref_{unit}" in keys else np.zeros(nj)
-        has_bounds = f"lower_{unit}" in keys or f"upper_{unit}" in keys
-        if activation == "barrier":
-            if not has_bounds:
-                raise node.error(f"a barrier needs 'lower_{unit}' and/or 'upper_{unit}'")
-            lb = _per_joint(keys[f"lower_{unit}"], robot, -np.inf) if f"lower_{unit}" in keys else np.full(nj, -np.inf)
-            ub = _per_joint(keys[f"upper_{unit}"], robot, np.inf) if f"upper_{unit}" in keys else np.full(nj, np.inf)
-            bad = np.nonzero(lb > ub)[0]
-            if bad.size:
-                raise node.error(f"lower bound above upper bound for joint {robot.joints[bad[0]]!r}")
-            # bounds are on the residual q - ref
-            lb, ub = lb - ref, ub - ref
-        elif has_bounds:
-            raise node.error(f"'lower_{unit}'/'upper_{unit}' need 'activation: barrier'")
-        if aw is not None:
-            act = _per_joint(aw, robot, 1.0) if isinstance(aw.value, dict) else _group(aw, nj)
-    elif kind in ("frame_placement", "frame_translation", "com_position"):
-        p = np.array(keys["position_m"].vector(3)) if "position_m" in keys else np.zeros(3)
-        if kind == "frame_placement":
-            ref = np.concatenate([p, _orientation(keys, "orientation_rpy_deg", "orientation_quat_xyzw", node)])
-            if aw is not None:
-                groups = aw.mapping(optional=("position", "orientation"))
-                act = np.concatenate([_group(groups[g], 3) if g in groups else np.ones(3) for g in ("position", "orientation")])
-        else:
-            ref = p
-            if aw is not None:
-                act = _group(aw, 3)
-    elif kind == "frame_rotation":
-        ref = _orientation(keys, "orientation_rpy_deg", "orientation_quat_xyzw", node)
-        if aw is not None:
-            act = _group(aw, 3)
-    else:  # frame_velocity
-        lin = np.array(keys["linear_mps"].vector(3)) if "linear_mps" in keys else np.zeros(3)
-        ang = np.array(keys["angular_radps"].vector(3)) if "angular_radps" in keys else np.zeros(3)
-        ref = np.concatenate([lin, ang])
-        if aw is not None:
-            groups = aw.mapping(optional=("linear", "angular"))
-            act = np.concatenate([_group(groups[g], 3) if g in groups else np.ones(3) for g in ("linear", "angular")])
-    if act is not None and np.any(act < 0):
+    own = {k: v for k, v in keys.items() if k in cls.yaml_keys}
+    data = cls.read(TermInput(own, node, activation == "barrier", aw, robot, x0))
+    if data.act_weights is not None and np.any(data.act_weights < 0):
         raise aw.error("expected non-negative activation weights")
-    return TermSpec(name, kind, frame, weight, ref, act, lb, ub)
+    return TermSpec(name, kind, frame, weight, data.ref, data.act_weights, data.lb, data.ub)
 
 
 def _merge_terms(base: dict[str, Node], overrides: Node | None) -> dict[str, Node]:
@@ -407,7 +252,7 @@ def load_mission_file(file: str | Path) -> MissionSpec:
     if "terminal" in keys:
         tk = keys["terminal"].mapping(optional=("costs",))
         last_terms = _merge_terms(last_terms, tk.get("costs"))
-    terminal = tuple(t for t in (read_term(n, tn, robot, x0) for n, tn in last_terms.items()) if t.kind != "control")
+    terminal = tuple(t for t in (read_term(n, tn, robot, x0) for n, tn in last_terms.items()) if not REGISTRY[t.kind].uses_control)
 
     max_iter, th_stop = 200, None
     if "solver" in keys:

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._struct import static_field, struct
-from ..costs import Cost, CostData, CostStack, Residual
+from ..costs import Cost, CostData, CostStack, make_residual
 from ..problem import Problem, RobotDynamics
 from ..solvers import BoxFDDP, Status
 from ..solvers import fddp as _fddp
@@ -231,15 +231,15 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
 
 
 def _rail_template(model, cfg: MPCConfig):
-    running = CostStack(("track", "reg_control"), (Residual("state"), Residual("control")))
-    terminal = CostStack(("track",), (Residual("state"),), terminal=True)
+    running = CostStack(("track", "reg_control"), (make_residual("state"), make_residual("control")))
+    terminal = CostStack(("track",), (make_residual("state"),), terminal=True)
     return running, terminal
 
 
 def _carrot_template(model, cfg: MPCConfig):
     running = CostStack(("carrot", "state_reg", "reg_control", "limits"),
-                        (Residual("state"), Residual("state"), Residual("control"), Residual("joint_position")))
-    terminal = CostStack(("carrot", "state_reg", "limits"), (Residual("state"), Residual("state"), Residual("joint_position")), terminal=True)
+                        (make_residual("state"), make_residual("state"), make_residual("control"), make_residual("joint_position")))
+    terminal = CostStack(("carrot", "state_reg", "limits"), (make_residual("state"), make_residual("state"), make_residual("joint_position")), terminal=True)
     return running, terminal
 
 

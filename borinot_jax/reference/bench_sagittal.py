@@ -47,7 +47,7 @@ def hover_state_and_controls(model):
 
 def ours(model, dynamics=None):
     """(Problem, xs_init, us_init) with the borinot_jax cost library."""
-    from ..costs import CostStack, Residual, TermValues
+    from ..costs import CostStack, TermValues, make_residual
     from ..problem import assemble_problem
 
     x0, u_hover = hover_state_and_controls(model)
@@ -56,12 +56,12 @@ def ours(model, dynamics=None):
     lim = np.array(JOINT_LIMITS)
     running = CostStack(
         ("reg_state", "limits_state", "reg_control", "base_placement", "base_velocity"),
-        (Residual("state"), Residual("joint_position"), Residual("control"),
-         Residual("frame_placement", base), Residual("frame_velocity", base)),
+        (make_residual("state"), make_residual("joint_position"), make_residual("control"),
+         make_residual("frame_placement", base), make_residual("frame_velocity", base)),
     )
     terminal = CostStack(
         ("reg_state", "limits_state", "base_placement", "base_velocity"),
-        (Residual("state"), Residual("joint_position"), Residual("frame_placement", base), Residual("frame_velocity", base)),
+        (make_residual("state"), make_residual("joint_position"), make_residual("frame_placement", base), make_residual("frame_velocity", base)),
         terminal=True,
     )
     common = {

@@ -21,7 +21,7 @@ W_CONTROL, W_TERMINAL = 0.01, 10.0
 def tracking_ours(model, xs_ref, us_hover):
     """(Problem, xs_init, us_init) tracking xs_ref[TRACK_K0 : TRACK_K0 + TRACK_N + 1]."""
     from borinot_jax.costs import CostStack, TermValues, make_residual
-from borinot_jax.problem import assemble_problem
+    from borinot_jax.problem import assemble_problem
 
     ref = np.asarray(xs_ref[TRACK_K0 : TRACK_K0 + TRACK_N + 1])
     running = CostStack(("track", "reg_control"), (make_residual("state"), make_residual("control")))

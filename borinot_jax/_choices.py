@@ -1,8 +1,13 @@
-"""Static choices (integrator, Hessian, MPC kind, ...) as string enums.
+"""Static choices as string enums, and the choices that mission files spell.
 
 A choice is an :class:`enum.StrEnum`: it compares and hashes as its string, so files and
 callers may spell it as a string, while code branches on members. :func:`parse` turns a
-string into a member with a message that lists the valid spellings.
+string into a member with a message that lists the valid spellings (files use
+``Node.choice``, which adds the file and key path).
+
+The enums defined here are the ones mission files name, kept free of JAX so that reading a
+file needs none; solver-internal choices (``costs.Hessian``, ``solvers.LineSearch``,
+``dynamics.JacobianMethod``) live with their owners.
 """
 
 from __future__ import annotations
@@ -20,6 +25,27 @@ def parse(kind: type[E], value) -> E:
     except ValueError:
         valid = ", ".join(repr(k.value) for k in kind)
         raise ValueError(f"unknown {_label(kind)} {value!r}; expected one of {valid}") from None
+
+
+class Integrator(enum.StrEnum):
+    """Discretisation of the dynamics: ``euler`` (semi-implicit, Crocoddyl's) or ``rk4``."""
+
+    EULER = "euler"
+    RK4 = "rk4"
+
+
+class StageKind(enum.StrEnum):
+    """A mission stage: ``navigation`` (getting somewhere) or ``task`` (doing something there)."""
+
+    NAVIGATION = "navigation"
+    TASK = "task"
+
+
+class Activation(enum.StrEnum):
+    """A cost term's activation: ``quadratic`` or ``barrier`` (zero inside bounds)."""
+
+    QUADRATIC = "quadratic"
+    BARRIER = "barrier"
 
 
 def _label(kind: type) -> str:

@@ -113,6 +113,10 @@ class Node:
             raise self.error(f"expected one of {', '.join(map(repr, choices))}, got {self.value!r}")
         return self.value
 
+    def choice(self, kind):
+        """A member of the string enum ``kind`` (see :mod:`borinot_jax._choices`)."""
+        return kind(self.string(tuple(k.value for k in kind)))
+
     def number(self, *, min: float | None = None, max: float | None = None, positive: bool = False) -> float:
         v = self.value
         if isinstance(v, bool) or not isinstance(v, (int, float)):

@@ -2,6 +2,8 @@
 
 import textwrap
 
+import numpy as np
+
 import pytest
 
 from borinot_jax import dynamics as bd
@@ -66,3 +68,73 @@ def test_bad_platform_files(tmp_path, case, text, path, message):
 def test_unknown_robot_name():
     with pytest.raises(ConfigError, match="unknown robot 'borinotx'"):
         bd.load_description("borinotx")
+
+
+# -- URDFs the project was not written for ----------------------------------------------------
+
+URDF = """<robot name="r">
+ {world}
+ <link name="base"><inertial><mass value="1.5"/><origin xyz="0 0 0"/>
+   <inertia ixx="0.02" iyy="0.02" izz="0.03" ixy="0" ixz="0" iyz="0"/></inertial></link>
+ <joint name="j1" type="{kind}"><parent link="base"/><child link="l1"/><axis xyz="0 1 0"/>{limit}</joint>
+ <link name="l1"><inertial><mass value="{mass}"/><origin xyz="0 0 -0.1"/>
+   <inertia ixx="{inertia}" iyy="{inertia}" izz="{inertia}" ixy="0" ixz="0" iyz="0"/></inertial></link>
+</robot>"""
+WORLD = '<link name="world"/><joint name="world_fixed" type="fixed"><parent link="world"/><child link="base"/></joint>'
+QUAD = """
+urdf: {path: r.urdf}
+base_frame: base
+moment_ratio_m: 0.016
+thrust_bounds_n: [0.0, 10.0]
+rotors:
+  - {position_m: [0.2, 0.0, 0.0], spin: 1}
+  - {position_m: [0.0, 0.2, 0.0], spin: -1}
+  - {position_m: [-0.2, 0.0, 0.0], spin: 1}
+  - {position_m: [0.0, -0.2, 0.0], spin: -1}
+"""
+
+
+def quad(tmp_path, world="", kind="revolute", limit='<limit lower="-1" upper="1" effort="2" velocity="10"/>',
+         mass=0.1, inertia=1e-3):
+    (tmp_path / "r.urdf").write_text(URDF.format(world=world, kind=kind, limit=limit, mass=mass, inertia=inertia))
+    return write(tmp_path, QUAD)
+
+
+def test_a_continuous_joint_is_an_unbounded_revolute_joint(tmp_path):
+    import pinocchio as pin
+
+    desc = bd.load_platform_file(quad(tmp_path, kind="continuous", limit='<limit effort="2" velocity="10"/>'))
+    assert desc.joint_names == ("j1",) and desc.pin_model.nq == 8 and desc.pin_model.nv == 7
+    assert desc.torque_bounds.tolist() == [[-2.0, 2.0]]  # the URDF's effort limit is kept
+    # same dynamics as Pinocchio's own continuous-joint model (cos/sin coordinates) at the same angle
+    ref = pin.buildModelFromUrdf(str(tmp_path / "r.urdf"), pin.JointModelFreeFlyer())
+    ours = desc.pin_model.copy()
+    ours.inertias[1] = ref.inertias[1]  # our description adds the (zero-mass here) rotor bodies; none
+    angle, v = 0.7, np.array([0.1, -0.2, 0.3, 0.4, -0.5, 0.6, 1.5])
+    q_ours = np.r_[0, 0, 0, 0, 0, 0, 1, angle]
+    q_ref = np.r_[0, 0, 0, 0, 0, 0, 1, np.cos(angle), np.sin(angle)]
+    a_ours = pin.aba(ours, ours.createData(), q_ours, v, np.zeros(7))
+    a_ref = pin.aba(ref, ref.createData(), q_ref, v, np.zeros(7))
+    np.testing.assert_allclose(a_ours, a_ref, atol=1e-12)
+
+
+def test_a_continuous_joint_without_limits_gets_unbounded_torque(tmp_path):
+    desc = bd.load_platform_file(quad(tmp_path, kind="continuous", limit=""))
+    assert np.all(np.isinf(desc.torque_bounds) | (np.abs(desc.torque_bounds) > 1e300))
+
+
+def test_a_ros_world_root_link_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match="starts at a link 'world'") as err:
+        bd.load_platform_file(quad(tmp_path, world=WORLD))
+    assert err.value.path == "urdf.path"
+
+
+def test_a_massless_link_on_a_joint_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match=r"mass matrix is singular \(joint\(s\) 'j1' move no inertia\)") as err:
+        bd.load_platform_file(quad(tmp_path, mass=0.0, inertia=0.0))
+    assert err.value.path == "urdf"
+
+
+def test_a_planar_joint_is_named_as_the_urdf_names_it(tmp_path):
+    with pytest.raises(ConfigError, match="'j1' is a planar joint"):
+        bd.load_platform_file(quad(tmp_path, kind="planar", limit=""))

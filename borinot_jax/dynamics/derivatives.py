@@ -27,12 +27,11 @@ import jax.numpy as jnp
 
 from .. import linalg
 from .._choices import parse
-from . import spatial as sp
 from .actuation import actuation_matrix
 from .integrators import RK4_C, Integrator, step
 from .model import RobotModel
 from .rnea_derivatives import inverse_dynamics, rnea_derivatives, world_kinematics
-from .state import difference, integrate
+from .state import difference, integrate, integrate_base_jacobians
 
 
 
@@ -68,15 +67,9 @@ def _base_rows(J6, M, nv):
     return jnp.concatenate([J6 @ M[:6], M[6:nv]], axis=0)
 
 
-def _integrate_jacobians(dx_q):
-    """(Ad(exp6(w))^-1, jexp6(w)) base blocks of integrate's Jacobians at tangent w."""
-    R, p = sp.exp6(dx_q[:6])
-    return sp.adjoint_inv(R, p), sp.jexp6(dx_q[:6])
-
-
 def _integrate_x_jacobians(x, dx, nv):
     """Jacobians of integrate(x, dx) w.r.t. x and dx, as functions applied to (ndx, k) blocks."""
-    J_x6, J_dx6 = _integrate_jacobians(dx[:nv])
+    J_x6, J_dx6 = integrate_base_jacobians(dx)
 
     def apply_x(M):
         return jnp.concatenate([_base_rows(J_x6, M[:nv], nv), M[nv:]], axis=0)

@@ -192,6 +192,7 @@ def load_platform_file(file: str | Path) -> RobotDescription:
             for i in idx:
                 torque_bounds[i] = lo_hi
 
+    _check_mass_matrix(model, keys["urdf"])
     return RobotDescription(
         name=name,
         pin_model=model,
@@ -211,6 +212,7 @@ def description_from_pinocchio(
 ) -> RobotDescription:
     """Wrap an in-memory Pinocchio free-flyer model (e.g. a random test tree)."""
     _check_topology(model, Node(None, "<pinocchio model>", "model"))
+    _check_mass_matrix(model, Node(None, "<pinocchio model>", "model"))
     nj = model.nv - 6
     if torque_bounds is None:
         torque_bounds = np.tile([-np.inf, np.inf], (nj, 1))
@@ -250,7 +252,7 @@ def _load_urdf(node: Node, platform_file: Path):
         path = Path(where.string())
         if not path.is_absolute():
             path = platform_file.parent / path
-        if not path.exists():
+        if not path.is_file():
             raise where.error(f"URDF file not found: {path}")
     elif "package" in spec:
         where = spec["file"]
@@ -261,12 +263,72 @@ def _load_urdf(node: Node, platform_file: Path):
     else:
         where = spec["example_robot_data"]
         path = _example_robot_data_loader_urdf(where)
+    xml = _floating_base_urdf(path, where)
     try:
-        model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+        model = pin.buildModelFromXML(xml, pin.JointModelFreeFlyer())
     except Exception as err:  # Pinocchio raises plain RuntimeError/ValueError
         raise where.error(f"Pinocchio could not parse the URDF {path}: {err}") from None
     _check_topology(model, node)
     return model, str(Path(path).resolve())
+
+
+# A continuous joint's range: unbounded (Pinocchio stores it; nothing here reads it).
+_UNBOUNDED_RAD = 1e9
+
+
+def _floating_base_urdf(path: Path, where: Node) -> str:
+    """The URDF text as we parse it: its root must be the floating base; continuous joints
+    become revolute joints of unbounded range.
+
+    A continuous joint is a revolute joint without limits; Pinocchio would model it with
+    (cos, sin) coordinates (nq = 2, nv = 1), which our state layout (one coordinate per joint)
+    does not have. The dynamics are the same with the angle itself as coordinate [rad], so it
+    is rewritten as ``revolute`` with limits +-1e9 rad (its effort and velocity limits kept;
+    none given: unbounded torque, set bounds with ``joint_torque_bounds_nm``).
+    """
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(path.read_bytes())
+    except (OSError, ET.ParseError) as err:
+        raise where.error(f"cannot read the URDF {path}: {err}") from None
+    links = [link.get("name") for link in root.iter("link")]
+    children = {c.get("link") for j in root.iter("joint") for c in j.iter("child")}
+    roots = [name for name in links if name not in children]
+    if roots == ["world"]:
+        raise where.error(
+            f"the URDF {path} starts at a link 'world' (the ROS convention for a robot fixed to the world); "
+            "a flying robot's URDF must start at its floating base link: remove 'world' and its joint"
+        )
+    for joint in root.iter("joint"):
+        if joint.get("type") == "continuous":
+            joint.set("type", "revolute")
+            limit = joint.find("limit")
+            if limit is None:
+                limit = ET.SubElement(joint, "limit", effort=repr(float(np.finfo(float).max)), velocity=repr(float(np.finfo(float).max)))
+            limit.set("lower", repr(-_UNBOUNDED_RAD))
+            limit.set("upper", repr(_UNBOUNDED_RAD))
+    return ET.tostring(root, encoding="unicode")
+
+
+def _check_mass_matrix(model, node: Node) -> None:
+    """Refuse a description whose joint-space mass matrix is singular (a joint moving no inertia)."""
+    import pinocchio as pin
+
+    data = model.createData()
+    for q in (pin.neutral(model), pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))):
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        eig = np.linalg.eigvalsh(M)
+        if eig[0] > 1e-12 * max(eig[-1], 1e-300):
+            continue
+        weak = [model.names[j] for j in range(1, model.njoints)
+                if M[model.idx_vs[j], model.idx_vs[j]] <= 1e-12 * max(eig[-1], 1e-300)]
+        which = f"joint(s) {', '.join(map(repr, weak))} move no inertia" if weak else f"smallest eigenvalue {eig[0]:.3g}"
+        raise node.error(
+            f"the mass matrix is singular ({which}): every moving link needs a mass and inertia "
+            "(a massless root link, or a massless link on a joint); give it an <inertial> or make the joint fixed"
+        )
 
 
 def _example_robot_data_loader_urdf(node: Node) -> Path:
@@ -300,10 +362,16 @@ def _check_topology(model, node: Node) -> None:
             "JointModelRevoluteUnaligned",
             "JointModelPrismaticUnaligned",
         ):
+            urdf_kind = _URDF_NAMES.get(kind[len("JointModel"):], kind)
             raise node.error(
-                f"joint {model.names[j]!r} is a {kind}; supported: 1-DoF revolute and prismatic joints "
-                "(continuous/unbounded joints are not supported)"
+                f"joint {model.names[j]!r} is a {urdf_kind} joint; supported below the floating base: revolute, "
+                "continuous and prismatic joints (planar and floating joints are not)"
             )
+
+
+# Pinocchio joint models (prefix JointModel stripped) -> what a URDF calls them, for messages.
+_URDF_NAMES = {"Planar": "planar", "FreeFlyer": "floating", "RUBX": "continuous", "RUBY": "continuous",
+               "RUBZ": "continuous", "RevoluteUnboundedUnaligned": "continuous", "Spherical": "spherical"}
 
 
 def joint_kind_and_axis(model, j: int) -> tuple[str, np.ndarray]:

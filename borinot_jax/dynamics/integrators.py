@@ -12,24 +12,14 @@ Discrete steps, with an explicit time step ``dt`` [s], follow Crocoddyl exactly:
 
 from __future__ import annotations
 
-import enum
-
 import jax.numpy as jnp
 
 from .. import linalg
-from .._choices import parse
+from .._choices import Integrator, parse
 from .actuation import actuation_matrix
 from .model import RobotModel
 from .rigid_body import aba, crba, nonlinear_effects
 from .state import integrate
-
-
-
-class Integrator(enum.StrEnum):
-    """Discretisation of the dynamics (a static choice; spelled as its string in files)."""
-
-    EULER = "euler"
-    RK4 = "rk4"
 
 
 INTEGRATORS = tuple(i.value for i in Integrator)

@@ -77,6 +77,17 @@ def _block_diag_base(J6, nv: int, dtype):
     return J.at[:6, :6].set(J6)
 
 
+def integrate_base_jacobians(dx):
+    """The base blocks (Ad(exp6(w))^-1, Jexp6(w)), each (6, 6), of integrate's Jacobians.
+
+    With w = dx[:6]: the only non-identity blocks of d integrate(x, dx) / d x and / d dx
+    (joints and velocities integrate linearly). :func:`jintegrate` builds the dense
+    Jacobians from them; the step derivatives apply them to row blocks directly.
+    """
+    R, p = sp.exp6(dx[:6])
+    return sp.adjoint_inv(R, p), sp.jexp6(dx[:6])
+
+
 def jintegrate(x, dx):
     """Jacobians of integrate(x, dx) in the tangent spaces.
 
@@ -86,10 +97,8 @@ def jintegrate(x, dx):
       ``pinocchio.dIntegrate(..., ARG0 / ARG1)`` on the configuration part.
     """
     nv = dx.shape[-1] // 2
-    R, p = sp.exp6(dx[:6])
-    J_x = _block_diag_base(sp.adjoint_inv(R, p), nv, dx.dtype)
-    J_dx = _block_diag_base(sp.jexp6(dx[:6]), nv, dx.dtype)
-    return J_x, J_dx
+    J_x6, J_dx6 = integrate_base_jacobians(dx)
+    return _block_diag_base(J_x6, nv, dx.dtype), _block_diag_base(J_dx6, nv, dx.dtype)
 
 
 def jdifference(x0, x1):

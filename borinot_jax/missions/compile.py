@@ -76,7 +76,7 @@ def _stack(slots: list[str], model: RobotModel, terminal: bool) -> CostStack:
 def _values(spec_terms: dict[str, TermSpec], u_hover: np.ndarray) -> dict[str, TermValues]:
     out = {}
     for slot, t in spec_terms.items():
-        ref = u_hover if (t.kind == "control" and t.ref is None) else t.ref
+        ref = u_hover if t.ref is None else t.ref  # None: the hover controls (a control term's default)
         out[slot] = TermValues(t.weight, ref, t.act_weights, t.lb, t.ub)
     return out
 

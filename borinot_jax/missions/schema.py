@@ -42,13 +42,11 @@ from typing import Any
 
 import numpy as np
 
+from .._choices import Activation, Integrator, StageKind
 from .._validate import ConfigError, Node, load_yaml
 from ..costs.residuals import KINDS, REGISTRY, RobotFacts, TermInput, read_state
 from ..dynamics.description import RobotDescription, load_description
 
-INTEGRATORS = ("euler", "rk4")
-STAGE_KINDS = ("navigation", "task")
-ACTIVATIONS = ("quadratic", "barrier")
 
 _COMMON_TERM_KEYS = ("kind", "weight", "activation", "activation_weights")
 
@@ -80,7 +78,7 @@ class TermSpec:
     """
 
     name: str
-    kind: str
+    kind: str  # a residual kind name (costs.residuals.KINDS)
     frame: str | None
     weight: float
     ref: np.ndarray | None
@@ -93,7 +91,7 @@ class TermSpec:
 class StageSpec:
     name: str
     duration_s: float
-    kind: str
+    kind: StageKind
     terms: tuple[TermSpec, ...]
     nodes: int  # running nodes this stage contributes (after the waypoint rule)
 
@@ -107,7 +105,7 @@ class MissionSpec:
     source: str
     robot: RobotInfo
     dt: float
-    integrator: str
+    integrator: Integrator
     x0: np.ndarray
     stages: tuple[StageSpec, ...]
     terminal: tuple[TermSpec, ...]
@@ -148,8 +146,8 @@ def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray) -> TermSp
         required=("kind", "weight"), optional=_COMMON_TERM_KEYS + (("frame",) if cls.takes_frame else ()) + cls.yaml_keys
     )
     weight = keys["weight"].number(min=0.0)
-    activation = keys["activation"].string(ACTIVATIONS) if "activation" in keys else "quadratic"
-    if activation == "barrier" and not cls.allows_barrier:
+    activation = keys["activation"].choice(Activation) if "activation" in keys else Activation.QUADRATIC
+    if activation is Activation.BARRIER and not cls.allows_barrier:
         barrier_kinds = ", ".join(k for k in KINDS if REGISTRY[k].allows_barrier)
         raise keys["activation"].error(f"a barrier activation is available for {barrier_kinds}, not {kind}")
     frame = None
@@ -161,7 +159,7 @@ def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray) -> TermSp
             raise keys["frame"].error(f"unknown frame {frame!r}; frames: {', '.join(robot.frames)}")
     aw = keys.get("activation_weights")
     own = {k: v for k, v in keys.items() if k in cls.yaml_keys}
-    data = cls.read(TermInput(own, node, activation == "barrier", aw, robot, x0))
+    data = cls.read(TermInput(own, node, activation is Activation.BARRIER, aw, robot, x0))
     if data.act_weights is not None and np.any(data.act_weights < 0):
         raise aw.error("expected non-negative activation weights")
     return TermSpec(name, kind, frame, weight, data.ref, data.act_weights, data.lb, data.ub)
@@ -212,7 +210,7 @@ def load_mission_file(file: str | Path) -> MissionSpec:
         raise
     robot = RobotInfo.of(desc)
     dt = keys["dt_s"].number(positive=True)
-    integrator = keys["integrator"].string(INTEGRATORS) if "integrator" in keys else "euler"
+    integrator = keys["integrator"].choice(Integrator) if "integrator" in keys else Integrator.EULER
     x0 = read_state(keys["initial_state"], robot) if "initial_state" in keys else read_state(Node({}, file, "initial_state"), robot)
 
     defaults = dict(keys["defaults"].items()) if "defaults" in keys else {}
@@ -229,7 +227,7 @@ def load_mission_file(file: str | Path) -> MissionSpec:
         steps = duration / dt
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
             raise sk["duration_s"].error(f"expected a multiple of dt_s = {dt:g} s, got {duration:g}")
-        skind = sk["kind"].string(STAGE_KINDS) if "kind" in sk else "navigation"
+        skind = sk["kind"].choice(StageKind) if "kind" in sk else StageKind.NAVIGATION
         raw.append((sname, duration, int(round(steps)), skind, _merge_terms(defaults, sk.get("costs")), node))
 
     # Waypoint rule (eagle-mpc's): a zero-duration stage is one node; the next stage loses one.

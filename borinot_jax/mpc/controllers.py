@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._choices import StageKind
 from .._struct import static_field, struct
 from ..costs import Cost, CostData, CostStack, make_residual
 from ..problem import Problem, RobotDynamics
@@ -258,7 +259,7 @@ def _mission_stage_tables(mission):
     S = len(starts)
     task = np.arange(S)
     for i in range(S - 2, -1, -1):
-        if spec.stages[i].kind != "task":
+        if spec.stages[i].kind is not StageKind.TASK:
             task[i] = task[i + 1]
     first = np.minimum(first, mission.n_nodes - 1)
     return np.array(starts), np.array(ends), task, first
@@ -367,8 +368,8 @@ def weighted_mpc(mission, xs_ref, us_ref, *, horizon: int = 35, dt: float = 0.02
     cfg = MPCConfig("weighted", horizon, iterations, dt, mission.spec.integrator)
     pb = mission.problem
     running = pb.cost.residual
-    term_names = tuple(n for n, r in zip(running.names, running.residuals) if r.kind != "control")
-    terminal = CostStack(term_names, tuple(r for r in running.residuals if r.kind != "control"), terminal=True)
+    term_names = tuple(n for n, r in zip(running.names, running.residuals) if not r.uses_control)
+    terminal = CostStack(term_names, tuple(r for r in running.residuals if not r.uses_control), terminal=True)
     starts, ends, task, first = _mission_stage_tables(mission)
     rd = pb.cost.running
     take = lambda a: jnp.asarray(np.asarray(a)[first])  # noqa: E731

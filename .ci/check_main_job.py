@@ -2,8 +2,7 @@
 
 Run by .ci/run right after that command, from the repository root. Fails (exit 1) unless:
 - the test extra is absent (so this really is the dependency set a newcomer gets);
-- every module of borinot_jax imports (all but ``borinot_jax.reference``, the Crocoddyl models
-  used only by tests and benchmarks);
+- every module of borinot_jax imports;
 - the trajectory the command names (``<mission>.npz``) holds finite ``xs`` (N+1, nx) and
   ``us`` (N, nu), and the ``--plot`` folder holds the five figures as PNG files.
 It prints the versions that were resolved, for the CI log and README's "tested together".
@@ -47,9 +46,8 @@ def main() -> None:
 
     names = [m.name for m in pkgutil.walk_packages(borinot_jax.__path__, "borinot_jax.")]
     for name in names:
-        if not name.startswith("borinot_jax.reference"):
-            importlib.import_module(name)
-    print(f"imported {len(names)} borinot_jax modules (borinot_jax.reference skipped: test-only)")
+        importlib.import_module(name)
+    print(f"imported all {len(names)} borinot_jax modules")
 
     import numpy as np
 

@@ -43,7 +43,7 @@ def main() -> None:
 
     from borinot_jax import dynamics as bd
     from borinot_jax import solvers
-    from borinot_jax.reference import bench_sagittal
+    from tests.crocoddyl_reference import bench_sagittal
 
     model = bd.load_model_file(args.model_npz) if args.model_npz else bd.build_model(bd.load_description("borinot"))
     problem, xs0, us0 = bench_sagittal.ours(model)

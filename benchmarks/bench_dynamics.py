@@ -67,7 +67,7 @@ def main() -> None:
             compile_s[key] = c
             fns[key] = lambda compiled=compiled, Xd=Xd, Ud=Ud: jax.block_until_ready(compiled(Xd, Ud))
         if not args.no_crocoddyl:
-            from borinot_jax.reference import crocoddyl_models as cm
+            from tests.crocoddyl_reference import crocoddyl_models as cm
 
             iam = cm.integrated_model(desc, DT, "euler")
             datas = [iam.createData() for _ in range(n)]

@@ -33,7 +33,7 @@ class CrocoddylRail:
         import numpy as np
 
         from borinot_jax.mpc.controllers import RAIL_CONTROL_WEIGHT, RAIL_STATE_WEIGHTS
-        from borinot_jax.reference.crocoddyl_models import integrated_model, state_and_actuation
+        from tests.crocoddyl_reference.crocoddyl_models import integrated_model, state_and_actuation
 
         self.state, actuation = state_and_actuation(desc)
         self.xs_ref, self.us_ref, self.dt_ref, self.u_hover = np.asarray(xs_ref), np.asarray(us_ref), dt_ref, np.asarray(u_hover)

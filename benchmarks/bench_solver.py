@@ -84,7 +84,7 @@ def main() -> None:
 
     from borinot_jax import dynamics as bd
     from borinot_jax import solvers
-    from borinot_jax.reference import bench_sagittal
+    from tests.crocoddyl_reference import bench_sagittal
 
     dtype = jnp.dtype(args.dtype)
     if args.model_npz:

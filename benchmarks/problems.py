@@ -1,6 +1,6 @@
 """Benchmark problems shared by the benchmark scripts (ours and Crocoddyl's, same numbers).
 
-- ``bench_sagittal``: the 255-node mission of ``borinot_jax.reference.bench_sagittal``.
+- ``bench_sagittal``: the 255-node mission of ``tests.crocoddyl_reference.bench_sagittal``.
 - ``tracking``: a 35-node, 20 ms Rail-MPC-style problem (the MPC size): starting at the
   bench_sagittal optimum's state at t = 1.0 s, track its next 35 nodes with
   1/2 |x (-) x_ref|^2_W + 0.01 * 1/2 |u - u_hover|^2, W = diag(100 (position), 100
@@ -36,7 +36,7 @@ def tracking_ours(model, xs_ref, us_hover):
 def tracking_crocoddyl(desc, xs_ref, us_hover):
     import crocoddyl
 
-    from borinot_jax.reference.crocoddyl_models import shooting_problem, state_and_actuation
+    from tests.crocoddyl_reference.crocoddyl_models import shooting_problem, state_and_actuation
 
     state, actuation = state_and_actuation(desc)
     ref = np.asarray(xs_ref[TRACK_K0 : TRACK_K0 + TRACK_N + 1], float)
@@ -57,7 +57,7 @@ def batch_of_bench(problem, size: int, seed: int = 0):
     import jax
     import jax.numpy as jnp
 
-    from borinot_jax.reference.bench_sagittal import node_targets
+    from tests.crocoddyl_reference.bench_sagittal import node_targets
 
     hold = np.array([t is not None and t[0] == 5.0 for t in node_targets()])
     rng = np.random.default_rng(seed)

@@ -14,7 +14,7 @@ from borinot_jax import dynamics as bd
 from borinot_jax import missions, solvers
 from borinot_jax._validate import ConfigError
 from borinot_jax.costs import KINDS, make_residual
-from borinot_jax.reference import bench_sagittal
+from .crocoddyl_reference import bench_sagittal
 
 from .helpers import random_states, solve_bundled
 

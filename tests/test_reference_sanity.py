@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 
 from borinot_jax import dynamics as bd
-from borinot_jax.reference import crocoddyl_models as cm
+from .crocoddyl_reference import crocoddyl_models as cm
 
 
 def test_pinocchio_version_matches_crocoddyl_wheel():

@@ -11,7 +11,7 @@ from borinot_jax import dynamics as bd
 from borinot_jax import solvers
 from borinot_jax.costs import CostStack, TermValues, make_residual
 from borinot_jax.problem import assemble_problem
-from borinot_jax.reference import bench_sagittal
+from .crocoddyl_reference import bench_sagittal
 
 
 @pytest.fixture(scope="module")

@@ -137,10 +137,22 @@ def test_box_constraints_never_violated(seed):
     assert int(sol.status) == solvers.Status.CONVERGED
     assert float(jnp.max(jnp.abs(sol.us))) <= 0.3 + 1e-12
     assert float(jnp.max(jnp.abs(sol.us))) >= 0.3 - 1e-9, "the test needs active bounds"
-    # every iterate respects the box: the cost log is that of clamped rollouts
+    # the box costs something: the unconstrained optimum is cheaper
     free = pb.replace(u_lb=jnp.full_like(pb.u_lb, -jnp.inf), u_ub=jnp.full_like(pb.u_ub, jnp.inf))
     unconstrained = solvers.solve(free, solvers.UnconstrainedFDDP())
     assert float(sol.cost) >= float(unconstrained.cost) - 1e-9
+
+
+def test_every_iterate_respects_the_box():
+    """Iterate by iterate (one-iteration solves, each warm-started at the previous iterate)."""
+    pb = lqr_problem(seed=11, bounds=0.3)
+    one = solvers.BoxFDDP(max_iter=1)
+    xs, us = solvers.default_guess(pb)
+    for _ in range(12):
+        sol = solvers.solve(pb, one, xs, us)
+        assert float(jnp.max(jnp.abs(sol.us))) <= 0.3 + 1e-12
+        xs, us = sol.xs, sol.us
+    assert float(jnp.max(jnp.abs(us))) >= 0.3 - 1e-9, "the test needs active bounds"
 
 
 def test_infeasible_warm_start_closes_its_gaps():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from borinot_jax import dynamics as bd
-from borinot_jax.reference import crocoddyl_models as cm
+from .crocoddyl_reference import crocoddyl_models as cm
 
 from .helpers import random_controls, random_states
 

@@ -39,7 +39,7 @@ def node_targets(horizon_s: float | None = None) -> list[tuple[float, ...] | Non
 def hover_state_and_controls(model):
     import jax.numpy as jnp
 
-    from .. import dynamics as bd
+    from borinot_jax import dynamics as bd
 
     x0 = bd.zero_state(model.nj, model.dtype)
     return x0, bd.hover_controls(model, x0).astype(jnp.float64)
@@ -47,8 +47,8 @@ def hover_state_and_controls(model):
 
 def ours(model, dynamics=None):
     """(Problem, xs_init, us_init) with the borinot_jax cost library."""
-    from ..costs import CostStack, TermValues, make_residual
-    from ..problem import assemble_problem
+    from borinot_jax.costs import CostStack, TermValues, make_residual
+    from borinot_jax.problem import assemble_problem
 
     x0, u_hover = hover_state_and_controls(model)
     x0, u_hover = np.asarray(x0), np.asarray(u_hover)

@@ -10,7 +10,7 @@ import crocoddyl
 import numpy as np
 import pinocchio as pin
 
-from ..dynamics.description import RobotDescription
+from borinot_jax.dynamics.description import RobotDescription
 
 
 def state_and_actuation(desc: RobotDescription):

@@ -93,7 +93,11 @@ def sq_norm(v):
 
 
 def _safe_theta(w, threshold):
-    """(theta^2, theta, is_small) with theta = |w|, safe for autodiff at w = 0."""
+    """(theta^2, safe theta^2, safe theta, is_small) with theta = |w|.
+
+    The safe values are 1 where theta is below ``threshold`` (the Taylor branch is used
+    there), so the closed forms neither divide by zero nor give NaN gradients at w = 0.
+    """
     t2 = sq_norm(w)
     small = t2 < threshold * threshold
     t2_safe = jnp.where(small, 1.0, t2)

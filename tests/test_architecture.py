@@ -1,0 +1,69 @@
+"""The package reads top-down: a module imports only from its own subpackage or lower layers.
+
+The layers (docs/architecture.md): the foundation (small helpers, linear algebra), dynamics,
+costs, problem, solvers, missions, MPC, simulation, and the command line on top. Imports are
+read from the source (``import`` statements and deferred ``lazy("...")`` imports alike), so an
+arrow back up fails here before it becomes a cycle.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "borinot_jax"
+
+LAYERS = {
+    "_struct": 0, "_choices": 0, "_validate": 0, "_lazy": 0, "_cpu": 0, "linalg": 0,
+    "dynamics": 1,
+    "costs": 2, "analysis": 2,
+    "problem": 3, "plots": 3,
+    "solvers": 4,
+    "missions": 5,
+    "mpc": 6,
+    "sim": 7,
+    "trajectory": 8,
+    "cli": 9,
+}
+
+
+def _imports(file: Path):
+    """(line, imported borinot_jax module) pairs of one source file."""
+    parts = list(file.relative_to(PACKAGE.parent).with_suffix("").parts)
+    package = parts[:-1]  # the package a relative import starts from (also for __init__.py)
+    for node in ast.walk(ast.parse(file.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            base = package[: len(package) - node.level + 1] if node.level else []
+            target = ".".join(base + ([node.module] if node.module else [])) if node.level else (node.module or "")
+            names = [target] if node.module else [f"{target}.{a.name}" for a in node.names]
+            yield from ((node.lineno, n) for n in names if n.startswith("borinot_jax"))
+        elif isinstance(node, ast.Import):
+            yield from ((node.lineno, a.name) for a in node.names if a.name.startswith("borinot_jax"))
+        elif (isinstance(node, ast.Call) and getattr(node.func, "id", None) == "lazy" and node.args
+              and isinstance(node.args[0], ast.Constant) and str(node.args[0].value).startswith("borinot_jax")):
+            yield node.lineno, node.args[0].value
+
+
+def _top(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else None
+
+
+FILES = sorted(PACKAGE.rglob("*.py"))
+
+
+def test_every_subpackage_has_a_layer():
+    tops = {_top(".".join(f.relative_to(PACKAGE.parent).with_suffix("").parts)) for f in FILES} - {None, "__init__"}
+    assert tops <= set(LAYERS), f"add to LAYERS (and docs/architecture.md): {sorted(tops - set(LAYERS))}"
+
+
+@pytest.mark.parametrize("file", FILES, ids=[str(f.relative_to(PACKAGE)) for f in FILES])
+def test_no_import_points_up(file):
+    here = _top(".".join(file.relative_to(PACKAGE.parent).with_suffix("").parts))
+    if here in (None, "__init__"):
+        return  # the package's own __init__ may re-export anything
+    for line, target in _imports(file):
+        there = _top(target)
+        if there is None or there == here:
+            continue
+        assert LAYERS[there] < LAYERS[here], f"{file.relative_to(PACKAGE)}:{line} imports {target} (layer {there} is not below {here})"

@@ -180,7 +180,8 @@ def _residual_cases(model):
     for f in (base, ee, l1):
         cases += [(make_residual("frame_placement", f), np.concatenate([[0.2, 0.1, -0.3], quat])),
                   (make_residual("frame_translation", f), np.array([0.2, 0.1, -0.3])),
-                  (make_residual("frame_rotation", f), quat), (make_residual("frame_velocity", f), np.arange(6.0) / 6)]
+                  (make_residual("frame_rotation", f), quat), (make_residual("frame_velocity", f), np.arange(6.0) / 6),
+                  (make_residual("frame_velocity_world", f), np.arange(6.0) / 3)]
     return cases
 
 

@@ -35,7 +35,6 @@ def pytest_configure(config):
 
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from borinot_jax import dynamics as bd

@@ -125,3 +125,21 @@ def test_float32_exp_log(angle):
     R, p = sp.exp6(jnp.array(nu))
     assert R.dtype == jnp.float32
     np.testing.assert_allclose(sp.log6(R, p), nu, atol=2e-6)
+
+
+def test_se3_inverse_and_twist_transforms_are_inverse_pairs():
+    rng = np.random.default_rng(7)
+    R = sp.exp3(jnp.asarray(rng.normal(size=3)))
+    p = jnp.asarray(rng.normal(size=3))
+    Ri, pi = sp.se3_inverse(R, p)
+    Rc, pc = sp.se3_compose(R, p, Ri, pi)
+    np.testing.assert_allclose(Rc, np.eye(3), atol=1e-14)
+    np.testing.assert_allclose(pc, np.zeros(3), atol=1e-14)
+    v, w = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3))
+    v2, w2 = sp.motion_to_child(R, p, *sp.motion_to_parent(R, p, v, w))
+    np.testing.assert_allclose(v2, v, atol=1e-14)
+    np.testing.assert_allclose(w2, w, atol=1e-14)
+    # against Pinocchio's SE3 action on a Motion
+    M = pin.SE3(np.asarray(R), np.asarray(p))
+    np.testing.assert_allclose(np.concatenate(sp.motion_to_parent(R, p, v, w)),
+                               M.act(pin.Motion(np.asarray(v), np.asarray(w))).vector, atol=1e-14)

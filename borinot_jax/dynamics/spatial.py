@@ -80,14 +80,6 @@ def mtm(A, B):
     return out
 
 
-def mmt(A, B):
-    """``A @ B.T`` for A (..., m, k), B (..., n, k)."""
-    out = A[..., :, 0, None] * B[..., None, :, 0]
-    for k in range(1, A.shape[-1]):
-        out = out + A[..., :, k, None] * B[..., None, :, k]
-    return out
-
-
 def sq_norm(v):
     return jnp.sum(v * v, axis=-1)
 
@@ -286,6 +278,7 @@ def se3_compose(R1, p1, R2, p2):
 
 
 def se3_inverse(R, p):
+    """(R, p)^-1 = (R^T, -R^T p)."""
     Rt = jnp.swapaxes(R, -1, -2)
     return Rt, -mv(Rt, p)
 

@@ -15,7 +15,6 @@ number of distinct compiled programs small, so that missions share compiled solv
 from __future__ import annotations
 
 import dataclasses
-from collections import Counter
 
 import jax.numpy as jnp
 import numpy as np
@@ -158,12 +157,3 @@ def union_slots(specs) -> tuple[set[str], set[str]]:
         run |= r
         term |= t
     return run, term
-
-
-def count_terms(spec: MissionSpec) -> Counter:
-    """How many nodes carry each term name (for summaries)."""
-    c = Counter()
-    for stage in spec.stages:
-        for t in stage.terms:
-            c[t.name] += stage.nodes
-    return c

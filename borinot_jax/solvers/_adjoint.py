@@ -32,10 +32,6 @@ from ..costs.cost import node_cost, terminal_cost
 from ..problem import Problem
 
 
-def _node(tree, k):
-    return jax.tree_util.tree_map(lambda a: a[k], tree)
-
-
 def _stage_lagrangian(problem: Problem, x, u, x_next_bar, lam_next, data, dt):
     """z_k -> dt l_k(x (+) dx, u + du) + lam_{k+1} . (f(x (+) dx, u + du) (-) x_{k+1})."""
     dyn = problem.dynamics

@@ -261,3 +261,26 @@ def test_implicit_adjoint_with_active_bounds():
         eps = 1e-6
         fd = float((loss(set_(pb, v + eps)) - loss(set_(pb, v - eps))) / (2 * eps))
         assert abs(float(pick(g)) - fd) <= 1e-4 * max(1.0, abs(fd)), name
+
+
+def test_solve_with_progress_reports_every_iteration_and_equals_solve():
+    pb = pendulum_problem()
+    solver = solvers.BoxFDDP(max_iter=200)
+    rng = np.random.default_rng(3)  # the infeasible start of test_infeasible_warm_start_closes_its_gaps
+    xs0, us0 = jnp.asarray(rng.normal(size=(31, 2))), jnp.asarray(rng.uniform(-1, 1, (30, 1)))
+    records, compiled = [], []
+    sol, compile_s, solve_s = solvers.solve_with_progress(pb, solver, xs0, us0, on_iteration=records.append,
+                                                          on_compiled=compiled.append)
+    ref = solvers.solve(pb, solver, xs0, us0)
+    assert int(sol.status) == int(ref.status) == solvers.Status.CONVERGED
+    n = int(sol.iterations)
+    assert n == int(ref.iterations) > 2 and [r.iteration for r in records] == list(range(n))
+    np.testing.assert_allclose(sol.xs, ref.xs, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(float(sol.cost), float(ref.cost), rtol=1e-13)
+    for field in ("cost", "stop", "step", "reg", "gap"):
+        np.testing.assert_array_equal([getattr(r, field) for r in records], np.asarray(getattr(sol.log, field))[:n])
+    assert compiled == [compile_s] and compile_s > 0 and solve_s > 0
+    assert records[0].line().split()[0] == "0" and len(records[0].line().split()) == 6
+
+    short = solvers.solve_with_progress(pb, solver, xs0, us0, max_iter=2)  # the same programs, stopped early
+    assert int(short.solution.iterations) == 2 and int(short.solution.status) == solvers.Status.MAX_ITERATIONS

@@ -234,9 +234,14 @@ def _line_search(problem: Problem, solver: FDDP, s: SolverState, fs, bw: Backwar
 ITERATION_HEADER = f"{'iter':>5} {'cost':>14} {'stop':>10} {'step':>8} {'reg':>9} {'max gap':>9}"
 
 
+def format_iteration(i, cost, stop, step, reg, gap) -> str:
+    """One progress line (columns of ITERATION_HEADER)."""
+    return f"{int(i):5d} {float(cost):14.7g} {float(stop):10.3e} {float(step):8.4f} {float(reg):9.1e} {float(gap):9.2e}"
+
+
 def print_iteration(i, cost, stop, step, reg, gap):
     """The progress line of ``FDDP(verbose=True)`` (see ITERATION_HEADER)."""
-    print(f"{int(i):5d} {float(cost):14.7g} {float(stop):10.3e} {float(step):8.4f} {float(reg):9.1e} {float(gap):9.2e}", flush=True)
+    print(format_iteration(i, cost, stop, step, reg, gap), flush=True)
 
 
 def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:

@@ -1,0 +1,129 @@
+"""A solve driven from the host one iteration at a time, with a per-iteration hook.
+
+:func:`solve_with_progress` compiles three programs (initial state, one iteration, final
+:class:`~borinot_jax.solvers.Solution`) from :mod:`~borinot_jax.solvers.fddp` and loops on
+the host, calling ``on_iteration`` with an :class:`IterationRecord` after every iteration.
+Every compiled piece can be stored in JAX's persistent compilation cache, which a host
+callback inside the compiled loop (``FDDP(verbose=True)``) would prevent. The result equals
+:func:`~borinot_jax.solvers.solve` with the same settings (same iterations, same
+arithmetic); it is not differentiable and not batched: use it for interactive solves.
+
+Example::
+
+    from borinot_jax import solvers
+
+    def show(r: solvers.IterationRecord):
+        print(r.iteration, r.cost, r.stop)
+
+    result = solvers.solve_with_progress(problem, solvers.BoxFDDP(), xs0, us0, on_iteration=show)
+    sol, compile_s, solve_s = result          # or result.solution, result.compile_s, ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+
+from ..problem import Problem
+from . import fddp
+from ._results import Solution
+
+
+@dataclasses.dataclass(frozen=True)
+class IterationRecord:
+    """One solver iteration, as host numbers (the row ``iteration`` of the solution's log).
+
+    Attributes:
+      iteration: 0-based index of the iteration.
+      cost: objective after the iteration (NaN if the iteration failed).
+      stop: stopping criterion |d0 + d1/2| of the iteration's direction.
+      step: accepted step length alpha (0 when none was accepted).
+      reg: regularization of the iteration's backward pass.
+      gap: max-norm of the dynamic defects before the iteration.
+    """
+
+    iteration: int
+    cost: float
+    stop: float
+    step: float
+    reg: float
+    gap: float
+
+    def line(self) -> str:
+        """The progress line of ``FDDP(verbose=True)`` (columns of :data:`ITERATION_HEADER`)."""
+        return fddp.format_iteration(self.iteration, self.cost, self.stop, self.step, self.reg, self.gap)
+
+
+ITERATION_HEADER = fddp.ITERATION_HEADER
+"""Column titles of :meth:`IterationRecord.line`."""
+
+
+class ProgressSolution(NamedTuple):
+    """What :func:`solve_with_progress` returns; unpacks as ``(solution, compile_s, solve_s)``.
+
+    Attributes:
+      solution: the :class:`~borinot_jax.solvers.Solution`.
+      compile_s: wall-clock seconds spent compiling (or reading the compilation cache).
+      solve_s: wall-clock seconds of the solve after compilation (callbacks included).
+    """
+
+    solution: Solution
+    compile_s: float
+    solve_s: float
+
+
+def solve_with_progress(
+    problem: Problem,
+    solver: fddp.FDDP,
+    xs_init,
+    us_init,
+    *,
+    on_iteration: Callable[[IterationRecord], object] | None = None,
+    on_compiled: Callable[[float], object] | None = None,
+    max_iter: int | None = None,
+) -> ProgressSolution:
+    """Solve from the warm start (xs_init (N+1, nx), us_init (N, nu)), one host step per iteration.
+
+    Args:
+      problem, solver: as for :func:`~borinot_jax.solvers.solve` (``solver.verbose`` should
+        be off, else every line is printed twice).
+      xs_init, us_init: warm start (arrays of the problem's dtype).
+      on_iteration: called after every iteration with its :class:`IterationRecord`.
+      on_compiled: called once with the compile time [s], before the first iteration.
+      max_iter: stop the loop after this many iterations (at most ``solver.max_iter``;
+        default ``solver.max_iter``) without another compilation: the compiled programs
+        depend on ``solver.max_iter`` only. A solve stopped by it reports
+        ``Status.MAX_ITERATIONS``.
+
+    Returns:
+      :class:`ProgressSolution` ``(solution, compile_s, solve_s)``.
+    """
+    t0 = time.perf_counter()
+    init = jax.jit(lambda p, s, x, u: fddp.initial_state(p, s, x, u, False))
+    init = init.lower(problem, solver, xs_init, us_init).compile()
+    state = init(problem, solver, xs_init, us_init)
+    step = jax.jit(fddp.step, donate_argnums=(2,)).lower(problem, solver, state).compile()
+    finish = jax.jit(fddp.finish).lower(problem, solver, state).compile()
+    compile_s = time.perf_counter() - t0
+    if on_compiled is not None:
+        on_compiled(compile_s)
+
+    t0 = time.perf_counter()
+    state = init(problem, solver, xs_init, us_init)
+    limit = min(max_iter or solver.max_iter, solver.max_iter)
+    for i in range(limit):
+        state = step(problem, solver, state)
+        log, status, iteration = jax.device_get((state.log, state.status, state.iteration))
+        if on_iteration is not None:
+            on_iteration(IterationRecord(i, float(log.cost[i]), float(log.stop[i]), float(log.step[i]),
+                                         float(log.reg[i]), float(log.gap[i])))
+        # fddp.is_running, on the host, with the loop's own limit
+        running = (status == fddp.RUNNING or (status == 0 and not solver.terminate)) and iteration < limit
+        if not running:
+            break
+    solution = jax.block_until_ready(finish(problem, solver, state))
+    return ProgressSolution(solution, compile_s, time.perf_counter() - t0)

@@ -40,6 +40,16 @@ def test_library_is_complete(specs):
     assert [s.nodes for s in specs["bench_sagittal"].stages] == [100, 30, 100, 25]
 
 
+def test_stage_times_tile_the_mission(specs):
+    for spec in specs.values():
+        times = spec.stage_times()
+        assert len(times) == len(spec.stages) and times[0][0] == 0.0
+        assert np.isclose(times[-1][1], spec.duration_s)
+        for (t0, t1), stage, nxt in zip(times, spec.stages, times[1:] + ((times[-1][1], None),), strict=True):
+            assert np.isclose(t1 - t0, stage.nodes * spec.dt) and t1 == nxt[0]
+    assert np.allclose(specs["bench_sagittal"].stage_times(), [[0.0, 2.0], [2.0, 2.6], [2.6, 4.6], [4.6, 5.1]])
+
+
 @pytest.mark.parametrize("name", sorted(missions.bundled_missions()))
 def test_bundled_mission_solves(solved, name):
     m, sol = solved[name]

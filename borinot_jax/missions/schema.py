@@ -150,6 +150,19 @@ class MissionSpec:
     def stage_of_nodes(self) -> list[int]:
         return [i for i, s in enumerate(self.stages) for _ in range(s.nodes)]
 
+    def stage_times(self) -> tuple[tuple[float, float], ...]:
+        """(start, end) time [s] of every stage, in the order of ``stages``.
+
+        A stage spans its running nodes (``StageSpec.nodes``), so a zero-duration waypoint
+        stage spans the one node it takes from the stage after it (a zero-duration last
+        stage has start == end).
+        """
+        t, out = 0.0, []
+        for s in self.stages:
+            out.append((t, t + s.nodes * self.dt))
+            t += s.nodes * self.dt
+        return tuple(out)
+
 
 # ---------------------------------------------------------------------------------------
 # Small readers

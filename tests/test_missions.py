@@ -215,17 +215,20 @@ def test_residual_jacobians_match_finite_differences(borinot_desc, borinot):
 # -- trajectory files -------------------------------------------------------------------------
 
 def test_trajectory_file_round_trips(solved, tmp_path):
-    from borinot_jax.cli import load_trajectory, save_trajectory
+    from borinot_jax.trajectory import load_trajectory, save_trajectory, solution_metadata
 
     m, sol = solved["hover"]
     xs, us = m.trim(sol.xs, sol.us)
-    path = save_trajectory(tmp_path / "traj.npz", m, sol, xs, us, {"note": "test"})
+    path = save_trajectory(tmp_path / "traj.npz", xs, us, m.spec.dt, t=m.times, K=np.asarray(sol.K)[: m.n_nodes],
+                           metadata={**solution_metadata(m, sol), "note": "test"})
     back = load_trajectory(path)
-    np.testing.assert_array_equal(back["xs"], xs)
-    np.testing.assert_array_equal(back["us"], us)
-    np.testing.assert_allclose(back["t"], np.arange(m.n_nodes + 1) * 0.02)
-    assert back["dt"] == 0.02 and back["K"].shape == (m.n_nodes, 8, 16)
-    meta = back["metadata"]
+    np.testing.assert_array_equal(back.xs, xs)
+    np.testing.assert_array_equal(back.us, us)
+    np.testing.assert_allclose(back.t, np.arange(m.n_nodes + 1) * 0.02)
+    assert back.dt == 0.02 and back.K.shape == (m.n_nodes, 8, 16)
+    meta = back.metadata
     assert meta["mission"] == "hover" and meta["status"] == "CONVERGED" and meta["note"] == "test"
     assert meta["joint_names"] == list(m.model.joint_names)
+    assert [(name, kind) for name, _, _, kind in meta["stages"]] == [("climb", "navigation"), ("hover", "task")]
+    np.testing.assert_allclose([[t0, t1] for _, t0, t1, _ in meta["stages"]], [[0.0, 1.5], [1.5, 2.5]], atol=1e-12)
     json.dumps(meta)

@@ -8,7 +8,8 @@ per mission, in the plane of motion (pitch for sagittal, roll for coronal):
 - peak propeller torque on the platform about the tilt axis (thrusts and drag only);
 - peak |joint-1 torque| and the fraction of the first 10 % of the mission where it is
   saturated (|tau_1| >= 99 % of its bound);
-- peak electrical power and total energy (the power model of ``borinot_jax.analysis``).
+- peak electrical power and total energy (``borinot_jax.analysis`` with the power model that
+  ``platforms/borinot.yaml`` declares).
 
 The paper (``../shared/docs/paper_experiments.md``): sagittal tilts faster with *less*
 propeller torque, the tail's joint 1 contributes > 2 N m and saturates at +-2.5 N m in the
@@ -41,6 +42,7 @@ def main() -> None:
     from borinot_jax import dynamics as bd
 
     model = bd.load_robot("borinot")
+    power = bd.load_description("borinot").power_model  # declared in platforms/borinot.yaml
     specs = {n: missions.load_mission(n) for n in MISSIONS}
     slots = missions.union_slots(list(specs.values()))
     tau_max = float(np.asarray(model.u_ub)[model.nr])
@@ -49,7 +51,7 @@ def main() -> None:
         m = missions.compile_mission(spec, model, bucket=256, extra_slots=slots)
         sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
         xs, us = m.trim(sol.xs, sol.us)
-        a = analysis.analyse(model, xs, us, spec.dt)
+        a = analysis.analyse(model, xs, us, spec.dt, power)
         axis = 0 if name.startswith("coronal") else 1  # roll about x / pitch about y
         tau1 = a.torques[:, 0]
         first = a.tu < 0.1 * a.tu[-1]

@@ -1,44 +1,28 @@
 """Derived quantities of a trajectory (numpy): attitude, platform torques, electrical power.
 
-Power model (documented assumptions, every constant a parameter):
+Electrical power needs the robot's power model, a
+:class:`~borinot_jax.dynamics.description.PowerModel` declared by the ``power_model`` key of
+its platform file (``RobotDescription.power_model``; None when the file has none: then no
+power or energy is computed). The model's form:
 
-- **Rotors.** Per-motor current from thrust, I(T) = k T^p, fitted through the Borinot
-  paper's two figures: 5 A per motor at hover (~4.7 N) and 35 A at full thrust (16.1 N)
-  (``../shared/docs/paper_experiments.md``). This gives p = ln 7 / ln(16.1/4.7) ~= 1.58,
-  close to momentum theory's 1.5. Electrical power = battery voltage x total current
-  (default 22.2 V, 6S nominal).
-- **Limb.** ODRI actuator: current i = tau / (Kt N) with Kt = 0.025 N m/A and N = 9
-  (``runtime_interfaces.md`` section 2.5). Electrical power = max(tau qdot, 0) + R i^2:
-  positive mechanical power (no regeneration) plus winding losses. R = 0.3 ohm is an
-  *assumption* (typical of a 4004-size 300 KV motor), not a Borinot figure.
+- **Rotors.** Per-motor current from thrust, I(T) = k T^p, fitted through two (thrust,
+  current) points of the platform file. Electrical power = battery voltage x total current.
+- **Limb.** Joint actuator current i = tau / (Kt N) (motor constant Kt, gear ratio N).
+  Electrical power = max(tau qdot, 0) + R i^2: positive mechanical power (no regeneration)
+  plus winding losses (R: winding resistance).
+
+The numbers and their sources are in the platform files (``borinot_jax/dynamics/platforms``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
-HOVER_POINT = (4.7, 5.0)  # (thrust N, current A) per motor, paper
-FULL_POINT = (16.1, 35.0)
-CURRENT_EXPONENT = math.log(FULL_POINT[1] / HOVER_POINT[1]) / math.log(FULL_POINT[0] / HOVER_POINT[0])
-CURRENT_GAIN = HOVER_POINT[1] / HOVER_POINT[0] ** CURRENT_EXPONENT
+from .dynamics.description import PowerModel
 
-
-@dataclasses.dataclass(frozen=True)
-class PowerModel:
-    """Electrical power model (see the module docstring)."""
-
-    battery_voltage_v: float = 22.2
-    current_gain: float = CURRENT_GAIN  # A / N^p
-    current_exponent: float = CURRENT_EXPONENT
-    motor_constant_nm_per_a: float = 0.025
-    gear_ratio: float = 9.0
-    winding_resistance_ohm: float = 0.3  # assumption
-
-    def rotor_current(self, thrust_n):
-        return self.current_gain * np.maximum(np.asarray(thrust_n), 0.0) ** self.current_exponent
+__all__ = ["PowerModel", "TrajectoryAnalysis", "analyse", "frame_translation_errors", "quat_to_rpy"]
 
 
 def quat_to_rpy(quat_xyzw) -> np.ndarray:
@@ -62,7 +46,8 @@ class TrajectoryAnalysis:
       thrusts: (N, nr) [N]; torques: (N, nj) [N m].
       propeller_torque: (N, 3) moment of the rotor thrusts and drag about the base origin,
         base frame [N m] (the torque on the platform from the propellers only).
-      rotor_power, limb_power, power: (N,) electrical power [W]; energy: (N+1,) [J].
+      rotor_power, limb_power, power: (N,) electrical power [W]; energy: (N+1,) [J]; all
+        four None when no power model was given.
     """
 
     t: np.ndarray
@@ -75,17 +60,28 @@ class TrajectoryAnalysis:
     thrusts: np.ndarray
     torques: np.ndarray
     propeller_torque: np.ndarray
-    rotor_power: np.ndarray
-    limb_power: np.ndarray
-    power: np.ndarray
-    energy: np.ndarray
+    rotor_power: np.ndarray | None
+    limb_power: np.ndarray | None
+    power: np.ndarray | None
+    energy: np.ndarray | None
+
+    def summary(self) -> dict:
+        """Peak pitch and roll [deg], energy [kJ] and peak power [W] (None without a power model)."""
+        return {"peak_pitch_deg": float(abs(self.rpy[:, 1]).max() * 57.29577951308232),
+                "peak_roll_deg": float(abs(self.rpy[:, 0]).max() * 57.29577951308232),
+                "energy_kj": None if self.energy is None else float(self.energy[-1] / 1e3),
+                "peak_power_w": None if self.power is None else float(self.power.max())}
 
 
 def analyse(model, xs, us, dt: float, power: PowerModel | None = None) -> TrajectoryAnalysis:
-    """Derived quantities of (xs (N+1, nx), us (N, nu)) for a robot model."""
+    """Derived quantities of (xs (N+1, nx), us (N, nu)) for a robot model.
+
+    Args:
+      power: the electrical power model (e.g. ``description.power_model``); None: no power
+        and energy series.
+    """
     from .dynamics import allocation_matrix
 
-    power = power or PowerModel()
     xs, us = np.asarray(xs, float), np.asarray(us, float)
     nq, nj, nr = model.nq, model.nj, model.nr
     N = us.shape[0]
@@ -93,14 +89,50 @@ def analyse(model, xs, us, dt: float, power: PowerModel | None = None) -> Trajec
     A = np.asarray(allocation_matrix(model), float)
     thrusts, torques = us[:, :nr], us[:, nr:]
     joint_rates = xs[:, nq + 6 :]
-    rotor_power = power.battery_voltage_v * np.sum(power.rotor_current(thrusts), axis=1)
-    qd = joint_rates[:-1]
-    current = torques / (power.motor_constant_nm_per_a * power.gear_ratio)
-    limb_power = np.sum(np.maximum(torques * qd, 0.0) + power.winding_resistance_ohm * current**2, axis=1)
-    total = rotor_power + limb_power
-    energy = np.concatenate([[0.0], np.cumsum(total * dt)])
+    rotor_power = limb_power = total = energy = None
+    if power is not None:
+        rotor_power = power.battery_voltage_v * np.sum(power.rotor_current(thrusts), axis=1)
+        if power.has_joint_actuator:
+            qd = joint_rates[:-1]
+            current = torques / (power.motor_constant_nm_per_a * power.gear_ratio)
+            limb_power = np.sum(np.maximum(torques * qd, 0.0) + power.winding_resistance_ohm * current**2, axis=1)
+        elif nj == 0:
+            limb_power = np.zeros(N)
+        else:
+            raise ValueError(f"analyse: the power model has no joint actuator model and the robot has {nj} joints")
+        total = rotor_power + limb_power
+        energy = np.concatenate([[0.0], np.cumsum(total * dt)])
     return TrajectoryAnalysis(
         t=t, tu=t[:-1], position=xs[:, :3], rpy=quat_to_rpy(xs[:, 3:7]), angular_velocity=xs[:, nq + 3 : nq + 6],
         joints=xs[:, 7:nq], joint_rates=joint_rates, thrusts=thrusts, torques=torques,
         propeller_torque=thrusts @ A[3:].T, rotor_power=rotor_power, limb_power=limb_power, power=total, energy=energy,
     )
+
+
+def frame_translation_errors(mission, t, xs, stride: int = 5) -> tuple[float, float] | None:
+    """(RMS, max) [m] of the frame position error during the stages with a frame translation task.
+
+    For every stage of ``mission`` (a :class:`~borinot_jax.missions.CompiledMission`) with a
+    ``frame_translation`` term of positive weight, the distance between that frame and the
+    term's reference at every ``stride``-th of the states ``xs`` (K, nx) whose times ``t``
+    (K,) [s] fall in the stage. None when the mission has no such term.
+    """
+    import jax.numpy as jnp
+
+    from .dynamics import frame_placement
+
+    model, spec = mission.model, mission.spec
+    t, xs = np.asarray(t), np.asarray(xs)
+    errs = []
+    for stage, (t0, t1) in zip(spec.stages, spec.stage_times(), strict=True):
+        for term in stage.terms:
+            if term.kind == "frame_translation" and term.weight > 0:
+                f = model.frame_id(term.frame)
+                mask = (t >= t0) & (t < t1)
+                for x in xs[mask][::stride]:
+                    p = np.asarray(frame_placement(model, jnp.asarray(x[: model.nq]), f)[1])
+                    errs.append(np.linalg.norm(p - term.ref))
+    if not errs:
+        return None
+    e = np.array(errs)
+    return float(np.sqrt(np.mean(e**2))), float(e.max())

@@ -16,6 +16,7 @@ solver converged and 3 when it did not (the trajectory is still saved).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -144,7 +145,7 @@ def cmd_solve(args) -> int:
     import jax.numpy as jnp
 
     from . import solvers
-    from .analysis import PowerModel, analyse
+    from .analysis import analyse
     from .missions import compile_mission
 
     log = (lambda *a: print(*a, file=sys.stderr, flush=True)) if args.json else (lambda *a: print(*a, flush=True))
@@ -166,7 +167,8 @@ def cmd_solve(args) -> int:
         log(f"warning: {status.message}")
 
     out = Path(args.out) if args.out else Path(f"{spec.name}.npz")
-    a = analyse(mission.model, xs, us, spec.dt, PowerModel(battery_voltage_v=args.battery_voltage))
+    power = spec.robot.description.power_model  # declared by the platform file (bundled Borinot ones)
+    a = analyse(mission.model, xs, us, spec.dt, power and dataclasses.replace(power, battery_voltage_v=args.battery_voltage))
     summary = {"peak_pitch_deg": float(abs(a.rpy[:, 1]).max() * 57.29577951308232),
                "peak_roll_deg": float(abs(a.rpy[:, 0]).max() * 57.29577951308232),
                "energy_kj": float(a.energy[-1] / 1e3), "peak_power_w": float(a.power.max())}

@@ -45,6 +45,9 @@ def _finish(fig, axes, stages, path):
 def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_bounds, torque_bounds, joint_names) -> list[Path]:
     """Write the mission figures into ``out_dir``; returns their paths.
 
+    ``base_pose``, ``angular_velocity_and_torque``, ``joints`` (robots with joints),
+    ``thrusts`` and ``power_energy`` (when ``a`` has power series: a declared power model).
+
     Args:
       a: the trajectory analysis. stages: [(name, t_start, t_end, kind)] for shading.
       thrust_bounds: (nr, 2) [N]; torque_bounds: (nj, 2) [N m].
@@ -101,6 +104,8 @@ def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_b
     ax.set_title(f"{title}: rotor thrusts")
     paths.append(_finish(fig, ax, stages, out / "thrusts.png"))
 
+    if a.power is None:  # the robot declares no power model
+        return paths
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     ax[0].step(a.tu, a.power, where="post", label="total")
     ax[0].step(a.tu, a.limb_power, where="post", label="limb")

@@ -2,6 +2,7 @@
 
 import textwrap
 
+import numpy as np
 import pytest
 
 from borinot_jax import dynamics as bd
@@ -36,6 +37,32 @@ def test_good_file_loads_and_overrides_bounds(tmp_path):
     assert desc.torque_bounds.tolist() == [[-2.5, 2.5], [-1.0, 2.0]]
 
 
+POWER = """
+power_model:
+  battery_voltage_v: 22.2
+  rotor_current:
+    - {thrust_n: 4.7, current_a: 5.0}
+    - {thrust_n: 16.1, current_a: 35.0}
+  joint_actuator: {motor_constant_nm_per_a: 0.025, gear_ratio: 9, winding_resistance_ohm: 0.3}
+"""
+
+
+def test_power_model_is_optional_and_parsed(tmp_path):
+    assert bd.load_platform_file(write(tmp_path, GOOD)).power_model is None
+    pm = bd.load_platform_file(write(tmp_path, GOOD + POWER)).power_model
+    assert pm == bd.PowerModel.through_points((4.7, 5.0), (16.1, 35.0), 22.2, motor_constant_nm_per_a=0.025,
+                                              gear_ratio=9.0, winding_resistance_ohm=0.3)
+    np.testing.assert_allclose(pm.rotor_current([4.7, 16.1, -1.0]), [5.0, 35.0, 0.0], rtol=1e-12)
+
+
+def test_bundled_platforms_declare_the_borinot_power_model():
+    for name in ("borinot", "borinot_platform"):
+        pm = bd.load_description(name).power_model
+        assert pm.battery_voltage_v == 22.2
+        np.testing.assert_allclose(pm.rotor_current([4.7, 16.1]), [5.0, 35.0], rtol=1e-12)  # the paper's two figures
+    assert bd.load_description("borinot").power_model.has_joint_actuator
+
+
 BAD_CASES = [
     ("missing rotors", GOOD.split("rotors:")[0], "<root>", "missing required key 'rotors'"),
     ("unknown top-level key", GOOD + "rotor_list: []\n", "rotor_list", "unknown key"),
@@ -49,6 +76,19 @@ BAD_CASES = [
     ("number as string", GOOD.replace("moment_ratio_m: 0.0169", "moment_ratio_m: fast"), "moment_ratio_m", "expected a number"),
     ("duplicate rotor", GOOD.replace("name: r1", "name: r0"), "rotors[1].name", "duplicate"),
     ("invalid yaml", GOOD.replace("rotors:", "rotors: ["), "<root>", "invalid YAML"),
+    ("power model one point", GOOD + POWER.replace("    - {thrust_n: 16.1, current_a: 35.0}\n", ""),
+     "power_model.rotor_current", "expected 2 points"),
+    ("power model falling current", GOOD + POWER.replace("current_a: 35.0", "current_a: 4.0"),
+     "power_model.rotor_current[1].current_a", "expected a current above"),
+    ("power model zero thrust", GOOD + POWER.replace("thrust_n: 4.7", "thrust_n: 0"),
+     "power_model.rotor_current[0].thrust_n", "positive"),
+    ("power model bad voltage", GOOD + POWER.replace("22.2", "-22.2"), "power_model.battery_voltage_v", "positive"),
+    ("power model unknown key", GOOD + POWER.replace("battery_voltage_v", "voltage_v"), "power_model.voltage_v",
+     "unknown key"),
+    ("power model without joint actuator", GOOD + POWER.split("  joint_actuator")[0], "power_model",
+     "missing 'joint_actuator'"),
+    ("power model bad gear ratio", GOOD + POWER.replace("gear_ratio: 9", "gear_ratio: nine"),
+     "power_model.joint_actuator.gear_ratio", "expected a number"),
 ]
 
 

@@ -8,6 +8,7 @@ Data flow: platform file + URDF --:func:`load_description`--> :class:`RobotDescr
 from .actuation import actuation_matrix, allocation_matrix, generalized_force, hover_controls
 from .derivatives import JacobianMethod, acceleration_derivatives, step_jacobians
 from .description import (
+    PowerModel,
     RobotDescription,
     RotorDescription,
     bundled_platforms,
@@ -27,6 +28,7 @@ __all__ = [
     "INTEGRATORS",
     "Integrator",
     "JacobianMethod",
+    "PowerModel",
     "RobotDescription",
     "RobotModel",
     "RotorDescription",

@@ -25,6 +25,15 @@ Platform file schema (all keys but ``urdf``, ``base_frame`` and ``rotors`` optio
     rotors:                                  # one entry per rotor, in control order
       - {name: rotor0, position_m: [0.0, -0.185, 0.05], axis: [0, 0, 1], spin: 1}
         # optional per rotor: moment_ratio_m, thrust_bounds_n
+    power_model:                             # electrical power (borinot_jax.analysis); without
+      battery_voltage_v: 22.2                # it, no power / energy is computed
+      rotor_current:                         # per motor I(T) = k T^p through two points,
+        - {thrust_n: 4.7, current_a: 5.0}    # in increasing order
+        - {thrust_n: 16.1, current_a: 35.0}
+      joint_actuator:                        # required when the robot has joints: current
+        motor_constant_nm_per_a: 0.025       # i = tau / (Kt N), power max(tau dq, 0) + R i^2
+        gear_ratio: 9.0
+        winding_resistance_ohm: 0.3
 
 ``spin: +1`` is a propeller turning clockwise seen from above (from +axis): its drag moment on
 the body is ``+c * thrust`` about the thrust axis (eagle-mpc's convention, Crocoddyl's
@@ -34,6 +43,7 @@ the body is ``+c * thrust`` about the thrust axis (eagle-mpc's convention, Croco
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +72,40 @@ class RotorDescription:
 
 
 @dataclasses.dataclass(frozen=True)
+class PowerModel:
+    """Electrical power model of a platform, as plain numbers (``power_model`` of a platform file).
+
+    Rotors: per-motor current I(T) = ``current_gain`` T^``current_exponent`` [A] at thrust T
+    [N]; electrical power = ``battery_voltage_v`` x total current. Joint actuators (None for a
+    robot without joints): current i = tau / (``motor_constant_nm_per_a`` ``gear_ratio``),
+    electrical power max(tau dq, 0) + ``winding_resistance_ohm`` i^2 per joint.
+    :func:`borinot_jax.analysis.analyse` evaluates it.
+    """
+
+    battery_voltage_v: float
+    current_gain: float  # A / N^p
+    current_exponent: float
+    motor_constant_nm_per_a: float | None = None
+    gear_ratio: float | None = None
+    winding_resistance_ohm: float | None = None
+
+    @classmethod
+    def through_points(cls, low: tuple[float, float], high: tuple[float, float], battery_voltage_v: float,
+                       **joint_actuator: float) -> PowerModel:
+        """The model whose rotor current passes through two (thrust [N], current [A]) points."""
+        exponent = math.log(high[1] / low[1]) / math.log(high[0] / low[0])
+        return cls(battery_voltage_v, low[1] / low[0] ** exponent, exponent, **joint_actuator)
+
+    @property
+    def has_joint_actuator(self) -> bool:
+        return self.motor_constant_nm_per_a is not None
+
+    def rotor_current(self, thrust_n):
+        """Per-motor current [A] at thrust [N] (negative thrust counts as zero)."""
+        return self.current_gain * np.maximum(np.asarray(thrust_n), 0.0) ** self.current_exponent
+
+
+@dataclasses.dataclass(frozen=True)
 class RobotDescription:
     """A floating-base robot: Pinocchio model (rotor bodies merged) plus rotors and bounds.
 
@@ -74,6 +118,7 @@ class RobotDescription:
       urdf: the URDF file path.
       package_dirs: folders that resolve the URDF's ``package://`` mesh URIs (Pinocchio's
         ``package_dirs`` for its geometry loaders; a viewer's mesh search path).
+      power_model: the platform file's :class:`PowerModel`, or None when it declares none.
     """
 
     name: str
@@ -83,6 +128,7 @@ class RobotDescription:
     source: str = ""
     urdf: str = ""
     package_dirs: tuple[str, ...] = ()
+    power_model: PowerModel | None = None
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -113,7 +159,8 @@ def load_platform_file(file: str | Path) -> RobotDescription:
     root = Node(load_yaml(file), file)
     keys = root.mapping(
         required=("urdf", "base_frame", "rotors"),
-        optional=("name", "description", "moment_ratio_m", "thrust_bounds_n", "joint_torque_bounds_nm", "rotor_body"),
+        optional=("name", "description", "moment_ratio_m", "thrust_bounds_n", "joint_torque_bounds_nm", "rotor_body",
+                  "power_model"),
     )
     name = keys["name"].string() if "name" in keys else file.stem
     model, urdf_path = _load_urdf(keys["urdf"], file)
@@ -192,6 +239,8 @@ def load_platform_file(file: str | Path) -> RobotDescription:
             for i in idx:
                 torque_bounds[i] = lo_hi
 
+    power_model = _power_model(keys["power_model"], model.nv - 6) if "power_model" in keys else None
+
     return RobotDescription(
         name=name,
         pin_model=model,
@@ -200,6 +249,7 @@ def load_platform_file(file: str | Path) -> RobotDescription:
         source=str(file),
         urdf=urdf_path,
         package_dirs=robot_files.mesh_package_dirs(urdf_path),
+        power_model=power_model,
     )
 
 
@@ -208,13 +258,47 @@ def description_from_pinocchio(
     rotors: tuple[RotorDescription, ...] = (),
     torque_bounds: np.ndarray | None = None,
     name: str = "robot",
+    power_model: PowerModel | None = None,
 ) -> RobotDescription:
     """Wrap an in-memory Pinocchio free-flyer model (e.g. a random test tree)."""
     _check_topology(model, Node(None, "<pinocchio model>", "model"))
     nj = model.nv - 6
     if torque_bounds is None:
         torque_bounds = np.tile([-np.inf, np.inf], (nj, 1))
-    return RobotDescription(name, model, tuple(rotors), np.asarray(torque_bounds, float))
+    return RobotDescription(name, model, tuple(rotors), np.asarray(torque_bounds, float), power_model=power_model)
+
+
+def _power_model(node: Node, nj: int) -> PowerModel:
+    """The ``power_model`` entry of a platform file (schema in the module docstring)."""
+    keys = node.mapping(required=("battery_voltage_v", "rotor_current"), optional=("joint_actuator",))
+    voltage = keys["battery_voltage_v"].number(positive=True)
+    entries = keys["rotor_current"].sequence()
+    if len(entries) != 2:
+        raise keys["rotor_current"].error(
+            f"expected 2 points [{{thrust_n: ..., current_a: ...}}, {{...}}] (increasing thrust), got {len(entries)}"
+        )
+    points = []
+    for entry in entries:
+        p = entry.mapping(required=("thrust_n", "current_a"))
+        points.append((p["thrust_n"].number(positive=True), p["current_a"].number(positive=True)))
+    (t0, i0), (t1, i1) = points
+    if t1 <= t0:
+        raise entries[1].child("thrust_n").error(f"expected a thrust above the first point's {t0:g} N, got {t1:g}")
+    if i1 <= i0:
+        raise entries[1].child("current_a").error(f"expected a current above the first point's {i0:g} A, got {i1:g}")
+    joint = {}
+    if "joint_actuator" in keys:
+        ja = keys["joint_actuator"].mapping(
+            required=("motor_constant_nm_per_a", "gear_ratio", "winding_resistance_ohm")
+        )
+        joint = dict(
+            motor_constant_nm_per_a=ja["motor_constant_nm_per_a"].number(positive=True),
+            gear_ratio=ja["gear_ratio"].number(positive=True),
+            winding_resistance_ohm=ja["winding_resistance_ohm"].number(min=0.0),
+        )
+    elif nj > 0:
+        raise node.error(f"missing 'joint_actuator' (the robot has {nj} joints; their power needs the actuator model)")
+    return PowerModel.through_points((t0, i0), (t1, i1), voltage, **joint)
 
 
 def _bounds(node: Node) -> tuple[float, float]:

@@ -37,3 +37,22 @@ rotors:
   - {name: rotor3, position_m: [-0.1602146997, -0.0925, 0.05], axis: [0, 0, 1], spin: -1} # PX4 motor 4, rear-right
   - {name: rotor4, position_m: [0.1602146997, -0.0925, 0.05], axis: [0, 0, 1], spin: -1} # PX4 motor 5, front-right
   - {name: rotor5, position_m: [-0.1602146997, 0.0925, 0.05], axis: [0, 0, 1], spin: +1} # PX4 motor 6, rear-left
+# Electrical power model (borinot_jax.analysis; `borinot solve` reports energy / peak power and
+# writes power_energy.png from it).
+# Rotors: per-motor current I(T) = k T^p through the Borinot paper's two figures, 5 A per motor
+# at hover (~4.7 N) and 35 A at full thrust (16.1 N) (../shared/docs/paper_experiments.md):
+# p = ln 7 / ln(16.1 / 4.7) ~= 1.58, close to momentum theory's 1.5. Power = battery voltage x
+# total current; 22.2 V is the 6S nominal voltage.
+# Limb: ODRI actuator, current i = tau / (Kt N) with Kt = 0.025 N m/A, N = 9
+# (runtime_interfaces.md section 2.5); power max(tau qdot, 0) + R i^2 (no regeneration plus
+# winding losses). R = 0.3 ohm is an *assumption* (typical of a 4004-size 300 KV motor), not a
+# Borinot figure.
+power_model:
+  battery_voltage_v: 22.2
+  rotor_current:
+    - {thrust_n: 4.7, current_a: 5.0}     # hover, paper
+    - {thrust_n: 16.1, current_a: 35.0}   # full thrust, paper
+  joint_actuator:
+    motor_constant_nm_per_a: 0.025
+    gear_ratio: 9.0
+    winding_resistance_ohm: 0.3           # assumption

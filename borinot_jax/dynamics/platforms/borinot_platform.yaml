@@ -20,3 +20,8 @@ rotors:                              # as borinot.yaml
   - {name: rotor3, position_m: [-0.1602146997, -0.0925, 0.05], axis: [0, 0, 1], spin: -1}
   - {name: rotor4, position_m: [0.1602146997, -0.0925, 0.05], axis: [0, 0, 1], spin: -1}
   - {name: rotor5, position_m: [-0.1602146997, 0.0925, 0.05], axis: [0, 0, 1], spin: +1}
+power_model:                         # rotors as borinot.yaml (same propulsion; sources there)
+  battery_voltage_v: 22.2
+  rotor_current:
+    - {thrust_n: 4.7, current_a: 5.0}
+    - {thrust_n: 16.1, current_a: 35.0}

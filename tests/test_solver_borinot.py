@@ -116,3 +116,17 @@ def test_gradient_through_a_padded_horizon_equals_the_unpadded_one(borinot, tail
         g, g_ref = float(get(padded.params)), float(get(grad.params))
         assert np.isfinite(g), name
         assert abs(g - g_ref) <= 1e-6 * max(1.0, abs(g_ref)), f"{name}: padded {g:.8e} vs {g_ref:.8e}"
+
+
+def test_padding_takes_the_unpadded_iterates_on_the_robot(borinot, tail_gradient):
+    """On the state manifold too: a padded horizon converges along the unpadded path."""
+    _, sol, _, _ = tail_gradient
+    problem, xs0, us0 = tail_problem(borinot, padding=4)
+    padded = solvers.solve(problem, SOLVER, xs0, us0)
+    n = int(sol.iterations)
+    assert int(padded.iterations) == n and int(padded.status) == int(sol.status)
+    for field in ("cost", "stop", "reg"):  # round-off only (the quaternion's renormalisation at each step)
+        ref = np.asarray(getattr(sol.log, field)[:n])
+        np.testing.assert_allclose(getattr(padded.log, field)[:n], ref, rtol=1e-9, atol=1e-12 * abs(ref[0]), err_msg=field)
+    np.testing.assert_allclose(padded.xs[:13], sol.xs, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(padded.us[:12], sol.us, rtol=1e-9, atol=1e-12)

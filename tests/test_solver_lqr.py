@@ -296,3 +296,35 @@ def test_solve_with_progress_reports_every_iteration_and_equals_solve():
 
     short = solvers.solve_with_progress(pb, solver, xs0, us0, max_iter=2)  # the same programs, stopped early
     assert int(short.solution.iterations) == 2 and int(short.solution.status) == solvers.Status.MAX_ITERATIONS
+
+
+def pad(problem, n_pad):
+    """The problem with ``n_pad`` zero-duration, cost-free nodes before the terminal node
+    (what a mission's horizon bucket appends)."""
+    def extend(a, fill):
+        return jnp.concatenate([a, jnp.broadcast_to(fill, (n_pad,) + a.shape[1:])], axis=0)
+
+    run = problem.cost.running
+    padded_run = run.replace(refs=jax.tree_util.tree_map(lambda a: extend(a, a[-1]), run.refs),
+                             weights=extend(run.weights, 0.0), lb=extend(run.lb, 0.0), ub=extend(run.ub, 0.0))
+    return with_cost(problem, running=padded_run).replace(
+        dt=extend(problem.dt, 0.0), u_lb=extend(problem.u_lb, problem.u_lb[-1]), u_ub=extend(problem.u_ub, problem.u_ub[-1]))
+
+
+@pytest.mark.parametrize("make", [solvers.BoxFDDP, solvers.UnconstrainedFDDP, solvers.DDP, solvers.BoxDDP],
+                         ids=["box-fddp", "fddp", "ddp", "box-ddp"])
+def test_padding_is_neutral(make):
+    """Padded and unpadded problems take the same iterates (per-iteration log and solution)."""
+    pb = pendulum_problem()
+    solver = make(max_iter=80)
+    a = solvers.solve(pb, solver)
+    b = solvers.solve(pad(pb, 7), solver)
+    assert int(a.iterations) == int(b.iterations) > 3 and int(a.status) == int(b.status)
+    n = int(a.iterations)
+    for field in ("cost", "stop", "step", "reg", "gap"):
+        np.testing.assert_allclose(getattr(b.log, field)[:n], getattr(a.log, field)[:n], rtol=1e-12, atol=1e-14,
+                                   err_msg=field)
+    np.testing.assert_allclose(b.xs[: pb.horizon + 1], a.xs, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(b.xs[pb.horizon + 1 :], jnp.broadcast_to(a.xs[-1], (7, 2)), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(b.us[: pb.horizon], a.us, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(float(b.cost), float(a.cost), rtol=1e-12)

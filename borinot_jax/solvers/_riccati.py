@@ -89,7 +89,9 @@ class BackwardPass:
                             jnp.zeros((N, nu), bool), z(), z(), z(), z(), jnp.asarray(False))
 
 
-def backward_pass(lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int, qp_fixed: bool = False) -> BackwardPass:
+def backward_pass(
+    lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int, qp_fixed: bool = False, timed=None
+) -> BackwardPass:
     """Riccati recursion with projected-Newton box-QP gains.
 
     Args:
@@ -97,6 +99,10 @@ def backward_pass(lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int,
       fs: (N+1, ndx) defects to use (zeros when the trajectory is feasible).
       du_lb, du_ub: (N, nu) bounds on the control step (u_lb - u, u_ub - u; +-inf: none).
       reg: Levenberg regularization added to Quu and Vxx.
+      timed: (N,) bool, nodes of positive duration (default: all). A zero-duration node (a
+        mission's horizon padding) is the identity with no cost, so (Vx, Vxx) pass through it
+        unchanged: it gets no Vxx regularization, and a padded problem takes exactly the
+        iterates of the unpadded one (tests/test_solver_lqr.py, test_padding_is_neutral).
     """
     c = lin.costs
     ndx = lin.Fx.shape[-1]
@@ -109,7 +115,7 @@ def backward_pass(lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int,
 
     def node(carry, inp):
         Vx, Vxx = carry
-        Fx, Fu, lx, lu, lxx, lxu, luu, f, lb, ub = inp
+        Fx, Fu, lx, lu, lxx, lxu, luu, f, lb, ub, has_time = inp
         F = jnp.concatenate([Fx, Fu], axis=1)  # (ndx, ndx + nu)
         Q = F.T @ (Vxx @ F)
         g = F.T @ Vx
@@ -139,13 +145,15 @@ def backward_pass(lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int,
         Qu_c = Qu * free
         Vx_new = Qx + K.T @ Qu_c
         Vxx_new = Qxx + Qxu @ K
-        Vxx_new = 0.5 * (Vxx_new + Vxx_new.T) + reg * eye_x
+        Vxx_new = 0.5 * (Vxx_new + Vxx_new.T) + jnp.where(has_time, reg, 0.0) * eye_x
         Vx_new = Vx_new + Vxx_new @ f
         dg_k = -(Qu_c @ k)
         dq_k = -(k @ (Quu @ k))
         return (Vx_new, Vxx_new), (k, K, Vx_new, Vxx_new, Qu_c, free, dg_k, dq_k)
 
-    inputs = (lin.Fx, lin.Fu, c.lx, c.lu, c.lxx, c.lxu, c.luu, fs[:-1], du_lb, du_ub)
+    if timed is None:
+        timed = jnp.ones(lin.Fx.shape[0], bool)
+    inputs = (lin.Fx, lin.Fu, c.lx, c.lu, c.lxx, c.lxu, c.luu, fs[:-1], du_lb, du_ub, timed)
     _, (k, K, Vx, Vxx, Qu, free, dg_k, dq_k) = jax.lax.scan(node, (VxN, VxxN), inputs, reverse=True)
     Vx = jnp.concatenate([Vx, VxN[None]], axis=0)
     Vxx = jnp.concatenate([Vxx, VxxN[None]], axis=0)

@@ -157,7 +157,8 @@ def _direction(problem: Problem, solver: FDDP, s: SolverState, lin: Linearizatio
     du_ub = jnp.where(use_box, problem.u_ub - s.us, inf)
 
     def attempt(reg):
-        return backward_pass(lin, fs, du_lb, du_ub, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled)
+        return backward_pass(lin, fs, du_lb, du_ub, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled,
+                             problem.dt > 0)
 
     if solver.unrolled:
         return s.reg, attempt(s.reg)

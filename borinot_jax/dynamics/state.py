@@ -30,8 +30,18 @@ def split(x, nj: int):
 
 
 def nj_of(x) -> int:
-    """Number of joints from the state length (nx = 13 + 2 nj)."""
+    """Number of joints from the state length (nx = 13 + 2 nj); x: (..., nx)."""
     return (x.shape[-1] - 13) // 2
+
+
+TANGENT_GROUPS = ("base_position", "base_orientation", "joints", "base_linear_velocity", "base_angular_velocity",
+                  "joint_velocities")
+
+
+def tangent_groups(nj: int) -> dict[str, int]:
+    """The groups of the tangent dx (ndx,) in order, with their sizes: base position 3 [m],
+    base orientation 3 [rad], joints nj, base linear 3 and angular 3 velocity, joint rates nj."""
+    return dict(zip(TANGENT_GROUPS, (3, 3, nj, 3, 3, nj)))
 
 
 def zero(nj: int, dtype=jnp.float64):

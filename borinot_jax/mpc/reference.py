@@ -5,6 +5,10 @@ manifold, x_i (+) a (x_{i+1} (-) x_i) with a = (t - t_i)/dt (not eagle-mpc's zer
 hold, whose integer division made a = 0). Past the end it holds a hover at the last
 position: yaw-only attitude, joints as at the end, zero velocities (eagle-mpc's Rail MPC
 rule). Controls interpolate linearly and become ``u_hover`` past the end.
+
+:func:`locate` and :func:`interpolate` are the one implementation of "where is t in a
+node sequence, and the state there on the manifold", shared with the tracking controller.
+Shapes: xs (M+1, nx), us (M, nu); times in seconds.
 """
 
 from __future__ import annotations
@@ -31,29 +35,41 @@ class Reference:
         return self.dt * self.us.shape[0]
 
 
+def quat_yaw(q):
+    """Yaw [rad] of a quaternion (x, y, z, w) (the Z of a ZYX decomposition)."""
+    return jnp.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
+
+
 def hover_hold(x, nj: int):
     """x with roll and pitch removed (yaw kept) and zero velocities."""
-    q = x[3:7]
-    yaw = jnp.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
+    yaw = quat_yaw(x[3:7])
     qy = jnp.stack([jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(0.5 * yaw), jnp.cos(0.5 * yaw)])
     return jnp.concatenate([x[:3], qy, x[7 : 7 + nj], jnp.zeros(6 + nj, x.dtype)])
 
 
-def _locate(ref: Reference, t):
-    M = ref.us.shape[0]
-    s = (t - ref.t0) / ref.dt
+def locate(M: int, t0, dt, t):
+    """Where time t [s] falls in M intervals of dt from t0: (interval i in [0, M-1],
+    fraction a in [0, 1] within it, whether t is at or past the end)."""
+    s = (t - t0) / dt
     i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, M - 1)
     a = jnp.clip(s - i, 0.0, 1.0)
     return i, a, s >= M
 
 
+def interpolate(xs, i, a):
+    """x_i (+) a (x_{i+1} (-) x_i): the state a of the way from node i to i+1 (nx,)."""
+    x0, x1 = xs[i], xs[i + 1]
+    return st.integrate(x0, a * st.difference(x0, x1))
+
+
+def _locate(ref: Reference, t):
+    return locate(ref.us.shape[0], ref.t0, ref.dt, t)
+
+
 def state_at(ref: Reference, t):
     """Reference state (nx,) at time t [s]."""
-    nj = (ref.xs.shape[-1] - 13) // 2
     i, a, past = _locate(ref, t)
-    x0, x1 = ref.xs[i], ref.xs[i + 1]
-    x = st.integrate(x0, a * st.difference(x0, x1))
-    return jnp.where(past, hover_hold(ref.xs[-1], nj), x)
+    return jnp.where(past, hover_hold(ref.xs[-1], st.nj_of(ref.xs)), interpolate(ref.xs, i, a))
 
 
 def control_at(ref: Reference, t):
@@ -85,8 +101,3 @@ def shift_plan(xs, us, t_plan, dt, t, ref: Reference, ref_samples=None):
     xs_new = jnp.where(beyond[:, None], xr, xs_new)
     us_new = jnp.where(beyond[:-1, None], ur[:-1], us_new[:-1])
     return xs_new, us_new
-
-
-def quat_yaw(q):
-    return jnp.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
-

@@ -7,8 +7,10 @@ Given the latest MPC plan (xs, us, K from time t_plan, node dt), at time t:
   the limb (the ODRI drivers' tau = tau_ref + Kp (q_ref - q) + Kd (v_ref - v)), rotor
   thrusts feed-forward only.
 
-u_ff is the plan's control of the node containing t and x_plan(t) the plan interpolated on
-the manifold.
+u_ff is the plan's control of the node containing t (zero-order hold) and x_plan(t) the plan
+interpolated on the manifold (:func:`~borinot_jax.mpc.reference.interpolate`; held at the
+plan's last node past its end). Shapes: xs (N+1, nx), us (N, nu), K (N, nu, ndx), x (nx,);
+t, t_plan, dt in seconds; kp [N m/rad], kd [N m s/rad].
 """
 
 from __future__ import annotations
@@ -16,22 +18,20 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..dynamics import state as st
+from .reference import interpolate, locate
 
 MODES = ("riccati", "pd")
 
 
 def tracking_control(xs, us, K, t_plan, dt, x, t, u_lb, u_ub, mode: str = "riccati", kp=2.0, kd=0.1):
     """Control (nu,) at time t from the plan; see the module docstring."""
-    N = us.shape[0]
-    s = (t - t_plan) / dt
-    i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, N - 1)
-    a = jnp.clip(s - i, 0.0, 1.0)
-    x_plan = st.integrate(xs[i], a * st.difference(xs[i], xs[i + 1]))
+    i, a, _ = locate(us.shape[0], t_plan, dt, t)
+    x_plan = interpolate(xs, i, a)
     u = us[i]
     if mode == "riccati":
         u = u + K[i] @ st.difference(x_plan, x)
     elif mode == "pd":
-        nj = (x.shape[-1] - 13) // 2
+        nj = st.nj_of(x)
         nq = 7 + nj
         dq_err = x_plan[7:nq] - x[7:nq]
         dv_err = x_plan[nq + 6 :] - x[nq + 6 :]

@@ -16,24 +16,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..dynamics import spatial as sp
 from ..mpc import MPC, mpc_step, state_at, tracking_control
-from .mujoco_model import build_mujoco
+from .mujoco_model import build_mujoco, from_mujoco, to_mujoco
 
 
 def to_mujoco_jnp(x, nj: int):
-    R = sp.quat_to_rot(x[3:7])
-    q = x[3:7]
-    qpos = jnp.concatenate([x[:3], jnp.stack([q[3], q[0], q[1], q[2]]), x[7 : 7 + nj]])
-    qvel = jnp.concatenate([R @ x[7 + nj : 10 + nj], x[10 + nj : 13 + nj], x[13 + nj :]])
-    return qpos, qvel
+    """:func:`~borinot_jax.sim.mujoco_model.to_mujoco` in jax.numpy (traceable)."""
+    return to_mujoco(x, nj, xp=jnp)
 
 
 def from_mujoco_jnp(qpos, qvel, nj: int):
-    q = jnp.stack([qpos[4], qpos[5], qpos[6], qpos[3]])
-    q = q / jnp.linalg.norm(q)
-    R = sp.quat_to_rot(q)
-    return jnp.concatenate([qpos[:3], q, qpos[7 : 7 + nj], R.T @ qvel[:3], qvel[3:6], qvel[6 : 6 + nj]])
+    """:func:`~borinot_jax.sim.mujoco_model.from_mujoco` in jax.numpy (traceable)."""
+    return from_mujoco(qpos, qvel, nj, xp=jnp)
 
 
 @dataclasses.dataclass(frozen=True)

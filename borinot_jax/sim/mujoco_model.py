@@ -17,7 +17,9 @@ base linear v    base frame                   world frame
 base angular w   base frame                   base frame
 ===============  ===========================  =====================================
 
-:func:`to_mujoco` / :func:`from_mujoco` convert (numpy).
+:func:`to_mujoco` / :func:`from_mujoco` convert, with numpy by default or with any array
+namespace ``xp`` that has numpy's ``stack`` / ``concatenate`` / ``linalg.norm`` (``xp=jax.numpy``
+inside jitted MJX loops, :mod:`~borinot_jax.sim.batched`): one implementation for both.
 """
 
 from __future__ import annotations
@@ -122,32 +124,35 @@ def build_mujoco(desc: RobotDescription, **options):
     return mujoco.MjModel.from_xml_string(mjcf(desc, **options))
 
 
-def _quat_to_rot_xyzw(q):
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+def _quat_to_rot_xyzw(q, xp=np):
+    """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w), with array namespace xp."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    return xp.stack([
+        xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
+        xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
+        xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
     ])
 
 
-def to_mujoco(x: np.ndarray, nj: int) -> tuple[np.ndarray, np.ndarray]:
-    """Our state x -> MuJoCo (qpos, qvel)."""
-    x = np.asarray(x, float)
+def to_mujoco(x, nj: int, xp=np):
+    """Our state x (nx,) -> MuJoCo (qpos (nq,), qvel (nv,)); numpy float64 unless xp is given."""
+    if xp is np:
+        x = np.asarray(x, float)
     p, q, qj, v, w, dq = x[:3], x[3:7], x[7 : 7 + nj], x[7 + nj : 10 + nj], x[10 + nj : 13 + nj], x[13 + nj :]
-    R = _quat_to_rot_xyzw(q)
-    qpos = np.concatenate([p, [q[3], q[0], q[1], q[2]], qj])
-    qvel = np.concatenate([R @ v, w, dq])
+    R = _quat_to_rot_xyzw(q, xp)
+    qpos = xp.concatenate([p, xp.stack([q[3], q[0], q[1], q[2]]), qj])
+    qvel = xp.concatenate([R @ v, w, dq])
     return qpos, qvel
 
 
-def from_mujoco(qpos: np.ndarray, qvel: np.ndarray, nj: int) -> np.ndarray:
+def from_mujoco(qpos, qvel, nj: int, xp=np):
     """MuJoCo (qpos, qvel) -> our state x (quaternion normalised, w >= 0 not enforced)."""
-    qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
-    q = np.array([qpos[4], qpos[5], qpos[6], qpos[3]])
-    q /= np.linalg.norm(q)
-    R = _quat_to_rot_xyzw(q)
-    return np.concatenate([qpos[:3], q, qpos[7 : 7 + nj], R.T @ qvel[:3], qvel[3:6], qvel[6 : 6 + nj]])
+    if xp is np:
+        qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
+    q = xp.stack([qpos[4], qpos[5], qpos[6], qpos[3]])
+    q = q / xp.linalg.norm(q)
+    R = _quat_to_rot_xyzw(q, xp)
+    return xp.concatenate([qpos[:3], q, qpos[7 : 7 + nj], R.T @ qvel[:3], qvel[3:6], qvel[6 : 6 + nj]])
 
 
 def acceleration_from_mujoco(x: np.ndarray, qacc: np.ndarray, nj: int) -> np.ndarray:

@@ -82,6 +82,53 @@ def _values(spec_terms: dict[str, TermSpec], u_hover: np.ndarray) -> dict[str, T
 
 
 @dataclasses.dataclass(frozen=True)
+class StageTables:
+    """Per-stage timing and running-cost data of a compiled mission (numpy; S stages).
+
+    What receding-horizon controllers need to rebuild a stage's cost at any time (see
+    :mod:`borinot_jax.mpc.weighted`, :mod:`borinot_jax.mpc.carrot`).
+
+    Attributes:
+      names: (S,) stage names. kinds: (S,) ``"navigation"`` | ``"task"``.
+      start, end: (S,) stage start / end times [s] (end = start + nodes * dt).
+      governing: (S,) int, the task stage governing each stage: itself for a task stage,
+        the next task stage for a navigation stage (eagle-mpc's merge); a trailing
+        navigation stage governs itself.
+      first_node: (S,) int, the stage's first running node (a stage without nodes: the next
+        node, at most the last one).
+      slots: the running residual slots in cost order; slices: slot -> its components
+        within the nr residual components.
+      refs: slot -> (S, ref_size); weights, lb, ub: (S, nr): the running cost data at each
+        stage's first node.
+      task_slots: (S,) per stage, the slots holding the stage's own (task) terms; the other
+        slots carry the mission's ``defaults`` (regularisation) or are off (weight 0).
+    """
+
+    names: tuple[str, ...]
+    kinds: tuple[str, ...]
+    start: np.ndarray
+    end: np.ndarray
+    governing: np.ndarray
+    first_node: np.ndarray
+    slots: tuple[str, ...]
+    slices: dict[str, slice]
+    refs: dict[str, np.ndarray]
+    weights: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    task_slots: tuple[frozenset[str], ...]
+
+    @property
+    def task_mask(self) -> np.ndarray:
+        """(S, nr) bool: the components of each stage's task terms."""
+        mask = np.zeros(self.weights.shape, bool)
+        for i, slots in enumerate(self.task_slots):
+            for slot in slots:
+                mask[i, self.slices[slot]] = True
+        return mask
+
+
+@dataclasses.dataclass(frozen=True)
 class CompiledMission:
     """A mission as a solvable problem, with what is needed to read its solution back.
 
@@ -110,6 +157,30 @@ class CompiledMission:
     def trim(self, xs, us):
         """The unpadded trajectory: xs (n_nodes + 1, nx), us (n_nodes, nu)."""
         return np.asarray(xs)[: self.n_nodes + 1], np.asarray(us)[: self.n_nodes]
+
+    def stage_tables(self) -> StageTables:
+        """Per-stage start/end times, governing task stage, first node and running cost data."""
+        spec = self.spec
+        starts, ends, first = [], [], []
+        t, k = 0.0, 0
+        for s in spec.stages:
+            starts.append(t)
+            ends.append(t + s.nodes * spec.dt)
+            first.append(k)
+            t += s.nodes * spec.dt
+            k += s.nodes
+        governing = np.arange(len(spec.stages))
+        for i in range(len(spec.stages) - 2, -1, -1):
+            if spec.stages[i].kind != "task":
+                governing[i] = governing[i + 1]
+        first = np.minimum(first, self.n_nodes - 1)
+        stack, data = self.problem.cost.residual, self.problem.cost.running
+        take = lambda a: np.asarray(a)[first]  # noqa: E731
+        task = tuple(frozenset(slot for name, slot in self.slots[s.name].items() if name not in spec.default_terms)
+                     for s in spec.stages)
+        return StageTables(tuple(s.name for s in spec.stages), tuple(s.kind for s in spec.stages), np.array(starts),
+                           np.array(ends), governing, first, tuple(stack.names), stack.slices(self.model),
+                           {n: take(v) for n, v in data.refs.items()}, take(data.weights), take(data.lb), take(data.ub), task)
 
 
 def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucket: int = DEFAULT_BUCKET,

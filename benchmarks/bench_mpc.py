@@ -32,13 +32,13 @@ class CrocoddylRail:
         import crocoddyl
         import numpy as np
 
-        from borinot_jax.mpc.controllers import RAIL_CONTROL_WEIGHT, RAIL_STATE_WEIGHTS
+        from borinot_jax.mpc.rail import RAIL_CONTROL_WEIGHT, rail_state_weights
         from borinot_jax.reference.crocoddyl_models import integrated_model, state_and_actuation
 
         self.state, actuation = state_and_actuation(desc)
         self.xs_ref, self.us_ref, self.dt_ref, self.u_hover = np.asarray(xs_ref), np.asarray(us_ref), dt_ref, np.asarray(u_hover)
         self.N, self.dt, self.iterations = horizon, dt, iterations
-        w = np.asarray(RAIL_STATE_WEIGHTS)
+        w = rail_state_weights(desc.pin_model.nv - 6)
         self.track = []
         models = []
         for k in range(horizon + 1):

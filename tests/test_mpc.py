@@ -187,3 +187,78 @@ def test_batched_closed_loop_agrees_with_the_mujoco_loop(rail, sagittal, borinot
     np.testing.assert_allclose(batch.position[0], single.xs[::10, :3], atol=1e-3)
     assert np.all(batch.position_rms < 0.03) and not batch.fallback.any()
     assert np.abs(batch.position[1] - batch.position[0]).max() > 1e-5  # the heavier plant differs
+
+
+def test_zero_control_ref_falls_back_to_hover_on_the_first_tick(rail, sagittal, borinot):
+    """control_ref="zero" changes the cost's control reference, not the fallback: a failed
+    first tick (no previous plan) outputs the hover controls, not zero thrust."""
+    m, xs, us = sagittal
+    ctrl = bm.rail_mpc(borinot, xs, us, 0.02, m.u_hover, control_ref="zero")
+    ctrl._compiled = rail._compiled  # same structure and shapes: reuse the compiled tick
+    np.testing.assert_array_equal(ctrl.params.control_ref, 0.0)
+    np.testing.assert_array_equal(ctrl.params.reference.u_hover, m.u_hover)
+    out = ctrl.step(ctrl.init(xs[0]), np.full_like(xs[0], np.nan), 0.0)  # injected failure, tick 0
+    assert bool(out.stats.fallback)
+    lb, ub = np.asarray(ctrl.params.u_lb), np.asarray(ctrl.params.u_ub)
+    np.testing.assert_array_equal(out.u0, np.clip(m.u_hover, lb, ub))
+    assert np.all(np.asarray(out.u0[:6]) > 1.0)  # hover thrusts [N]
+
+
+def test_controller_kinds_and_default_weights():
+    assert bm.KINDS == ("rail", "weighted", "carrot") and tuple(bm.ControllerKind) == bm.KINDS
+    assert bm.MPCConfig("carrot").kind is bm.ControllerKind.CARROT
+    with pytest.raises(ValueError, match="controller kind"):
+        bm.MPCConfig("rails")
+    borinot_w = (1000.0,) * 3 + (500.0,) * 3 + (50.0,) * 2 + (50.0,) * 3 + (20.0,) * 3 + (2.0,) * 2  # former constant
+    np.testing.assert_array_equal(bm.rail_state_weights(2), borinot_w)
+    assert bm.rail_state_weights(0).shape == (12,) and bm.rail_state_weights(5).shape == (22,)
+    np.testing.assert_array_equal(bm.rail_state_weights(1, joints=7.0)[6], 7.0)
+
+
+def limbed_platform(n_joints: int = 4):
+    """The bare Borinot platform with a hanging n-joint limb (RY, RX, PZ, RY, ...): a robot
+    with another number and mix of joints that can hover."""
+    import pinocchio as pin
+
+    base = bd.load_description("borinot_platform")
+    model = pin.Model(base.pin_model)
+    makers = (pin.JointModelRY, pin.JointModelRX, pin.JointModelPZ, pin.JointModelRY)
+    parent = 1
+    for k in range(n_joints):
+        offset = pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.05 if k == 0 else -0.2]))
+        jid = model.addJoint(parent, makers[k % len(makers)](), offset, f"limb_j{k}")
+        link = pin.Inertia(0.08, np.array([0.0, 0.0, -0.1]), 1e-4 * np.eye(3))
+        model.appendBodyToJoint(jid, link, pin.SE3.Identity())
+        model.addBodyFrame(f"limb_l{k}", jid, pin.SE3.Identity(), model.addJointFrame(jid, -1))
+        parent = jid
+    bounds = np.tile([-5.0, 5.0], (n_joints, 1))
+    return bd.description_from_pinocchio(model, base.rotors, torque_bounds=bounds, name="limbed")
+
+
+@pytest.mark.parametrize("robot", ["borinot_platform", "limbed"])
+def test_rail_mpc_on_other_robots(robot):
+    """Rail-MPC with default weights on a robot without joints and on one with 4 joints:
+    from 3 cm below a hover reference, 30 ticks (our dynamics as the plant) stay finite,
+    within the bounds, and close most of the gap."""
+    model = bd.load_robot("borinot_platform") if robot == "borinot_platform" else bd.build_model(limbed_platform())
+    x0 = bd.zero_state(model.nj)
+    u_hover = np.asarray(bd.hover_controls(model, x0))
+    M = 60
+    ctrl = bm.rail_mpc(model, np.tile(x0, (M + 1, 1)), np.tile(u_hover, (M, 1)), 0.02, u_hover, horizon=10)
+    np.testing.assert_array_equal(ctrl.params.state_w, bm.rail_state_weights(model.nj))
+    plant = jax.jit(lambda x, u: jax.lax.fori_loop(0, 10, lambda i, x: bd.euler_step(model, x, u, 1e-3), x))  # 10 ms
+    lb, ub = np.asarray(model.u_lb), np.asarray(model.u_ub)
+    x = x0.at[2].add(-0.03)
+    state = ctrl.init(x)
+    for k in range(30):
+        out = ctrl.step(state, x, 0.01 * k)
+        state = out.state
+        u = np.asarray(out.u0)
+        assert np.all(np.isfinite(u)) and np.all(np.isfinite(np.asarray(out.xs))) and not bool(out.stats.fallback)
+        assert np.all(u >= lb) and np.all(u <= ub)
+        x = plant(x, out.u0)
+    err = np.asarray(x - x0)
+    nq = model.nq
+    assert np.linalg.norm(err[:3]) < 0.01, err  # from 3 cm
+    assert np.abs(err[3:nq]).max() < 0.02, err  # level, limb at its reference
+    assert np.abs(err[nq:]).max() < 0.05, err  # nearly at rest

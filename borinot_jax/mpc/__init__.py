@@ -1,10 +1,35 @@
-"""Real-time MPC: Rail / Weighted / Carrot controllers and the 400 Hz tracking controller."""
+"""Real-time MPC: Rail / Weighted / Carrot controllers and the 400 Hz tracking controller.
 
-from .controllers import KINDS, MPC, MPCConfig, MPCOutput, MPCParams, MPCState, MPCStats, carrot_mpc, mpc_step, rail_mpc, weighted_mpc
+- :mod:`.tick`: the shared tick (warm start, fixed iterations, finiteness check, fallback),
+  :class:`MPC` (init / compile / step), :class:`MPCConfig`, :class:`ControllerKind`;
+- :mod:`.rail`, :mod:`.weighted`, :mod:`.carrot`: one controller each, with its own traced
+  params (:class:`RailParams`, :class:`WeightedParams`, :class:`CarrotParams`, all
+  :class:`MPCParams`), per-node cost data and constructor;
+- :mod:`.reference`: the offline trajectory sampled on the manifold at any time;
+- :mod:`.tracking`: the controller that runs between MPC ticks.
+"""
+
+from .carrot import CarrotParams, carrot_mpc
+from .rail import RAIL_CONTROL_WEIGHT, RAIL_STATE_GROUP_WEIGHTS, RailParams, rail_mpc, rail_state_weights
 from .reference import Reference, control_at, hover_hold, resample, shift_plan, state_at
+from .tick import (
+    KINDS,
+    MPC,
+    ControllerKind,
+    MPCConfig,
+    MPCOutput,
+    MPCParams,
+    MPCState,
+    MPCStats,
+    StageSchedule,
+    mpc_step,
+)
 from .tracking import MODES, tracking_control
+from .weighted import WeightedParams, weighted_mpc
 
 __all__ = [
-    "KINDS", "MODES", "MPC", "MPCConfig", "MPCOutput", "MPCParams", "MPCState", "MPCStats", "Reference", "carrot_mpc",
-    "control_at", "hover_hold", "mpc_step", "rail_mpc", "resample", "shift_plan", "state_at", "tracking_control", "weighted_mpc",
+    "KINDS", "MODES", "MPC", "RAIL_CONTROL_WEIGHT", "RAIL_STATE_GROUP_WEIGHTS", "CarrotParams", "ControllerKind",
+    "MPCConfig", "MPCOutput", "MPCParams", "MPCState", "MPCStats", "RailParams", "Reference", "StageSchedule",
+    "WeightedParams", "carrot_mpc", "control_at", "hover_hold", "mpc_step", "rail_mpc", "rail_state_weights", "resample", "shift_plan",
+    "state_at", "tracking_control", "weighted_mpc",
 ]

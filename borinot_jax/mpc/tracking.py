@@ -10,7 +10,7 @@ Given the latest MPC plan (xs, us, K from time t_plan, node dt), at time t:
 u_ff is the plan's control of the node containing t (zero-order hold) and x_plan(t) the plan
 interpolated on the manifold (:func:`~borinot_jax.mpc.reference.interpolate`; held at the
 plan's last node past its end). Shapes: xs (N+1, nx), us (N, nu), K (N, nu, ndx), x (nx,);
-t, t_plan, dt in seconds; kp [N m/rad], kd [N m s/rad].
+t, t_plan, dt in seconds; kp [N m/rad], kd [N m s/rad] (prismatic joints: N/m, N s/m).
 """
 
 from __future__ import annotations

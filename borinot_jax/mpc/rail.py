@@ -1,0 +1,116 @@
+"""Rail-MPC (the paper's): track an offline trajectory with a weighted state cost.
+
+Per running node k at time t_k = t + k dt [s] (N nodes, then a terminal node)::
+
+    1/2 |x_k (-) x_ref(t_k)|^2_Wx + 1/2 |u_k - u_ref|^2_Wu        terminal: factor * 1/2 |x_N (-) x_ref(t_N)|^2_Wx
+
+x_ref is the offline solution interpolated on the manifold, a hover hold after its end
+(:func:`~borinot_jax.mpc.reference.state_at`). u_ref is the hover controls (``control_ref=
+"hover"``) or zero (``"zero"``); either way the fallback control of a failed first tick is
+the hover controls (the reference's ``u_hover``), never u_ref.
+
+Default weights are per tangent group (:data:`RAIL_STATE_GROUP_WEIGHTS`, expanded for any
+number of joints by :func:`rail_state_weights`), after eagle-mpc's
+hexacopter370_flying_arm_3 rail weights (80/1 split between position-like and rate terms)
+scaled for Borinot.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._struct import struct
+from ..costs import CostData, CostStack, Residual
+from ..dynamics import state as st
+from .tick import MPC, ControllerKind, MPCConfig, MPCParams, actuator_bounds, make_reference, template_problem
+
+# Tangent-group weights of the state tracking cost (see dynamics.state.tangent_groups).
+RAIL_STATE_GROUP_WEIGHTS = {
+    "base_position": 1000.0, "base_orientation": 500.0, "joints": 50.0,
+    "base_linear_velocity": 50.0, "base_angular_velocity": 20.0, "joint_velocities": 2.0,
+}
+RAIL_CONTROL_WEIGHT = 0.1
+
+
+def rail_state_weights(nj: int, **overrides: float) -> np.ndarray:
+    """(ndx,) state weights of a robot with nj joints: :data:`RAIL_STATE_GROUP_WEIGHTS` per
+    tangent group, with ``overrides`` (group name -> weight)."""
+    groups = {**RAIL_STATE_GROUP_WEIGHTS, **overrides}
+    unknown = set(groups) - set(st.TANGENT_GROUPS)
+    if unknown:
+        raise ValueError(f"unknown tangent groups {sorted(unknown)}; expected {', '.join(st.TANGENT_GROUPS)}")
+    return np.concatenate([np.full(n, groups[g]) for g, n in st.tangent_groups(nj).items()])
+
+
+@struct
+class RailParams(MPCParams):
+    """Traced data of a Rail-MPC.
+
+    Attributes (besides reference, u_lb, u_ub):
+      state_w: (ndx,) state weights Wx. control_w: (nu,) control weights Wu.
+      control_ref: (nu,) control reference u_ref. terminal_factor: () terminal weight factor.
+    """
+
+    state_w: jax.Array
+    control_w: jax.Array
+    control_ref: jax.Array
+    terminal_factor: jax.Array
+
+    kind: ClassVar[ControllerKind] = ControllerKind.RAIL
+
+    def node_data(self, cfg, times, ref_samples):
+        return rail_data(cfg, self, times, ref_samples)
+
+
+def rail_stacks() -> tuple[CostStack, CostStack]:
+    """The (running, terminal) cost structure of a Rail-MPC."""
+    running = CostStack(("track", "reg_control"), (Residual("state"), Residual("control")))
+    terminal = CostStack(("track",), (Residual("state"),), terminal=True)
+    return running, terminal
+
+
+def rail_data(cfg: MPCConfig, p: RailParams, times, ref_samples):
+    """Per-node cost data (see the module docstring) at the node times (N+1,)."""
+    xr, _ = ref_samples
+    N, nu = cfg.horizon, p.control_w.shape[0]
+    u_ref = jnp.broadcast_to(p.control_ref, (N, nu))
+    w = jnp.concatenate([p.state_w, p.control_w])
+    running = CostData({"track": xr[:N], "reg_control": u_ref}, jnp.broadcast_to(w, (N, w.shape[0])),
+                       jnp.zeros((N, w.shape[0])), jnp.zeros((N, w.shape[0])))
+    ndx = p.state_w.shape[0]
+    terminal = CostData({"track": xr[N]}, p.state_w * p.terminal_factor, jnp.zeros(ndx), jnp.zeros(ndx))
+    return running, terminal
+
+
+def rail_mpc(model, xs_ref, us_ref, dt_ref: float, u_hover, *, horizon: int = 35, dt: float = 0.02, iterations: int = 1,
+             state_weights=None, control_weight: float = RAIL_CONTROL_WEIGHT, control_ref: str = "hover",
+             terminal_factor: float = 10.0, integrator: str = "euler") -> MPC:
+    """Rail-MPC tracking an offline trajectory.
+
+    Args:
+      model: the robot model. xs_ref (M+1, nx), us_ref (M, nu): the offline trajectory at
+        nodes of dt_ref [s]. u_hover: (nu,) hover controls (after the reference's end, and
+        the fallback of a failed first tick).
+      horizon, dt [s], iterations: N nodes of dt, solver iterations per tick.
+      state_weights: (ndx,) Wx; default :func:`rail_state_weights` for the model's joints.
+      control_weight: Wu = control_weight * ones(nu). control_ref: ``"hover"`` (u_ref =
+        u_hover) or ``"zero"``. terminal_factor: terminal Wx multiplier.
+      integrator: ``"euler"`` | ``"rk4"``.
+    """
+    if control_ref not in ("hover", "zero"):
+        raise ValueError(f"unknown control_ref {control_ref!r}; expected 'hover' or 'zero'")
+    cfg = MPCConfig(ControllerKind.RAIL, horizon, iterations, dt, integrator)
+    running, terminal = rail_stacks()
+    u_hover = np.asarray(u_hover)
+    u_ref = u_hover if control_ref == "hover" else np.zeros(model.nu)
+    if state_weights is None:
+        state_weights = rail_state_weights(model.nj)
+    a = lambda v: jnp.asarray(v, model.dtype)  # noqa: E731
+    params = RailParams(reference=make_reference(model, xs_ref, us_ref, dt_ref, u_hover), **actuator_bounds(model),
+                        state_w=a(state_weights), control_w=a(control_weight * np.ones(model.nu)), control_ref=a(u_ref),
+                        terminal_factor=a(terminal_factor))
+    return MPC(cfg, template_problem(model, cfg, running, terminal, xs_ref[0]), params, u_hover)

@@ -23,7 +23,8 @@ def test_stage_tables_of_sagittal(borinot):
         np.testing.assert_array_equal(ref, np.asarray(run.refs[slot])[t.first_node])
     place = m.slots["hold_waypoint"]["base_placement"]
     np.testing.assert_allclose(t.refs[place][1, :3], [5.0, 0.0, 0.0])
-    np.testing.assert_array_equal(t.weights[:, t.slices[place]], np.array([0.0, 2000.0, 0.0, 2000.0])[:, None] * np.ones(6))
+    w_place = np.array([0.0, 2000.0, 0.0, 2000.0])[:, None] * np.ones(6)  # on in the task stages only
+    np.testing.assert_array_equal(t.weights[:, t.slices[place]], w_place)
     # task terms vs the mission's defaults
     assert t.task_slots[0] == t.task_slots[2] == frozenset()
     task = {m.slots["hold_waypoint"][n] for n in ("base_placement", "base_velocity", "tail_down")}

@@ -180,7 +180,8 @@ class CompiledMission:
                      for s in spec.stages)
         return StageTables(tuple(s.name for s in spec.stages), tuple(s.kind for s in spec.stages), np.array(starts),
                            np.array(ends), governing, first, tuple(stack.names), stack.slices(self.model),
-                           {n: take(v) for n, v in data.refs.items()}, take(data.weights), take(data.lb), take(data.ub), task)
+                           {n: take(v) for n, v in data.refs.items()}, take(data.weights), take(data.lb), take(data.ub),
+                           task)
 
 
 def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucket: int = DEFAULT_BUCKET,

@@ -11,6 +11,7 @@ generalized force is linear in u: tau = B u with B (nv, nu) constant in the base
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from . import spatial as sp
@@ -39,10 +40,12 @@ def generalized_force(model: RobotModel, u):
     return actuation_matrix(model) @ u
 
 
+@jax.jit
 def hover_controls(model: RobotModel, x):
     """Minimum-norm controls giving zero acceleration at state x (exact when achievable).
 
-    Solves B u = b(q, v) in the least-squares, minimum-norm sense.
+    Solves B u = b(q, v) in the least-squares, minimum-norm sense. Jitted: called eagerly
+    (as when a mission is compiled) it is one cached program, not ~80 tiny ones (3.7 s).
     """
     q, v = x[: model.nq], x[model.nq :]
     b = nonlinear_effects(model, q, v)

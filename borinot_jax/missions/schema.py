@@ -121,9 +121,6 @@ class MissionSpec:
     def duration_s(self) -> float:
         return self.n_nodes * self.dt
 
-    def stage_of_nodes(self) -> list[int]:
-        return [i for i, s in enumerate(self.stages) for _ in range(s.nodes)]
-
     def stage_times(self) -> tuple[tuple[float, float], ...]:
         """(start, end) time [s] of every stage, in the order of ``stages``.
 

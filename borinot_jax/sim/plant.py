@@ -105,7 +105,7 @@ class MujocoPlant:
         from ..dynamics.state import integrate
 
         dx = self._rng.normal(size=self._noise.shape) * self._noise
-        return np.asarray(integrate(np.asarray(x), np.concatenate([dx[:6 + self.nj], dx[6 + self.nj :]])))
+        return np.asarray(integrate(np.asarray(x), dx))
 
     def step(self, u) -> np.ndarray:
         """Apply controls u (nu,) for one step; returns the control actually applied."""

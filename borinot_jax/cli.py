@@ -35,17 +35,30 @@ Exit status: 0 converged, 2 bad input, 3 not converged (the trajectory is still 
 """
 
 
-def _setup_jax(args) -> None:
+def _setup_jax(args):
+    """Pin the process, configure JAX; returns the solver program store (None with --no-cache).
+
+    The XLA compilation cache keeps compiled executables; the program store beside it
+    (``<cache>/borinot-programs``) keeps the solver's exported programs, so a warm start
+    skips tracing and lowering (``borinot_jax.solvers.programs``).
+    """
     from ._cpu import configure_cpu_process
 
     configure_cpu_process()
     import jax
 
     jax.config.update("jax_enable_x64", not getattr(args, "float32", False))
-    if not getattr(args, "no_cache", False):
-        cache = args.cache_dir or os.environ.get("BORINOT_CACHE_DIR") or str(Path.home() / ".cache" / "borinot_jax" / "xla")
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    if getattr(args, "no_cache", False):
+        return None
+    from .solvers.programs import ProgramStore
+
+    cache = args.cache_dir or os.environ.get("BORINOT_CACHE_DIR") or str(Path.home() / ".cache" / "borinot_jax" / "xla")
+    jax.config.update("jax_compilation_cache_dir", cache)
+    # every program, the small ones too: each costs a compile on every start otherwise
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    if os.environ.get("BORINOT_PROGRAM_STORE", "1") == "0":  # benchmarks/bench_startup.py compares the routes
+        return None
+    return ProgramStore(Path(cache) / "borinot-programs")
 
 
 def _log(args):
@@ -78,7 +91,7 @@ def cmd_solve(args) -> int:
         spec = load_mission(args.mission)  # validated before any JAX runs
     except ConfigError as err:
         return _fail(str(err), EXIT_BAD_INPUT)
-    _setup_jax(args)
+    store = _setup_jax(args)
     import dataclasses
 
     import jax.numpy as jnp
@@ -107,7 +120,7 @@ def cmd_solve(args) -> int:
 
     sol, compile_s, solve_s = solvers.solve_with_progress(
         mission.problem, solver, mission.xs_init, mission.us_init, on_compiled=compiled,
-        on_iteration=None if args.quiet else (lambda record: log(record.line())), max_iter=max_iter)
+        on_iteration=None if args.quiet else (lambda record: log(record.line())), max_iter=max_iter, store=store)
     status = solvers.Status(int(sol.status))
     xs, us = mission.trim(sol.xs, sol.us)
     log(f"{status.name.lower()} after {int(sol.iterations)} iterations in {solve_s:.3f} s: cost {float(sol.cost):.6g}, "
@@ -183,7 +196,7 @@ def cmd_simulate(args) -> int:
         disturbances, noise = _disturbances(args.disturbance), _noise(args.noise)
     except (ConfigError, ValueError) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
-    _setup_jax(args)
+    store = _setup_jax(args)
     import numpy as np
 
     from . import mpc as bm
@@ -197,7 +210,8 @@ def cmd_simulate(args) -> int:
     mission = compile_mission(spec)
     solver = solvers.BoxFDDP(max_iter=spec.max_iter)
     log(f"offline: solving {spec.name} ({spec.n_nodes} nodes) ...")
-    sol, compile_s, solve_s = solvers.solve_with_progress(mission.problem, solver, mission.xs_init, mission.us_init)
+    sol, compile_s, solve_s = solvers.solve_with_progress(mission.problem, solver, mission.xs_init, mission.us_init,
+                                                          store=store)
     off_status = solvers.Status(int(sol.status))
     log(f"offline: {off_status.name.lower()}, cost {float(sol.cost):.6g}, {int(sol.iterations)} iterations "
         f"(compile {compile_s:.1f} s, solve {solve_s:.3f} s)")

@@ -31,6 +31,7 @@ import jax
 from ..problem import Problem
 from . import fddp
 from ._results import Solution
+from .programs import ProgramStore, host_programs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +86,7 @@ def solve_with_progress(
     on_iteration: Callable[[IterationRecord], object] | None = None,
     on_compiled: Callable[[float], object] | None = None,
     max_iter: int | None = None,
+    store: ProgramStore | None = None,
 ) -> ProgressSolution:
     """Solve from the warm start (xs_init (N+1, nx), us_init (N, nu)), one host step per iteration.
 
@@ -98,16 +100,16 @@ def solve_with_progress(
         default ``solver.max_iter``) without another compilation: the compiled programs
         depend on ``solver.max_iter`` only. A solve stopped by it reports
         ``Status.MAX_ITERATIONS``.
+      store: a :class:`~borinot_jax.solvers.programs.ProgramStore`: the three programs are
+        read from it when this structure was exported before (no tracing), else exported
+        into it. None: traced and compiled as usual.
 
     Returns:
       :class:`ProgressSolution` ``(solution, compile_s, solve_s)``.
     """
     t0 = time.perf_counter()
-    init = jax.jit(lambda p, s, x, u: fddp.initial_state(p, s, x, u, False))
-    init = init.lower(problem, solver, xs_init, us_init).compile()
-    state = init(problem, solver, xs_init, us_init)
-    step = jax.jit(fddp.step, donate_argnums=(2,)).lower(problem, solver, state).compile()
-    finish = jax.jit(fddp.finish).lower(problem, solver, state).compile()
+    init, step, finish = host_programs(problem, solver, xs_init, us_init, store)
+    state = jax.block_until_ready(init(problem, solver, xs_init, us_init))  # compiles a loaded program
     compile_s = time.perf_counter() - t0
     if on_compiled is not None:
         on_compiled(compile_s)

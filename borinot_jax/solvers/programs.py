@@ -1,0 +1,170 @@
+"""The solver's host-driven programs, exported once per structure and reloaded without tracing.
+
+:func:`~borinot_jax.solvers.solve_with_progress` drives three compiled programs from the host:
+``init`` (the loop state from a warm start), ``step`` (one iteration) and ``finish`` (the
+:class:`~borinot_jax.solvers.Solution`). Tracing and lowering them costs seconds on every new
+process even when XLA's persistent cache holds the compiled code (≈ 3 s tracing + 1.5 s
+lowering for a 255-node Borinot mission on this project's CPU). A :class:`ProgramStore` keeps
+each program as a serialized :mod:`jax.export` artifact, so a later process deserializes it and
+goes straight to XLA (whose persistent cache then supplies the executable).
+
+The key of an entry is everything the program depends on: the jax and jaxlib versions, the
+backend, the float64 flag, a digest of borinot_jax's own source files, the pytree structure of
+the arguments (with their static fields: cost stacks, dynamics, solver settings, robot
+topology) and every leaf's shape and dtype. It does not cover the source of callables of your
+own passed as static fields (a custom residual function): use a store only with the library's
+residuals, or clear it when you change such code. Entries are written atomically; an entry
+that cannot be read is rebuilt.
+
+Programs take and return flat tuples of arrays; the argument and result structures are stored
+beside them (pickled treedefs), so nothing is traced to call a loaded program.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import pickle
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import fddp
+
+PROGRAMS = ("init", "step", "finish")
+_FORMAT = 1
+
+
+def _functions(problem, solver):
+    return {
+        "init": lambda p, s, xs, us: fddp.initial_state(p, s, xs, us, False),
+        "step": fddp.step,
+        "finish": fddp.finish,
+    }
+
+
+@functools.cache
+def source_digest() -> str:
+    """sha256 of borinot_jax's Python source (a code change invalidates every entry)."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _shape_dtype(a) -> jax.ShapeDtypeStruct:
+    """Shape and dtype of a leaf: an array, a ShapeDtypeStruct or a Python number."""
+    if hasattr(a, "shape") and hasattr(a, "dtype"):
+        return jax.ShapeDtypeStruct(tuple(a.shape), a.dtype)
+    return jax.ShapeDtypeStruct(np.shape(a), jnp.result_type(a))
+
+
+def _key(name: str, args) -> str:
+    import jaxlib
+
+    leaves, treedef = jax.tree.flatten(args)
+    h = hashlib.sha256()
+    for part in (
+        f"format={_FORMAT}", name, jax.__version__, jaxlib.__version__, jax.default_backend(),
+        str(jax.config.jax_enable_x64), source_digest(), str(treedef),
+        *(f"{s.shape}:{s.dtype}" for s in map(_shape_dtype, leaves)),
+    ):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:32]
+
+
+class ProgramStore:
+    """A folder of exported solver programs (see the module docstring)."""
+
+    def __init__(self, directory: str | Path):
+        self.directory = Path(directory)
+        self.loaded: list[str] = []  # names of the programs read from the store (for reports)
+        self.exported: list[str] = []  # names of the programs traced and written
+
+    def program(self, name: str, fn: Callable, args: tuple) -> Program:
+        """``fn`` compiled for ``args``' structure: read from the store, or traced, exported and stored."""
+        path = self.directory / f"{name}-{_key(name, args)}.jaxprog"
+        entry = self._read(path)
+        if entry is None:
+            leaves, in_tree = jax.tree.flatten(args)
+            out_trees = []
+
+            def flat(*flat_args):
+                out = fn(*jax.tree.unflatten(in_tree, flat_args))
+                leaves_out, tree = jax.tree.flatten(out)
+                out_trees.append(tree)  # recorded while export traces: no second trace
+                return tuple(leaves_out)
+
+            exported = jax.export.export(jax.jit(flat))(*map(_shape_dtype, leaves))
+            out_tree = out_trees[0]
+            self._write(path, exported.serialize(), out_tree)
+            self.exported.append(name)
+        else:
+            exported, out_tree = entry
+            self.loaded.append(name)
+        return Program(exported, out_tree)
+
+    def _read(self, path: Path):
+        try:
+            blob = path.read_bytes()
+            data = pickle.loads(blob)
+            if data.get("format") != _FORMAT:
+                return None
+            return jax.export.deserialize(data["program"]), data["out_tree"]
+        except Exception:  # absent, truncated or from another version: rebuild it
+            return None
+
+    def _write(self, path: Path, program: bytearray, out_tree) -> None:
+        self.directory.mkdir(parents=True, exist_ok=True)
+        blob = pickle.dumps({"format": _FORMAT, "program": bytes(program), "out_tree": out_tree})
+        fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=f".{path.name}.")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(blob)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+class Program:
+    """A loaded or freshly exported program: call it with the original (pytree) arguments."""
+
+    def __init__(self, exported, out_tree):
+        self._in = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exported.in_avals]
+        # Compiled now (XLA's persistent cache supplies it when warm), not at the first call.
+        self._compiled = jax.jit(exported.call).trace(*self._in).lower().compile()
+        self.out_tree = out_tree
+        #: the result's structure with ShapeDtypeStruct leaves (no tracing needed)
+        self.out_shapes = jax.tree.unflatten(out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exported.out_avals])
+
+    def __call__(self, *args):
+        leaves = [jnp.asarray(x, s.dtype) for x, s in zip(jax.tree.leaves(args), self._in, strict=True)]
+        return jax.tree.unflatten(self.out_tree, self._compiled(*leaves))
+
+
+def host_programs(problem, solver, xs_init, us_init, store: ProgramStore | None):
+    """(init, step, finish) compiled for this problem structure; from ``store`` when given.
+
+    Without a store the programs are traced and compiled as usual (``jax.jit(...).lower().compile()``).
+    """
+    fns = _functions(problem, solver)
+    if store is None:
+        init = jax.jit(fns["init"]).lower(problem, solver, xs_init, us_init).compile()
+        state = jax.eval_shape(fns["init"], problem, solver, xs_init, us_init)
+        step = jax.jit(fns["step"], donate_argnums=(2,)).lower(problem, solver, state).compile()
+        finish = jax.jit(fns["finish"]).lower(problem, solver, state).compile()
+        return init, step, finish
+    init = store.program("init", fns["init"], (problem, solver, xs_init, us_init))
+    state = init.out_shapes
+    step = store.program("step", fns["step"], (problem, solver, state))
+    finish = store.program("finish", fns["finish"], (problem, solver, state))
+    return init, step, finish

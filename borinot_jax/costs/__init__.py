@@ -8,29 +8,29 @@
 - :mod:`.derivatives`: gradients and Gauss-Newton / exact Hessians of a :class:`Cost`.
 """
 
-from .activation import activation
-from .cost import Cost, CostData, Manifold, node_cost, terminal_cost, total_cost
-from .derivatives import CostDerivatives, Hessian, cost_derivatives
-from .residuals import KINDS, REGISTRY, Residual, make_residual, residual_class
-from .stack import CostStack, TermValues, node_arrays
+from .._lazy import lazy_exports
 
-__all__ = [
-    "KINDS",
-    "REGISTRY",
-    "Cost",
-    "CostData",
-    "CostDerivatives",
-    "CostStack",
-    "Hessian",
-    "Manifold",
-    "Residual",
-    "TermValues",
-    "activation",
-    "cost_derivatives",
-    "make_residual",
-    "node_arrays",
-    "node_cost",
-    "residual_class",
-    "terminal_cost",
-    "total_cost",
-]
+# Public names and their submodules, imported on first use: the residual kinds' readers
+# (mission validation) need no JAX.
+_EXPORTS = {
+    "Cost": "cost",
+    "CostData": "cost",
+    "CostDerivatives": "derivatives",
+    "CostStack": "stack",
+    "Hessian": "derivatives",
+    "KINDS": "residuals",
+    "Manifold": "cost",
+    "REGISTRY": "residuals",
+    "Residual": "residuals",
+    "TermValues": "stack",
+    "activation": "activation",
+    "cost_derivatives": "derivatives",
+    "make_residual": "residuals",
+    "node_arrays": "stack",
+    "node_cost": "cost",
+    "residual_class": "residuals",
+    "terminal_cost": "cost",
+    "total_cost": "cost",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__all__ = sorted(_EXPORTS)

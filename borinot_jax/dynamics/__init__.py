@@ -5,67 +5,54 @@ Data flow: platform file + URDF --:func:`load_description`--> :class:`RobotDescr
 ``f(model, x, u, ...)`` below. See :mod:`borinot_jax.dynamics.state` for the state layout.
 """
 
-from .actuation import actuation_matrix, allocation_matrix, generalized_force, hover_controls
-from .derivatives import JacobianMethod, acceleration_derivatives, step_jacobians
-from .description import (
-    PowerModel,
-    RobotDescription,
-    RotorDescription,
-    bundled_platforms,
-    description_from_pinocchio,
-    load_description,
-    load_platform_file,
-)
-from .integrators import INTEGRATORS, Integrator, acceleration, euler_step, forward_dynamics, rk4_step, state_derivative, step
-from .kinematics import frame_placement, frame_velocity_local, frame_velocity_world_aligned
-from .model import RobotModel, build_model, load_model_file, load_robot, save_model
-from .rigid_body import aba, center_of_mass, centroidal_momentum, crba, forward_kinematics, nonlinear_effects, rnea
-from .rnea_derivatives import rnea_with_derivatives
-from .state import difference, integrate, jdifference, jintegrate
-from .state import zero as zero_state
+from .._lazy import lazy_exports
 
-__all__ = [
-    "INTEGRATORS",
-    "Integrator",
-    "JacobianMethod",
-    "PowerModel",
-    "RobotDescription",
-    "RobotModel",
-    "RotorDescription",
-    "aba",
-    "acceleration",
-    "acceleration_derivatives",
-    "actuation_matrix",
-    "allocation_matrix",
-    "build_model",
-    "bundled_platforms",
-    "center_of_mass",
-    "centroidal_momentum",
-    "crba",
-    "description_from_pinocchio",
-    "difference",
-    "euler_step",
-    "forward_dynamics",
-    "forward_kinematics",
-    "frame_placement",
-    "frame_velocity_local",
-    "frame_velocity_world_aligned",
-    "generalized_force",
-    "hover_controls",
-    "integrate",
-    "jdifference",
-    "jintegrate",
-    "load_description",
-    "load_model_file",
-    "load_platform_file",
-    "load_robot",
-    "nonlinear_effects",
-    "rk4_step",
-    "rnea",
-    "rnea_with_derivatives",
-    "save_model",
-    "state_derivative",
-    "step",
-    "step_jacobians",
-    "zero_state",
-]
+# Public names and the submodule that owns each, imported on first use (so that reading a
+# platform file needs no JAX): ``from borinot_jax.dynamics import load_description``.
+_EXPORTS = {
+    "INTEGRATORS": "integrators",
+    "Integrator": "integrators",
+    "JacobianMethod": "derivatives",
+    "PowerModel": "description",
+    "RobotDescription": "description",
+    "RobotModel": "model",
+    "RotorDescription": "description",
+    "aba": "rigid_body",
+    "acceleration": "integrators",
+    "acceleration_derivatives": "derivatives",
+    "actuation_matrix": "actuation",
+    "allocation_matrix": "actuation",
+    "build_model": "model",
+    "bundled_platforms": "description",
+    "center_of_mass": "rigid_body",
+    "centroidal_momentum": "rigid_body",
+    "crba": "rigid_body",
+    "description_from_pinocchio": "description",
+    "difference": "state",
+    "euler_step": "integrators",
+    "forward_dynamics": "integrators",
+    "forward_kinematics": "rigid_body",
+    "frame_placement": "kinematics",
+    "frame_velocity_local": "kinematics",
+    "frame_velocity_world_aligned": "kinematics",
+    "generalized_force": "actuation",
+    "hover_controls": "actuation",
+    "integrate": "state",
+    "jdifference": "state",
+    "jintegrate": "state",
+    "load_description": "description",
+    "load_model_file": "model",
+    "load_platform_file": "description",
+    "load_robot": "model",
+    "nonlinear_effects": "rigid_body",
+    "rk4_step": "integrators",
+    "rnea": "rigid_body",
+    "rnea_with_derivatives": "rnea_derivatives",
+    "save_model": "model",
+    "state_derivative": "integrators",
+    "step": "integrators",
+    "step_jacobians": "derivatives",
+    "zero_state": "state:zero",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__all__ = sorted(_EXPORTS)

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .._lazy import lazy_exports
 from .._validate import ConfigError, bundled_yaml_files, resolve_file
-from .compile import DEFAULT_BUCKET, CompiledMission, compile_mission, mission_slots, union_slots
 from .schema import MissionSpec, StageSpec, TermSpec, load_mission_file
 
 LIBRARY = Path(__file__).parent / "library"
@@ -36,3 +36,8 @@ __all__ = [
     "DEFAULT_BUCKET", "CompiledMission", "MissionSpec", "StageSpec", "TermSpec", "bundled_missions",
     "compile_mission", "load_mission", "load_mission_file", "mission_slots", "union_slots",
 ]
+
+
+# The compiler (JAX) is imported on first use: listing and validating missions need no JAX.
+__getattr__, __dir__ = lazy_exports(__name__, {name: "compile" for name in (
+    "DEFAULT_BUCKET", "CompiledMission", "compile_mission", "mission_slots", "union_slots")})

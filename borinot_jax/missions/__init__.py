@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .._validate import ConfigError, bundled_yaml_files, resolve_file
+from .._validate import ConfigError, bundled_yaml_files, did_you_mean, resolve_file
 from .compile import DEFAULT_BUCKET, CompiledMission, compile_mission, mission_slots, union_slots
 from .schema import MissionSpec, StageSpec, TermSpec, load_mission_file
 
@@ -29,7 +29,8 @@ def load_mission(mission: str | Path) -> MissionSpec:
     file = resolve_file(mission, bundled)
     if file is not None:
         return load_mission_file(file)
-    raise ConfigError(None, "mission", f"no bundled mission or file named {str(mission)!r}; bundled: {', '.join(bundled)}")
+    raise ConfigError(None, "mission", f"no bundled mission or file named {str(mission)!r}"
+                                       f"{did_you_mean(str(mission), bundled)}; bundled: {', '.join(bundled)}")
 
 
 __all__ = [

@@ -27,7 +27,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..._validate import Node
+from ..._validate import Node, did_you_mean
 
 REGISTRY: dict[str, type[Residual]] = {}
 
@@ -143,7 +143,7 @@ def per_joint(node: Node, robot: RobotFacts, default: float) -> np.ndarray:
     else:
         for name, child in node.items():
             if name not in robot.joints:
-                raise child.error(f"unknown joint {name!r}; joints: {', '.join(robot.joints)}")
+                raise child.error(f"unknown joint {name!r}{did_you_mean(name, robot.joints)}; joints: {', '.join(robot.joints)}")
             out[robot.joints.index(name)] = child.number()
     return out
 

@@ -48,6 +48,21 @@ class Activation(enum.StrEnum):
     BARRIER = "barrier"
 
 
+class SolverKind(enum.StrEnum):
+    """A mission's solver (``solver.kind``): ``box_fddp`` (default), ``box_ddp``, ``fddp``,
+    ``ddp``. The last two ignore the control bounds."""
+
+    BOX_FDDP = "box_fddp"
+    BOX_DDP = "box_ddp"
+    FDDP = "fddp"
+    DDP = "ddp"
+
+    @property
+    def box(self) -> bool:
+        """Whether the solver enforces the control bounds."""
+        return self in (SolverKind.BOX_FDDP, SolverKind.BOX_DDP)
+
+
 def _label(kind: type) -> str:
     """'JacobianMethod' -> 'jacobian method'."""
     name = kind.__name__

@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import ConfigError, Node, bundled_yaml_files, load_yaml, resolve_file
+from .._validate import ConfigError, Node, bundled_yaml_files, did_you_mean, load_yaml, resolve_file
 from . import robot_files
 
 PLATFORM_DIR = Path(__file__).parent / "platforms"
@@ -134,6 +134,40 @@ class RobotDescription:
     def joint_names(self) -> tuple[str, ...]:
         return tuple(self.pin_model.names[2:])
 
+    # -- numpy versions of dynamics.actuation (no JAX: used while validating files) ----------
+    def allocation_matrix(self) -> np.ndarray:
+        """(6, nr) base wrench (force, moment) per unit rotor thrust (``dynamics.allocation_matrix``)."""
+        if not self.rotors:
+            return np.zeros((6, 0))
+        n = np.array([r.axis for r in self.rotors], float)
+        pos = np.array([r.position for r in self.rotors], float)
+        c = np.array([r.spin * r.moment_ratio for r in self.rotors], float)
+        return np.concatenate([n, np.cross(pos, n) + c[:, None] * n], axis=1).T
+
+    def actuation_matrix(self) -> np.ndarray:
+        """(nv, nu) matrix B with tau = B u (``dynamics.actuation_matrix``)."""
+        nr, nj = len(self.rotors), self.pin_model.nv - 6
+        B = np.zeros((6 + nj, nr + nj))
+        B[:6, :nr] = self.allocation_matrix()
+        B[6:, nr:] = np.eye(nj)
+        return B
+
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) control bounds (nu,): rotor thrusts [N], then joint torques [N m]."""
+        lo = np.concatenate([[r.thrust_min for r in self.rotors], self.torque_bounds[:, 0]])
+        hi = np.concatenate([[r.thrust_max for r in self.rotors], self.torque_bounds[:, 1]])
+        return lo, hi
+
+    def hover_controls(self, x) -> np.ndarray:
+        """Minimum-norm controls giving zero acceleration at state x (``dynamics.hover_controls``,
+        with Pinocchio's nonlinear effects b(q, v) instead of ours): ``pinv(B) @ b``."""
+        import pinocchio as pin
+
+        m = self.pin_model
+        x = np.asarray(x, float)
+        b = pin.nonLinearEffects(m, m.createData(), x[: m.nq], x[m.nq :])
+        return np.linalg.pinv(self.actuation_matrix()) @ b
+
 
 def bundled_platforms() -> dict[str, Path]:
     """Names and files of the platform files shipped with borinot_jax."""
@@ -147,7 +181,8 @@ def load_description(robot: str | Path) -> RobotDescription:
     if file is not None:
         return load_platform_file(file)
     raise ConfigError(
-        None, "robot", f"unknown robot {str(robot)!r}; expected one of {', '.join(bundled)} or a platform .yaml file"
+        None, "robot", f"unknown robot {str(robot)!r}{did_you_mean(str(robot), bundled)}; "
+                       f"expected one of {', '.join(bundled)} or a platform .yaml file"
     )
 
 
@@ -233,7 +268,7 @@ def load_platform_file(file: str | Path) -> RobotDescription:
         default = [(n, k) for n, k in entries if n == "default"]
         for jname, node in default + [(n, k) for n, k in entries if n != "default"]:
             if jname != "default" and jname not in joints:
-                raise node.error(f"unknown joint {jname!r}; joints: {', '.join(joints)}")
+                raise node.error(f"unknown joint {jname!r}{did_you_mean(jname, joints)}; joints: {', '.join(joints)}")
             lo_hi = _bounds(node) if isinstance(node.value, list) else (-node.number(min=0.0), node.number(min=0.0))
             idx = range(len(joints)) if jname == "default" else [joints.index(jname)]
             for i in idx:

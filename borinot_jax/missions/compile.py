@@ -19,6 +19,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from .._choices import SolverKind
 from ..costs import CostStack, TermValues, make_residual
 from ..costs.residuals import KINDS
 from ..dynamics import hover_controls
@@ -87,7 +88,8 @@ class CompiledMission:
     Attributes:
       spec: the validated :class:`MissionSpec`. problem: the padded :class:`Problem`.
       model: the robot model. n_nodes: running nodes before padding.
-      xs_init, us_init: cold start (x0 everywhere, hover controls) of the padded problem.
+      xs_init, us_init: warm start of the padded problem (the mission's ``initial_guess``;
+        default x0 everywhere and the hover controls), controls within their bounds.
       u_hover: (nu,) minimum-norm hover controls at x0.
       slots: term name -> slot, per stage and for the terminal node.
     """
@@ -144,8 +146,7 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
     values += [{}] * (n_pad - n)
     problem = assemble_problem(model, x0, dt, run_stack, values, term_stack, _values(term_slots, u_hover),
                                dynamics=RobotDynamics(spec.integrator))
-    xs_init = jnp.tile(jnp.asarray(x0, model.dtype), (n_pad + 1, 1))
-    us_init = jnp.tile(jnp.asarray(u_hover, model.dtype), (n_pad, 1))
+    xs_init, us_init = warm_start(spec, model, u_hover, n_pad)
     return CompiledMission(spec, problem, model, n, xs_init, us_init, u_hover, slots)
 
 
@@ -157,3 +158,42 @@ def union_slots(specs) -> tuple[set[str], set[str]]:
         run |= r
         term |= t
     return run, term
+
+
+def warm_start(spec: MissionSpec, model: RobotModel, u_hover: np.ndarray, n_pad: int) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """(xs (n_pad + 1, nx), us (n_pad, nu)) of the mission's ``initial_guess`` on the padded horizon.
+
+    Padding nodes (dt = 0) repeat the last state and carry the hover controls. The controls
+    are clipped to their bounds (a box solver that fails at once returns its warm start).
+    """
+    n, guess = spec.n_nodes, spec.initial_guess
+    x0 = np.asarray(spec.x0, float)
+    xs = np.tile(x0, (n_pad + 1, 1))
+    if not isinstance(guess.states, str):  # a trajectory file's (n + 1, nx) states
+        xs[: n + 1] = guess.states
+        xs[n + 1 :] = guess.states[-1]
+    us = np.tile(np.asarray(u_hover, float), (n_pad, 1))
+    if isinstance(guess.controls, str):
+        if guess.controls == "zero":
+            us[:n] = 0.0
+    else:  # (nu,) for every node or (n, nu) from a file
+        us[:n] = guess.controls
+    us = np.clip(us, np.asarray(model.u_lb, float), np.asarray(model.u_ub, float))
+    return jnp.asarray(xs, model.dtype), jnp.asarray(us, model.dtype)
+
+
+def make_solver(spec: MissionSpec, max_iter: int | None = None):
+    """The solver of the mission's ``solver`` block (kind, max_iter, th_stop, reg_init, reg_max).
+
+    ``max_iter`` (e.g. ``borinot solve --max-iter``) replaces the file's ``solver.max_iter``.
+    """
+    from .. import solvers
+
+    make = {SolverKind.BOX_FDDP: solvers.BoxFDDP, SolverKind.BOX_DDP: solvers.BoxDDP,
+            SolverKind.FDDP: solvers.UnconstrainedFDDP, SolverKind.DDP: solvers.DDP}[spec.solver_kind]
+    options = dict(spec.solver_options)
+    if spec.th_stop is not None:
+        options["th_stop"] = spec.th_stop
+    if "reg_init" in options:
+        options["reg_min"] = min(options["reg_init"], solvers.FDDP.reg_min)
+    return make(max_iter=spec.max_iter if max_iter is None else max_iter, **options)

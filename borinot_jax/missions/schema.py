@@ -29,6 +29,11 @@ reference, with units, is ``docs/mission_schema.md``; in short::
           reg_state: null               # switched off in this stage
     terminal:                           # optional: the terminal node starts from the
       costs: {}                         # last stage's terms (control terms dropped)
+    solver: {kind: box_fddp, max_iter: 200}         # optional; box_fddp | box_ddp | fddp | ddp
+    initial_guess: {controls: hover, states: initial}   # optional warm start (or a .npz file)
+
+Size limits (a typo must not fill the memory): at most :data:`MAX_RUNNING_NODES` running
+nodes per mission and ``solver.max_iter`` <= :data:`MAX_ITERATIONS`.
 
 Every problem is reported as :class:`~borinot_jax._validate.ConfigError` naming the file, the
 key path and what was expected.
@@ -42,13 +47,18 @@ from typing import Any
 
 import numpy as np
 
-from .._choices import Activation, Integrator, StageKind
-from .._validate import ConfigError, Node, load_yaml
+from .._choices import Activation, Integrator, SolverKind, StageKind
+from .._validate import MAX_ITERATIONS, MAX_RUNNING_NODES, ConfigError, Node, did_you_mean, load_yaml
 from ..costs.residuals import KINDS, REGISTRY, RobotFacts, TermInput, read_state
 from ..dynamics.description import RobotDescription, load_description
 
 
 _COMMON_TERM_KEYS = ("kind", "weight", "activation", "activation_weights")
+
+#: ``solver.max_iter`` when the file gives none. The size limits (a typo must not fill the
+#: memory) are ``MAX_RUNNING_NODES`` (running nodes per mission) and ``MAX_ITERATIONS``
+#: (``solver.max_iter``), from :mod:`borinot_jax._validate`.
+DEFAULT_MAX_ITER = 200
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,6 +107,22 @@ class StageSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class InitialGuess:
+    """The solver's warm start (``initial_guess`` of a mission file).
+
+    Attributes:
+      controls: ``"hover"`` (the minimum-norm hover controls at x0, every node), ``"zero"``,
+        a (nu,) array (every node) or an (N, nu) array (from a trajectory file).
+      states: ``"initial"`` (x0 at every node) or an (N+1, nx) array (from a trajectory file).
+      sources: the trajectory files the arrays came from.
+    """
+
+    controls: str | np.ndarray = "hover"
+    states: str | np.ndarray = "initial"
+    sources: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
 class MissionSpec:
     """A validated mission (plain Python and numpy)."""
 
@@ -112,6 +138,9 @@ class MissionSpec:
     max_iter: int
     th_stop: float | None
     default_terms: tuple[str, ...] = ()  # names of the ``defaults`` block (regularization)
+    solver_kind: SolverKind = SolverKind.BOX_FDDP
+    solver_options: tuple[tuple[str, float], ...] = ()  # further solver settings (reg_init, reg_max)
+    initial_guess: InitialGuess = InitialGuess()
 
     @property
     def n_nodes(self) -> int:
@@ -169,7 +198,8 @@ def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray) -> TermSp
             raise node.error(f"a {kind} term needs a 'frame'")
         frame = keys["frame"].string()
         if frame not in robot.frames:
-            raise keys["frame"].error(f"unknown frame {frame!r}; frames: {', '.join(robot.frames)}")
+            raise keys["frame"].error(f"unknown frame {frame!r}{did_you_mean(frame, robot.frames)}; "
+                                      f"frames: {', '.join(robot.frames)}")
     aw = keys.get("activation_weights")
     own = {k: v for k, v in keys.items() if k in cls.yaml_keys}
     data = cls.read(TermInput(own, node, activation is Activation.BARRIER, aw, robot, x0))
@@ -202,7 +232,9 @@ def _merge_terms(base: dict[str, Node], overrides: Node | None) -> dict[str, Nod
 # Missions
 # ---------------------------------------------------------------------------------------
 
-_TOP_KEYS = ("name", "description", "robot", "dt_s", "integrator", "initial_state", "defaults", "stages", "terminal", "solver")
+_TOP_KEYS = ("name", "description", "robot", "dt_s", "integrator", "initial_state", "defaults", "stages", "terminal", "solver",
+             "initial_guess")
+_SOLVER_KEYS = ("kind", "max_iter", "th_stop", "reg_init", "reg_max")
 
 
 def load_mission_file(file: str | Path) -> MissionSpec:
@@ -225,6 +257,7 @@ def load_mission_file(file: str | Path) -> MissionSpec:
     dt = keys["dt_s"].number(positive=True)
     integrator = keys["integrator"].choice(Integrator) if "integrator" in keys else Integrator.EULER
     x0 = read_state(keys["initial_state"], robot) if "initial_state" in keys else read_state(Node({}, file, "initial_state"), robot)
+    check_hover(robot_node, desc, x0)
 
     defaults = dict(keys["defaults"].items()) if "defaults" in keys else {}
     stage_nodes = keys["stages"].sequence(min_len=1)
@@ -238,6 +271,11 @@ def load_mission_file(file: str | Path) -> MissionSpec:
         names.add(sname)
         duration = sk["duration_s"].number(min=0.0)
         steps = duration / dt
+        total = sum(r[2] for r in raw) + steps
+        if total > MAX_RUNNING_NODES:
+            raise sk["duration_s"].error(
+                f"expected at most {MAX_RUNNING_NODES:,} running nodes per mission, got {total:,.0f} nodes up to this "
+                f"stage (duration_s {duration:g} s / dt_s {dt:g} s = {steps:,.0f} nodes); a typo?")
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
             raise sk["duration_s"].error(f"expected a multiple of dt_s = {dt:g} s, got {duration:g}")
         skind = sk["kind"].choice(StageKind) if "kind" in sk else StageKind.NAVIGATION
@@ -265,12 +303,137 @@ def load_mission_file(file: str | Path) -> MissionSpec:
         last_terms = _merge_terms(last_terms, tk.get("costs"))
     terminal = tuple(t for t in (read_term(n, tn, robot, x0) for n, tn in last_terms.items()) if not REGISTRY[t.kind].uses_control)
 
-    max_iter, th_stop = 200, None
+    max_iter, th_stop, kind, options = DEFAULT_MAX_ITER, None, SolverKind.BOX_FDDP, ()
     if "solver" in keys:
-        sv = keys["solver"].mapping(optional=("max_iter", "th_stop"))
-        max_iter = sv["max_iter"].integer(min=1) if "max_iter" in sv else max_iter
+        sv = keys["solver"].mapping(optional=_SOLVER_KEYS)
+        kind = sv["kind"].choice(SolverKind) if "kind" in sv else kind
+        max_iter = sv["max_iter"].integer(min=1, max=MAX_ITERATIONS) if "max_iter" in sv else max_iter
         th_stop = sv["th_stop"].number(positive=True) if "th_stop" in sv else None
+        options = tuple((k, sv[k].number(positive=True)) for k in ("reg_init", "reg_max") if k in sv)
+        if "reg_init" in sv and "reg_max" in sv and dict(options)["reg_init"] > dict(options)["reg_max"]:
+            raise sv["reg_init"].error(f"expected reg_init <= reg_max = {dict(options)['reg_max']:g}, "
+                                       f"got {dict(options)['reg_init']:g}")
+    n_nodes = sum(st.nodes for st in stages)
+    guess = read_initial_guess(keys["initial_guess"], robot, n_nodes, file) if "initial_guess" in keys else InitialGuess()
     name = keys["name"].string() if "name" in keys else file.stem
     description = keys["description"].string() if "description" in keys else ""
     return MissionSpec(name, description, str(file), robot, dt, integrator, x0, tuple(stages), terminal, max_iter, th_stop,
-                       tuple(defaults))
+                       tuple(defaults), kind, options, guess)
+
+
+# ---------------------------------------------------------------------------------------
+# Hover and the initial guess
+# ---------------------------------------------------------------------------------------
+
+
+def check_hover(node: Node, desc: RobotDescription, x0: np.ndarray) -> None:
+    """Refuse a robot that cannot hover at x0 within its actuator bounds.
+
+    The hover controls are the minimum-norm allocation ``pinv(B) b(x0)`` (numpy; equal to
+    :func:`borinot_jax.dynamics.hover_controls`): the solver's default warm start and the
+    default control reference. Outside the bounds, box-FDDP starts infeasible and fails.
+    """
+    u = desc.hover_controls(x0)
+    lo, hi = desc.control_bounds()
+    tol = 1e-9 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    bad = (u > hi + tol) | (u < lo - tol)
+    if not np.any(bad):
+        return
+    nr = len(desc.rotors)
+    parts = []
+    if np.any(bad[:nr]):
+        k = int(np.argmax(np.where(bad[:nr], np.maximum(u[:nr] - hi[:nr], lo[:nr] - u[:nr]), -np.inf)))
+        m = desc.pin_model
+        g = float(np.linalg.norm(m.gravity.linear))
+        weight = g * sum(m.inertias[i].mass for i in range(1, m.njoints))
+        # upward direction in the base frame, and the most the rotors can push along it
+        quat = x0[3:7] / np.linalg.norm(x0[3:7])
+        up = _rotation_xyzw(quat).T @ (-np.asarray(m.gravity.linear) / max(g, 1e-300))
+        lift = sum(r.thrust_max * max(0.0, float(np.dot(r.axis, up))) for r in desc.rotors)
+        r = desc.rotors[k]
+        parts.append(
+            f"the minimum-norm hover allocation needs rotor thrusts of {_span(u[:nr])} N, outside the thrust bounds "
+            f"(rotor {r.name!r}: {u[k]:.4g} N, bounds [{r.thrust_min:g}, {r.thrust_max:g}] N); the robot weighs "
+            f"{weight:.4g} N and its rotors at their upper bounds lift at most {lift:.4g} N")
+    for j in np.flatnonzero(bad[nr:]):
+        parts.append(f"joint {desc.joint_names[j]!r} needs {u[nr + j]:.4g} N m to hold its initial position, outside "
+                     f"its torque bounds [{lo[nr + j]:g}, {hi[nr + j]:g}] N m")
+    where = f" (thrust_bounds_n, joint_torque_bounds_nm and masses of {desc.source})" if desc.source else ""
+    raise node.error(f"robot {desc.name!r} cannot hover at the initial state: {'; '.join(parts)}{where}")
+
+
+def _span(v: np.ndarray) -> str:
+    lo, hi = float(np.min(v)), float(np.max(v))
+    return f"{lo:.4g}" if np.isclose(lo, hi, rtol=1e-6, atol=1e-9) else f"{lo:.4g} to {hi:.4g}"
+
+
+def _rotation_xyzw(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def read_initial_guess(node: Node, robot: RobotInfo, n_nodes: int, mission_file: Path) -> InitialGuess:
+    """``initial_guess``: a trajectory file (states and controls), or
+    ``{controls: hover | zero | [nu numbers] | FILE, states: initial | FILE}``."""
+    if isinstance(node.value, str):
+        xs, us, path = _guess_file(node, robot, n_nodes, mission_file)
+        return InitialGuess(us, xs, (path,))
+    keys = node.mapping(optional=("controls", "states"))
+    controls, states, sources = "hover", "initial", []
+    if "controls" in keys:
+        c = keys["controls"]
+        if isinstance(c.value, list):
+            controls = np.array(c.vector(robot.nr + robot.nj))
+            lo, hi = robot.description.control_bounds() if robot.description is not None else (None, None)
+            if lo is not None:
+                out = np.flatnonzero((controls < lo) | (controls > hi))
+                if out.size:
+                    i = int(out[0])
+                    raise c.child(i).error(f"expected a control within its bounds [{lo[i]:g}, {hi[i]:g}], got "
+                                           f"{controls[i]:g}")
+        elif isinstance(c.value, str) and c.value.endswith(".npz"):
+            _, controls, path = _guess_file(c, robot, n_nodes, mission_file)
+            sources.append(path)
+        else:
+            if isinstance(c.value, str) and c.value not in ("hover", "zero"):
+                raise c.error(f"expected 'hover', 'zero', a list of nu = {robot.nr + robot.nj} numbers or a trajectory "
+                              f".npz file, got {c.value!r}{did_you_mean(c.value, ('hover', 'zero'))}")
+            controls = c.string(("hover", "zero"))
+    if "states" in keys:
+        st = keys["states"]
+        if isinstance(st.value, str) and st.value.endswith(".npz"):
+            states, _, path = _guess_file(st, robot, n_nodes, mission_file)
+            sources.append(path)
+        else:
+            if isinstance(st.value, str) and st.value != "initial":
+                raise st.error(f"expected 'initial' or a trajectory .npz file, got {st.value!r}")
+            states = st.string(("initial",))
+    return InitialGuess(controls, states, tuple(dict.fromkeys(sources)))
+
+
+def _guess_file(node: Node, robot: RobotInfo, n_nodes: int, mission_file: Path):
+    """(xs, us, path) of a trajectory file (relative to the mission file) that fits this mission."""
+    from ..trajectory import load_trajectory
+
+    path = Path(node.string())
+    if not path.is_absolute():
+        path = mission_file.parent / path
+    try:
+        traj = load_trajectory(path)
+    except ConfigError as err:  # TrajectoryFileError: names the file and its key
+        raise node.error(f"not a usable trajectory file: {err}") from None
+    except OSError as err:
+        raise node.error(f"cannot read the trajectory file {path} ({err.strerror or err})") from None
+    nx, nu = robot.nx, robot.nr + robot.nj
+    if traj.us.shape != (n_nodes, nu) or traj.xs.shape != (n_nodes + 1, nx):
+        raise node.error(f"expected a trajectory of this mission's shape, xs ({n_nodes + 1}, {nx}) and us ({n_nodes}, "
+                         f"{nu}), got xs {traj.xs.shape} and us {traj.us.shape} in {path}")
+    if not (np.all(np.isfinite(traj.xs)) and np.all(np.isfinite(traj.us))):
+        raise node.error(f"expected finite states and controls, got NaN or inf in {path}")
+    norms = np.linalg.norm(traj.xs[:, 3:7], axis=1)
+    if np.any(np.abs(norms - 1.0) > 1e-6):
+        k = int(np.argmax(np.abs(norms - 1.0)))
+        raise node.error(f"expected unit base quaternions in xs[:, 3:7], got norm {norms[k]:.6g} at node {k} in {path}")
+    return np.asarray(traj.xs, float), np.asarray(traj.us, float), str(path)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_file
 from .analysis import TrajectoryAnalysis
 
 
@@ -27,10 +28,13 @@ def _stages(ax, stages):
 
 
 def _save(fig, path) -> Path:
-    """Lay out, write as PNG and close a figure."""
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    _pyplot().close(fig)
+    """Lay out, write as PNG (atomically: a temporary file, then a rename) and close a figure."""
+    try:
+        fig.tight_layout()
+        with atomic_file(path) as f:
+            fig.savefig(f, dpi=110, format="png")
+    finally:
+        _pyplot().close(fig)
     return Path(path)
 
 

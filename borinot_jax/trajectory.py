@@ -64,13 +64,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import uuid
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_file
 from ._validate import ConfigError
 
 TRAJECTORY_FORMAT = "borinot_jax.trajectory"
@@ -264,7 +263,9 @@ def _closed_loop_shape_problem(a: dict) -> tuple[str, str] | None:
 # -- the container -----------------------------------------------------------------------------
 
 
-def _npz_path(path) -> Path:
+def npz_path(path) -> Path:
+    """The file :func:`save_trajectory` / :func:`save_closed_loop` write for ``path``
+    (``.npz`` appended when the name lacks it)."""
     path = Path(path)
     return path if path.name.endswith(".npz") else path.with_name(path.name + ".npz")
 
@@ -275,18 +276,10 @@ def _write(path, fmt: str, version: int, arrays: dict, metadata: dict) -> Path:
         text = json.dumps(meta)
     except (TypeError, ValueError) as err:
         raise ValueError(f"metadata: expected JSON-serialisable values ({err})") from None
-    path = _npz_path(path)
+    path = npz_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "xb") as f:
-            np.savez(f, format=np.array(fmt), format_version=np.array(version), **arrays, metadata=np.array(text))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as f:
+        np.savez(f, format=np.array(fmt), format_version=np.array(version), **arrays, metadata=np.array(text))
     return path
 
 

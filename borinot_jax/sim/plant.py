@@ -54,6 +54,48 @@ class PlantOptions:
     disturbances: tuple[Disturbance, ...] = ()
     seed: int = 0
 
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise :class:`PlantOptionError` (a ValueError naming the field) on a bad value."""
+        def number(field, v, positive=False):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) \
+                    or v < 0 or (positive and v == 0):
+                raise PlantOptionError(field, f"expected a finite number {'> 0' if positive else '>= 0'}, got {v!r}")
+
+        number("timestep_s", self.timestep_s, positive=True)
+        number("mass_scale", self.mass_scale, positive=True)
+        number("rotor_time_constant_s", self.rotor_time_constant_s)
+        number("delay_s", self.delay_s)
+        for group, std in (self.noise_std or {}).items():
+            if group not in NOISE_GROUPS:
+                raise PlantOptionError("noise_std", f"unknown group {group!r}; expected one of {', '.join(NOISE_GROUPS)}")
+            number(f"noise_std.{group}", std)
+        for i, d in enumerate(self.disturbances):
+            if not isinstance(d, Disturbance):
+                raise PlantOptionError(f"disturbances[{i}]", f"expected a Disturbance, got {type(d).__name__}")
+            number(f"disturbances[{i}].start_s", d.start_s)
+            number(f"disturbances[{i}].duration_s", d.duration_s)
+            for key in ("force_n", "torque_nm"):
+                v = np.asarray(getattr(d, key), dtype=object)
+                if v.shape != (3,):
+                    raise PlantOptionError(f"disturbances[{i}].{key}", f"expected 3 numbers, got {getattr(d, key)!r}")
+                for x in v:
+                    if isinstance(x, bool) or not isinstance(x, (int, float, np.number)) or not np.isfinite(x):
+                        raise PlantOptionError(f"disturbances[{i}].{key}", f"expected 3 finite numbers, got {getattr(d, key)!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise PlantOptionError("seed", f"expected an integer >= 0, got {self.seed!r}")
+
+
+class PlantOptionError(ValueError):
+    """An invalid :class:`PlantOptions` value. ``field`` names it (``mass_scale``,
+    ``disturbances[0].force_n``, ...); ``expectation`` says what was expected."""
+
+    def __init__(self, field: str, expectation: str):
+        self.field, self.expectation = field, expectation
+        super().__init__(f"PlantOptions.{field}: {expectation}")
+
 
 class MujocoPlant:
     """A MuJoCo simulation of the robot of a :class:`RobotDescription`."""

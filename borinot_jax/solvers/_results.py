@@ -18,6 +18,7 @@ class Status(enum.IntEnum):
     NONFINITE = 2
     LINE_SEARCH_FAILED = 3
     BACKWARD_PASS_FAILED = 4
+    INTERRUPTED = 5  # only from the host-driven loop (solve_with_progress): Ctrl-C
 
     @property
     def message(self) -> str:
@@ -30,6 +31,7 @@ _MESSAGES = {
     Status.NONFINITE: "non-finite values (NaN/inf) in the problem data, cost or derivatives",
     Status.LINE_SEARCH_FAILED: "no step length was accepted and the regularization reached reg_max",
     Status.BACKWARD_PASS_FAILED: "the backward pass failed (Quu not positive definite) even at reg_max",
+    Status.INTERRUPTED: "interrupted (Ctrl-C): the result is the last completed iterate",
 }
 
 

@@ -8,6 +8,11 @@ callback inside the compiled loop (``FDDP(verbose=True)``) would prevent. The re
 :func:`~borinot_jax.solvers.solve` with the same settings (same iterations, same
 arithmetic); it is not differentiable and not batched: use it for interactive solves.
 
+A ``KeyboardInterrupt`` (Ctrl-C, or raised by ``on_iteration``) stops the loop: the
+solution is then the last completed iterate, with ``Status.INTERRUPTED``. While the loop runs,
+a Ctrl-C (SIGINT, main thread, default handler) is deferred to the end of the current
+iteration, so that iterate is always complete; a second Ctrl-C interrupts at once.
+
 Example::
 
     from borinot_jax import solvers
@@ -27,10 +32,11 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 
 from ..problem import Problem
 from . import fddp
-from ._results import Solution
+from ._results import Solution, Status
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,6 +105,9 @@ def solve_with_progress(
         depend on ``solver.max_iter`` only. A solve stopped by it reports
         ``Status.MAX_ITERATIONS``.
 
+    A ``KeyboardInterrupt`` during the iterations (Ctrl-C, or raised by ``on_iteration``)
+    ends the loop: the solution is the last completed iterate with ``Status.INTERRUPTED``.
+
     Returns:
       :class:`ProgressSolution` ``(solution, compile_s, solve_s)``.
     """
@@ -115,15 +124,56 @@ def solve_with_progress(
     t0 = time.perf_counter()
     state = init(problem, solver, xs_init, us_init)
     limit = min(max_iter or solver.max_iter, solver.max_iter)
-    for i in range(limit):
-        state = step(problem, solver, state)
-        log, status, iteration = jax.device_get((state.log, state.status, state.iteration))
-        if on_iteration is not None:
-            on_iteration(IterationRecord(i, float(log.cost[i]), float(log.stop[i]), float(log.step[i]),
-                                         float(log.reg[i]), float(log.gap[i])))
-        # fddp.is_running, on the host, with the loop's own limit
-        running = (status == fddp.RUNNING or (status == 0 and not solver.terminate)) and iteration < limit
-        if not running:
-            break
+    interrupted = False
+    with _deferred_sigint() as sigint:
+        try:
+            for i in range(limit):
+                state = step(problem, solver, state)
+                log, status, iteration = jax.device_get((state.log, state.status, state.iteration))
+                if on_iteration is not None:
+                    on_iteration(IterationRecord(i, float(log.cost[i]), float(log.stop[i]), float(log.step[i]),
+                                                 float(log.reg[i]), float(log.gap[i])))
+                if sigint.pending:
+                    raise KeyboardInterrupt
+                # fddp.is_running, on the host, with the loop's own limit
+                running = (status == fddp.RUNNING or (status == 0 and not solver.terminate)) and iteration < limit
+                if not running:
+                    break
+        except KeyboardInterrupt:
+            if any(leaf.is_deleted() for leaf in jax.tree_util.tree_leaves(state) if hasattr(leaf, "is_deleted")):
+                raise  # a second Ctrl-C inside a step: its input was donated, no complete iterate is left
+            interrupted = True
     solution = jax.block_until_ready(finish(problem, solver, state))
+    if interrupted:
+        solution = solution.replace(status=jnp.asarray(Status.INTERRUPTED, solution.status.dtype))
     return ProgressSolution(solution, compile_s, time.perf_counter() - t0)
+
+
+class _deferred_sigint:
+    """Within ``with``: a first SIGINT sets ``pending`` (checked between iterations), a second
+    raises KeyboardInterrupt at once. Only in the main thread with Python's default handler."""
+
+    def __init__(self):
+        self.pending = False
+        self._previous = None
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        if self.pending:
+            raise KeyboardInterrupt
+        self.pending = True
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            import signal
+
+            signal.signal(signal.SIGINT, self._previous)
+        return False

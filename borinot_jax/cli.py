@@ -3,36 +3,232 @@
 The work is done by :func:`borinot_jax.missions.load_mission` / ``compile_mission``,
 :func:`borinot_jax.solvers.solve_with_progress`, :mod:`borinot_jax.analysis`,
 :mod:`borinot_jax.trajectory` (the ``.npz`` files) and :mod:`borinot_jax.plots`;
-``DESCRIPTION`` below is the ``--help`` text. Exit status: 0 converged (``simulate``: no
-fallback), 2 bad input, 3 not converged (the output file is still written).
+``DESCRIPTION`` below is the ``--help`` text.
+
+Every input (mission file, options, output paths, plant options) is checked before any JAX
+program is compiled: a problem is one ``error: ...`` line naming the file and key (or the
+option) and what was expected, exit status 2. Exit status: 0 converged (``simulate``: no
+fallback), 2 bad input, 3 not converged (the output file is still written), 130 interrupted
+(Ctrl-C; ``solve`` saves the last completed iterate with status ``interrupted``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
 from pathlib import Path
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 2, 3
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+
+#: Longest closed loop ``simulate`` runs (mission + --extra-time) [s]: its logs grow with it.
+MAX_SIMULATED_S = 1800.0
+
+_MISSION_LIBRARY = Path(__file__).parent / "missions" / "library"
 
 DESCRIPTION = """\
 Trajectory optimisation and MPC for the Borinot aerial manipulator.
 
 examples:
   borinot missions                                   # list the bundled missions
+  borinot validate my_mission.yaml                   # check mission files (no solve)
   borinot solve sagittal_2.0 --plot out/             # solve, save sagittal_2.0.npz and figures
   borinot solve my_mission.yaml --out traj.npz --max-iter 100 --json
   borinot simulate sagittal_2.0 --controller rail --plot out/
 
 'solve' validates the mission file (an error names the file, the key and what was expected;
 exit 2), compiles the problem (cached on disk under ~/.cache/borinot_jax; --cache-dir or
-BORINOT_CACHE_DIR to move it, --no-cache to disable), solves it with box-FDDP showing one
-line per iteration, and saves the trajectory (a versioned .npz, see borinot_jax.trajectory).
-Exit status: 0 converged, 2 bad input, 3 not converged (the trajectory is still saved).
+BORINOT_CACHE_DIR to move it, --no-cache to disable), solves it with the mission's solver
+(default box-FDDP) showing one line per iteration, and saves the trajectory (a versioned .npz,
+see borinot_jax.trajectory).
 """
+
+EXIT_CODES = """\
+exit status:
+  0    {ok}
+  2    bad input: mission file, option or output path (one error line, before any compilation)
+  3    {not_converged}
+  130  interrupted (Ctrl-C){interrupted}
+"""
+
+
+def _exit_codes(ok: str, not_converged: str, interrupted: str = "") -> str:
+    return EXIT_CODES.format(ok=ok, not_converged=not_converged, interrupted=interrupted)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2): ``error: borinot solve: argument --max-iter: ...``."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see '{self.prog} --help')\n")
+
+
+class _BadOption(Exception):
+    """An option value found bad after parsing (an output path, a plant option)."""
+
+    def __init__(self, option: str, message: str):
+        super().__init__(f"{option}: {message}")
+
+
+# -- argparse types: the message says what was expected ------------------------------------
+
+
+def _int_range(lo: int, hi: int | None = None):
+    expected = f"an integer from {lo} to {hi}" if hi is not None else f"an integer >= {lo}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        if value < lo or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {value}")
+        return value
+
+    return parse
+
+
+def _float_range(lo: float | None = None, hi: float | None = None, positive: bool = False):
+    parts = ["a finite number"] + ([f"> {lo:g}" if positive else f">= {lo:g}"] if lo is not None else []) + \
+        ([f"<= {hi:g}"] if hi is not None else [])
+    expected = " ".join(parts)
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        if not math.isfinite(value) or (lo is not None and (value < lo or (positive and value == lo))) or \
+                (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return value
+
+    return parse
+
+
+DISTURBANCE_FORMAT = "START,DURATION,FX,FY,FZ[,TX,TY,TZ]"
+
+
+def _disturbance(text: str) -> tuple[float, ...]:
+    """--disturbance START,DURATION,FX,FY,FZ[,TX,TY,TZ] (s, s, N, N m, world frame)."""
+    expected = (f"expected {DISTURBANCE_FORMAT}: 5 or 8 comma-separated finite numbers (start >= 0 [s], "
+                f"duration >= 0 [s], force [N], torque [N m], world frame)")
+    items = text.split(",")
+    if len(items) not in (5, 8):
+        raise argparse.ArgumentTypeError(f"{expected}, got {len(items)} value(s) in {text!r}")
+    values = []
+    for item in items:
+        try:
+            v = float(item)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{expected}, got {item.strip()!r} in {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{expected}, got {item.strip()!r} in {text!r}")
+        values.append(v)
+    if values[0] < 0 or values[1] < 0:
+        raise argparse.ArgumentTypeError(f"{expected}, got a negative {'start' if values[0] < 0 else 'duration'} in {text!r}")
+    return tuple(values)
+
+
+def _noise(text: str) -> dict[str, float]:
+    """--noise GROUP=STD[,GROUP=STD...] with groups from borinot_jax.sim.plant.NOISE_GROUPS."""
+    from ._validate import did_you_mean
+    from .sim.plant import NOISE_GROUPS
+
+    expected = f"expected GROUP=STD[,GROUP=STD...] with STD a finite number >= 0 and GROUP one of {', '.join(NOISE_GROUPS)}"
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        key, eq, value = (part.strip() for part in item.partition("="))
+        if not eq:
+            raise argparse.ArgumentTypeError(f"{expected}, got {item.strip()!r} (no '=')")
+        if key not in NOISE_GROUPS:
+            raise argparse.ArgumentTypeError(f"unknown group {key!r}{did_you_mean(key, NOISE_GROUPS)}; {expected}")
+        if key in out:
+            raise argparse.ArgumentTypeError(f"group {key!r} given twice; {expected}")
+        try:
+            std = float(value)
+        except ValueError:
+            std = math.nan
+        if not math.isfinite(std) or std < 0:
+            raise argparse.ArgumentTypeError(f"{expected}, got {key}={value!r}")
+        out[key] = std
+    return out
+
+
+# -- output paths, checked before any work --------------------------------------------------
+
+
+def _output_file(option: str, value: str | None, default_name: str) -> Path:
+    """The file an output option names (``.npz`` appended when missing), checked writable.
+
+    An existing folder, or a value ending in '/', means ``FOLDER/<default_name>``.
+    """
+    from .trajectory import npz_path
+
+    if value is None:
+        path = Path(default_name)
+    elif value.endswith(("/", os.sep)) or Path(value).is_dir():
+        path = Path(value) / default_name
+    else:
+        path = Path(value)
+    path = npz_path(path)
+    if path.is_dir():
+        raise _BadOption(option, f"expected a file name, got {path}, an existing folder")
+    _check_folder(option, path.parent)
+    return path
+
+
+def _output_folder(option: str, value: str) -> Path:
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise _BadOption(option, f"expected a folder for the figures, got {path}, an existing file")
+    _check_folder(option, path)
+    return path
+
+
+def _check_folder(option: str, folder: Path) -> None:
+    """``folder`` exists and is writable, or can be created (its first existing parent is a
+    writable folder)."""
+    folder = Path(folder) if str(folder) else Path(".")
+    probe = folder
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise _BadOption(option, f"cannot create the folder {folder}: {probe} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        what = f"the folder {probe} is not writable" if probe == folder else f"cannot create {folder}: {probe} is not writable"
+        raise _BadOption(option, what)
+
+
+def _mission_names() -> str:
+    """``  name  description`` lines of the bundled missions, for --help (no robot is loaded)."""
+    from ._validate import bundled_yaml_files
+
+    lines = []
+    for name, file in bundled_yaml_files(_MISSION_LIBRARY).items():
+        description = ""
+        try:
+            import yaml
+
+            description = str((yaml.safe_load(file.read_text()) or {}).get("description", ""))
+        except Exception:  # help text only: never fail on it
+            pass
+        lines.append(f"  {name:16s}{description}")
+    return "\n".join(lines)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("borinot_jax")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _setup_jax(args) -> None:
@@ -69,6 +265,39 @@ def cmd_missions(args) -> int:
     return EXIT_OK
 
 
+def cmd_validate(args) -> int:
+    """Validate mission files (and the robots and trajectory files they name); compiles nothing."""
+    from ._validate import ConfigError
+    from .missions import load_mission
+
+    bad = 0
+    for name in args.files:
+        try:
+            spec = load_mission(name)
+        except ConfigError as err:
+            print(f"error: {err}", file=sys.stderr)
+            bad += 1
+            continue
+        if not args.quiet:
+            print(f"ok: {spec.source}: mission {spec.name}, {spec.n_nodes} nodes x {spec.dt * 1e3:g} ms "
+                  f"({spec.duration_s:.2f} s), robot {spec.robot.description.name}, {spec.solver_kind}, "
+                  f"max_iter {spec.max_iter}")
+    return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def _controls_within_bounds(model, us):
+    """(us clipped to the model's control bounds, largest violation, (node, control) of it)."""
+    import numpy as np
+
+    lb, ub = np.asarray(model.u_lb, float), np.asarray(model.u_ub, float)
+    clipped = np.clip(us, lb, ub)
+    excess = np.abs(np.asarray(us, float) - clipped)
+    if excess.size == 0:
+        return clipped, 0.0, (0, 0)
+    k, i = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    return clipped, float(excess[k, i]), (int(k), int(i))
+
+
 def cmd_solve(args) -> int:
     from ._validate import ConfigError
 
@@ -76,7 +305,9 @@ def cmd_solve(args) -> int:
         from .missions import load_mission
 
         spec = load_mission(args.mission)  # validated before any JAX runs
-    except ConfigError as err:
+        out_path = _output_file("--out", args.out, f"{spec.name}.npz")
+        plot_dir = _output_folder("--plot", args.plot) if args.plot else None
+    except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
     _setup_jax(args)
     import dataclasses
@@ -87,18 +318,18 @@ def cmd_solve(args) -> int:
     from . import solvers, trajectory
     from .analysis import analyse
     from .missions import compile_mission
+    from .missions.compile import make_solver
 
     log = _log(args)
     desc = spec.robot.description
     log(f"mission {spec.name}: {spec.n_nodes} nodes x {spec.dt * 1e3:g} ms ({spec.duration_s:.2f} s), "
-        f"robot {desc.name}, {spec.integrator}")
+        f"robot {desc.name}, {spec.integrator}, solver {spec.solver_kind}")
     mission = compile_mission(spec)
     if args.float32:
         mission = compile_mission(spec, mission.model.astype(jnp.float32))
     # The compiled program depends on the mission only; --max-iter stops the host loop.
-    max_iter = args.max_iter or spec.max_iter
-    tolerance = {"th_stop": spec.th_stop} if spec.th_stop else {}
-    solver = solvers.BoxFDDP(max_iter=max(spec.max_iter, max_iter), **tolerance)
+    max_iter = args.max_iter if args.max_iter is not None else spec.max_iter
+    solver = make_solver(spec, max(spec.max_iter, max_iter))
 
     def compiled(seconds):
         log(f"compiled in {seconds:.1f} s")
@@ -110,10 +341,35 @@ def cmd_solve(args) -> int:
         on_iteration=None if args.quiet else (lambda record: log(record.line())), max_iter=max_iter)
     status = solvers.Status(int(sol.status))
     xs, us = mission.trim(sol.xs, sol.us)
+    m = mission.model
+    us, excess, (k, i) = _controls_within_bounds(m, us)
+    metadata = {**trajectory.solution_metadata(mission, sol), "solver": str(spec.solver_kind), "compile_s": compile_s,
+                "solve_s": solve_s, "controls_clipped_by": excess}
+    K = np.asarray(sol.K)[: mission.n_nodes]
+
+    if status == solvers.Status.INTERRUPTED:
+        try:
+            out = trajectory.save_trajectory(out_path, xs, us, spec.dt, t=mission.times, K=K, metadata=metadata)
+        except OSError as err:
+            return _fail(f"--out: cannot write {out_path}: {err.strerror or err}", EXIT_BAD_INPUT)
+        log(f"interrupted after {int(sol.iterations)} iterations (cost {float(sol.cost):.6g}): saved the last iterate "
+            f"to {out} with status interrupted")
+        if args.json:
+            print(json.dumps({"status": "interrupted", "cost": float(sol.cost), "iterations": int(sol.iterations),
+                              "nodes": spec.n_nodes, "compile_s": compile_s, "solve_s": solve_s, "out": str(out),
+                              "plots": [], "mission": spec.name, "stop": float(sol.stop), "gap": float(sol.gap)}))
+        return EXIT_INTERRUPTED
+
     log(f"{status.name.lower()} after {int(sol.iterations)} iterations in {solve_s:.3f} s: cost {float(sol.cost):.6g}, "
         f"stop {float(sol.stop):.2e}, max gap {float(sol.gap):.2e}")
     if status != solvers.Status.CONVERGED:
         log(f"warning: {status.message}")
+    clipped = excess > 1e-9
+    if clipped:
+        names = list(m.rotor_names) + list(m.joint_names)
+        log(f"warning: the {spec.solver_kind} solution leaves the control bounds by up to {excess:.4g} ({names[i]} at "
+            f"node {k}); the saved controls are clipped to their bounds, the saved states are the solver's "
+            f"(solver kind box_fddp or box_ddp enforces the bounds)")
 
     power = desc.power_model
     if power is None:
@@ -121,56 +377,55 @@ def cmd_solve(args) -> int:
             "no energy, peak power or power_energy.png")
     elif args.battery_voltage is not None:
         power = dataclasses.replace(power, battery_voltage_v=args.battery_voltage)
-    a = analyse(mission.model, xs, us, spec.dt, power)
+    a = analyse(m, xs, us, spec.dt, power)
     summary = a.summary()
-    metadata = {**trajectory.solution_metadata(mission, sol), "compile_s": compile_s, "solve_s": solve_s, **summary}
-    out = trajectory.save_trajectory(args.out or f"{spec.name}.npz", xs, us, spec.dt, t=mission.times,
-                                     K=np.asarray(sol.K)[: mission.n_nodes], metadata=metadata)
+    metadata.update(summary)
+    try:
+        out = trajectory.save_trajectory(out_path, xs, us, spec.dt, t=mission.times, K=K, metadata=metadata)
+    except OSError as err:
+        return _fail(f"--out: cannot write {out_path}: {err.strerror or err}", EXIT_BAD_INPUT)
     energy = "" if power is None else (f"energy {summary['energy_kj']:.2f} kJ, "
                                        f"peak power {summary['peak_power_w']:.0f} W, ")
     log(f"saved {out}  ({energy}peak pitch {summary['peak_pitch_deg']:.1f} deg)")
     plots = []
-    if args.plot:
+    if plot_dir is not None:
         from .plots import mission_figures
 
-        m = mission.model
         stages = [(s.name, t0, t1, s.kind) for s, (t0, t1) in zip(spec.stages, spec.stage_times(), strict=True)]
-        plots = [str(p) for p in mission_figures(a, stages, args.plot, spec.name, np.asarray(m.thrust_bounds),
-                                                 np.asarray(m.torque_bounds), m.joint_names)]
+        try:
+            plots = [str(p) for p in mission_figures(a, stages, plot_dir, spec.name, np.asarray(m.thrust_bounds),
+                                                     np.asarray(m.torque_bounds), m.joint_names)]
+        except OSError as err:
+            return _fail(f"--plot: cannot write the figures into {plot_dir}: {err.strerror or err}", EXIT_BAD_INPUT)
         log(f"figures: {', '.join(plots)}")
     if args.json:
         print(json.dumps({"status": status.name.lower(), "cost": float(sol.cost), "iterations": int(sol.iterations),
                           "nodes": spec.n_nodes, "compile_s": compile_s, "solve_s": solve_s, "out": str(out),
-                          "plots": plots, "mission": spec.name, "stop": float(sol.stop), "gap": float(sol.gap), **summary}))
-    return EXIT_OK if status == solvers.Status.CONVERGED else EXIT_NOT_CONVERGED
+                          "plots": plots, "mission": spec.name, "stop": float(sol.stop), "gap": float(sol.gap),
+                          "solver": str(spec.solver_kind), "controls_clipped_by": excess, **summary}))
+    return EXIT_OK if status == solvers.Status.CONVERGED and not clipped else EXIT_NOT_CONVERGED
 
 
-def _disturbances(specs):
-    """--disturbance START,DURATION,FX,FY,FZ[,TX,TY,TZ] (s, s, N, N m, world frame)."""
-    from .sim.plant import Disturbance
-
-    out = []
-    for s in specs or []:
-        v = [float(a) for a in s.split(",")]
-        if len(v) not in (5, 8):
-            raise ValueError(f"--disturbance {s!r}: expected START,DURATION,FX,FY,FZ[,TX,TY,TZ]")
-        out.append(Disturbance(v[0], v[1], tuple(v[2:5]), tuple(v[5:8]) if len(v) == 8 else (0.0, 0.0, 0.0)))
-    return tuple(out)
+# PlantOptions fields -> the simulate options that set them (for messages)
+_PLANT_OPTIONS = {"mass_scale": "--mass-scale", "rotor_time_constant_s": "--rotor-lag", "delay_s": "--delay",
+                  "noise_std": "--noise", "disturbances": "--disturbance", "seed": "--seed"}
 
 
-def _noise(spec):
-    """--noise KEY=STD,... with keys from borinot_jax.sim.plant.NOISE_GROUPS."""
-    from .sim.plant import NOISE_GROUPS
+def _plant_options(args, spec):
+    """PlantOptions of the simulate options; a bad value is a _BadOption naming the option."""
+    from .sim.plant import Disturbance, PlantOptionError, PlantOptions
 
-    out = {}
-    for item in (spec or "").split(","):
-        if not item:
-            continue
-        k, _, v = item.partition("=")
-        if k not in NOISE_GROUPS:
-            raise ValueError(f"--noise: unknown group {k!r}; expected one of {', '.join(NOISE_GROUPS)}")
-        out[k] = float(v)
-    return out
+    disturbances = tuple(Disturbance(v[0], v[1], tuple(v[2:5]), tuple(v[5:8]) if len(v) == 8 else (0.0, 0.0, 0.0))
+                         for v in args.disturbance or ())
+    try:
+        return PlantOptions(mass_scale=args.mass_scale, rotor_time_constant_s=args.rotor_lag, noise_std=args.noise,
+                            delay_s=args.delay, disturbances=disturbances, seed=args.seed)
+    except PlantOptionError as err:
+        field = err.field.split(".")[0].split("[")[0]
+        option = _PLANT_OPTIONS.get(field, field)
+        if field == "disturbances" and "[" in err.field:
+            option += f" #{int(err.field.split('[')[1].split(']')[0]) + 1}"
+        raise _BadOption(option, err.expectation) from None
 
 
 def cmd_simulate(args) -> int:
@@ -180,8 +435,13 @@ def cmd_simulate(args) -> int:
         from .missions import load_mission
 
         spec = load_mission(args.mission)
-        disturbances, noise = _disturbances(args.disturbance), _noise(args.noise)
-    except (ConfigError, ValueError) as err:
+        out_path = _output_file("--out", args.out, f"{spec.name}_closed_loop.npz")
+        plot_dir = _output_folder("--plot", args.plot) if args.plot else None
+        if spec.duration_s + args.extra_time > MAX_SIMULATED_S:
+            raise _BadOption("--extra-time", f"expected the closed loop (mission {spec.duration_s:.2f} s + --extra-time "
+                                             f"{args.extra_time:g} s) to last at most {MAX_SIMULATED_S:g} s")
+        opts = _plant_options(args, spec)
+    except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
     _setup_jax(args)
     import numpy as np
@@ -190,21 +450,30 @@ def cmd_simulate(args) -> int:
     from . import solvers, trajectory
     from .analysis import frame_translation_errors
     from .missions import compile_mission
+    from .missions.compile import make_solver
     from .sim.closed_loop import run_closed_loop
-    from .sim.plant import MujocoPlant, PlantOptions
+    from .sim.plant import MujocoPlant
 
     log = _log(args)
     mission = compile_mission(spec)
-    solver = solvers.BoxFDDP(max_iter=spec.max_iter)
-    log(f"offline: solving {spec.name} ({spec.n_nodes} nodes) ...")
+    solver = make_solver(spec)
+    log(f"offline: solving {spec.name} ({spec.n_nodes} nodes, {spec.solver_kind}) ...")
     sol, compile_s, solve_s = solvers.solve_with_progress(mission.problem, solver, mission.xs_init, mission.us_init)
     off_status = solvers.Status(int(sol.status))
+    if off_status == solvers.Status.INTERRUPTED:
+        log(f"interrupted during the offline solve (after {int(sol.iterations)} iterations): nothing saved")
+        return EXIT_INTERRUPTED
     log(f"offline: {off_status.name.lower()}, cost {float(sol.cost):.6g}, {int(sol.iterations)} iterations "
         f"(compile {compile_s:.1f} s, solve {solve_s:.3f} s)")
     if off_status != solvers.Status.CONVERGED:
         log(f"error: the offline problem did not converge ({off_status.message})")
         return EXIT_NOT_CONVERGED
     xs, us = mission.trim(sol.xs, sol.us)
+    us, excess, _ = _controls_within_bounds(mission.model, us)
+    if excess > 1e-9:
+        log(f"error: the offline {spec.solver_kind} solution leaves the control bounds by up to {excess:.4g}; "
+            "use solver kind box_fddp or box_ddp")
+        return EXIT_NOT_CONVERGED
     kw = dict(iterations=args.iters, horizon=args.horizon)
     if args.controller == "rail":
         ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, **kw)
@@ -212,14 +481,16 @@ def cmd_simulate(args) -> int:
         ctrl = bm.weighted_mpc(mission, xs, us, **kw)
     else:
         ctrl = bm.carrot_mpc(mission, xs, us, **kw)
-    opts = PlantOptions(mass_scale=args.mass_scale, rotor_time_constant_s=args.rotor_lag, noise_std=noise,
-                        delay_s=args.delay, disturbances=disturbances, seed=args.seed)
     plant = MujocoPlant(spec.robot.description, xs[0], opts)
     t0 = time.perf_counter()
     ctrl.compile(xs[0])
     log(f"MPC ({args.controller}, {args.horizon} x {ctrl.config.dt * 1e3:g} ms, {args.iters} iteration(s)) compiled in "
         f"{time.perf_counter() - t0:.1f} s; running the closed loop for {spec.duration_s + args.extra_time:.2f} s ...")
-    res = run_closed_loop(ctrl, plant, spec.duration_s + args.extra_time, tracking_mode=args.tracking)
+    try:
+        res = run_closed_loop(ctrl, plant, spec.duration_s + args.extra_time, tracking_mode=args.tracking)
+    except KeyboardInterrupt:
+        log("interrupted during the closed loop: nothing saved")
+        return EXIT_INTERRUPTED
     summary = res.summary()
     ee = frame_translation_errors(mission, res.t, res.xs)
     if ee is not None:
@@ -234,13 +505,21 @@ def cmd_simulate(args) -> int:
         f"saturated {100 * summary['saturation_fraction']:.1f} % of control updates")
     metadata = {"mission": spec.name, "source": spec.source, "robot": spec.robot.description.name,
                 "controller": args.controller, "mpc_period_s": res.mpc_period_s, **summary}
-    out = trajectory.save_closed_loop(args.out or f"{spec.name}_closed_loop.npz", res, metadata)
+    try:
+        out = trajectory.save_closed_loop(out_path, res, metadata)
+    except OSError as err:
+        return _fail(f"--out: cannot write {out_path}: {err.strerror or err}", EXIT_BAD_INPUT)
     summary["out"] = str(out)
+    log(f"saved {out}")
     plots = []
-    if args.plot:
+    if plot_dir is not None:
         from .plots import closed_loop_figures
 
-        plots = [str(p) for p in closed_loop_figures(res, args.plot, f"{spec.name} ({args.controller} MPC)", mission.model)]
+        try:
+            plots = [str(p) for p in closed_loop_figures(res, plot_dir, f"{spec.name} ({args.controller} MPC)",
+                                                         mission.model)]
+        except OSError as err:
+            return _fail(f"--plot: cannot write the figures into {plot_dir}: {err.strerror or err}", EXIT_BAD_INPUT)
         log(f"figures: {', '.join(plots)}")
     summary["plots"] = plots
     if args.json:
@@ -255,59 +534,93 @@ def _add_cache_arguments(p) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="borinot", description=DESCRIPTION,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    from ._validate import MAX_ITERATIONS
+
+    fmt = argparse.RawDescriptionHelpFormatter
+    ap = _Parser(prog="borinot", description=DESCRIPTION, formatter_class=fmt,
+                 epilog=_exit_codes("success (solve: converged; simulate: no MPC fallback; validate: every file valid)",
+                                    "not converged (the output is still written)"))
+    ap.add_argument("--version", action="version", version=f"borinot {_version()}",
+                    help="print the installed borinot_jax version and exit")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    m = sub.add_parser("missions", help="list the bundled missions", description="List the bundled missions.")
+    bundled = _mission_names()
+
+    m = sub.add_parser("missions", help="list the bundled missions", formatter_class=fmt,
+                       description="List the bundled missions (nodes, duration, description).",
+                       epilog=_exit_codes("listed", "(not used)"))
     m.set_defaults(func=cmd_missions)
 
-    s = sub.add_parser("solve", help="solve a mission (bundled name or YAML path)",
-                       description="Solve a mission with box-FDDP and save the trajectory (exit 0 converged, 2 bad "
-                                   "input, 3 not converged).")
-    s.add_argument("mission", help="a bundled mission name ('borinot missions' lists them) or a mission .yaml file")
-    s.add_argument("--out", metavar="FILE", help="trajectory file (.npz; default <mission>.npz)")
-    s.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
-    s.add_argument("--max-iter", type=int, default=None, metavar="N",
-                   help="iteration limit (default: the mission's, else 200)")
+    v = sub.add_parser("validate", help="check mission files without solving them", formatter_class=fmt,
+                       description="Validate mission files (and the robots and trajectory files they name) as 'solve' "
+                                   "does, without compiling or solving anything: one 'ok:' line per valid file, one "
+                                   "'error:' line (file, key path, expectation) per invalid one.",
+                       epilog=_exit_codes("every file is valid", "(not used)"))
+    v.add_argument("files", nargs="+", metavar="MISSION",
+                   help="mission .yaml files or bundled mission names")
+    v.add_argument("--quiet", action="store_true", help="print only the errors")
+    v.set_defaults(func=cmd_validate)
+
+    s = sub.add_parser("solve", help="solve a mission (bundled name or YAML path)", formatter_class=fmt,
+                       description="Solve a mission with its solver (default box-FDDP) and save the trajectory.\n\n"
+                                   f"bundled missions:\n{bundled}",
+                       epilog=_exit_codes("converged", "not converged, or controls clipped to their bounds (fddp/ddp); "
+                                          "the trajectory is still saved",
+                                          "; the last completed iterate is saved with status interrupted"))
+    s.add_argument("mission", help="a bundled mission name (listed above; 'borinot missions') or a mission .yaml file")
+    s.add_argument("--out", metavar="FILE",
+                   help="trajectory file (.npz appended when missing; default <mission>.npz); an existing folder or a "
+                        "name ending in '/' means FOLDER/<mission>.npz")
+    s.add_argument("--plot", metavar="DIR", help="write PNG figures into the folder DIR (created if missing)")
+    s.add_argument("--max-iter", type=_int_range(1, MAX_ITERATIONS), default=None, metavar="N",
+                   help=f"iteration limit, 1 to {MAX_ITERATIONS} (default: the mission's solver.max_iter, else 200)")
     s.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
     s.add_argument("--quiet", action="store_true", help="no per-iteration progress")
     s.add_argument("--float32", action="store_true", help="solve in float32 (default float64)")
-    s.add_argument("--battery-voltage", type=float, default=None, metavar="V",
+    s.add_argument("--battery-voltage", type=_float_range(0.0, positive=True), default=None, metavar="V",
                    help="battery voltage of the power model [V] (default: the platform file's battery_voltage_v; "
                         "used only when the robot declares a power_model)")
     _add_cache_arguments(s)
     s.set_defaults(func=cmd_solve)
 
     m = sub.add_parser("simulate", help="solve a mission offline, then track it in closed loop in MuJoCo",
+                       formatter_class=fmt,
                        description="Solve a mission offline, then track it with an MPC in a MuJoCo closed loop "
-                                   "and save the log (exit 0 without fallbacks, 2 bad input, 3 offline solve not "
-                                   "converged or MPC fallbacks).")
-    m.add_argument("mission", help="a bundled mission name or a mission .yaml file")
+                                   f"and save the log.\n\nbundled missions:\n{bundled}",
+                       epilog=_exit_codes("no MPC fallback", "offline solve not converged, or MPC fallbacks (the log "
+                                          "is still written)", "; nothing is saved"))
+    m.add_argument("mission", help="a bundled mission name (listed above) or a mission .yaml file")
     m.add_argument("--controller", choices=["rail", "weighted", "carrot"], default="rail",
                    help="MPC: rail (track the offline trajectory), weighted (the mission's own costs, task "
                         "stages weighted in time) or carrot (track the reference in task stages and at the horizon "
                         "end) (default %(default)s)")
-    m.add_argument("--iters", type=int, default=1, metavar="N",
-                   help="solver iterations per MPC tick (default %(default)s)")
-    m.add_argument("--horizon", type=int, default=35, metavar="N", help="MPC nodes of 20 ms (default %(default)s)")
+    m.add_argument("--iters", type=_int_range(1, 1000), default=1, metavar="N",
+                   help="solver iterations per MPC tick, 1 to 1000 (default %(default)s)")
+    m.add_argument("--horizon", type=_int_range(2, 1000), default=35, metavar="N",
+                   help="MPC nodes of 20 ms, 2 to 1000 (default %(default)s)")
     m.add_argument("--tracking", choices=["riccati", "pd"], default="riccati",
                    help="400 Hz tracking feedback (default %(default)s)")
     m.add_argument("--mass-scale", type=float, default=1.0, metavar="S",
-                   help="plant mass and inertia / model's (1.05: +5 %%; default %(default)s)")
+                   help="plant mass and inertia / model's, > 0 (1.05: +5 %%; default %(default)s)")
     m.add_argument("--rotor-lag", type=float, default=0.0, metavar="TAU",
-                   help="rotor first-order time constant [s] (Borinot: 0.005; default %(default)s)")
-    m.add_argument("--disturbance", action="append", metavar="T,D,FX,FY,FZ[,TX,TY,TZ]",
-                   help="force pulse on the base from T for D seconds [N, N m, world frame]; repeatable")
-    m.add_argument("--noise", default=None, metavar="GROUP=STD,...",
+                   help="rotor first-order time constant [s], >= 0 (Borinot: 0.005; default %(default)s)")
+    m.add_argument("--disturbance", action="append", type=_disturbance, metavar="T,D,FX,FY,FZ[,TX,TY,TZ]",
+                   help="force pulse on the base from T for D seconds [s, s, N, N m, world frame]; repeatable")
+    m.add_argument("--noise", type=_noise, default=None, metavar="GROUP=STD,...",
                    help="state-estimate noise standard deviations, e.g. position_m=0.002,attitude_rad=0.01 "
-                        "(groups: borinot_jax.sim.plant.NOISE_GROUPS)")
+                        "(groups: position_m, attitude_rad, joints_rad, linear_velocity_mps, angular_velocity_radps, "
+                        "joint_velocities_radps)")
     m.add_argument("--delay", type=float, default=0.0, metavar="S",
-                   help="state-estimate delay [s] (default %(default)s)")
-    m.add_argument("--seed", type=int, default=0, help="seed of the state-estimate noise (default %(default)s)")
-    m.add_argument("--extra-time", type=float, default=1.0, metavar="S",
-                   help="simulate this long past the mission [s] (default %(default)s)")
-    m.add_argument("--out", metavar="FILE", help="closed-loop log file (.npz; default <mission>_closed_loop.npz)")
-    m.add_argument("--plot", metavar="DIR", help="write PNG figures (tracking, controls, solve times) into DIR")
+                   help="state-estimate delay [s], >= 0 (default %(default)s)")
+    m.add_argument("--seed", type=_int_range(0), default=0, metavar="N",
+                   help="seed of the state-estimate noise, >= 0 (default %(default)s)")
+    m.add_argument("--extra-time", type=_float_range(0.0), default=1.0, metavar="S",
+                   help=f"simulate this long past the mission [s], >= 0; mission + extra time at most "
+                        f"{MAX_SIMULATED_S:g} s (default %(default)s)")
+    m.add_argument("--out", metavar="FILE",
+                   help="closed-loop log file (.npz appended when missing; default <mission>_closed_loop.npz); an "
+                        "existing folder or a name ending in '/' means FOLDER/<mission>_closed_loop.npz")
+    m.add_argument("--plot", metavar="DIR",
+                   help="write PNG figures (tracking, controls, solve times) into the folder DIR (created if missing)")
     m.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
     _add_cache_arguments(m)
     m.set_defaults(func=cmd_simulate, float32=False)
@@ -315,8 +628,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    """Run the command line; returns the exit status (also for --help, --version and bad options)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help / --version (0) or a bad option (2, one line printed)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_BAD_INPUT)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted (nothing saved)", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

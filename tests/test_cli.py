@@ -121,3 +121,249 @@ def test_bad_power_model_exits_2_with_the_key_path(tmp_path, capsys):
     assert cli.main(["solve", str(mission), "--json"]) == cli.EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert "bare.yaml: power_model.rotor_current: expected 2 points" in err
+
+
+# -- options and output paths: checked before any work --------------------------------------
+
+@pytest.fixture
+def no_jax(monkeypatch):
+    """Fail the test if the command gets as far as setting JAX up (compiling, solving)."""
+    def refuse(args):
+        raise AssertionError("the command started JAX work before refusing its input")
+
+    monkeypatch.setattr(cli, "_setup_jax", refuse)
+
+
+def one_error_line(err: str) -> str:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "x", "10001"])
+def test_max_iter_must_be_from_1_to_the_limit(no_jax, capsys, value):
+    assert cli.main(["solve", "hover", "--max-iter", value]) == cli.EXIT_BAD_INPUT
+    line = one_error_line(capsys.readouterr().err)
+    assert "--max-iter" in line and "expected an integer from 1 to 10000" in line
+
+
+def test_bad_output_paths_exit_2_before_solving(no_jax, tmp_path, capsys):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    cases = [(["--out", str(a_file / "t.npz")], "--out: cannot create the folder"),
+             (["--out", str(a_file / "sub") + "/"], "--out: cannot create the folder"),
+             (["--plot", str(a_file)], "--plot: expected a folder for the figures, got"),
+             (["--plot", str(a_file / "figs")], "--plot: cannot create the folder")]
+    (tmp_path / "taken.npz").mkdir()
+    cases.append((["--out", str(tmp_path / "taken")], "--out: expected a file name, got"))
+    for options, message in cases:
+        assert cli.main(["solve", "hover", *options]) == cli.EXIT_BAD_INPUT, options
+        assert message in one_error_line(capsys.readouterr().err), options
+    for options, message in cases[:2]:
+        assert cli.main(["simulate", "hover", *options]) == cli.EXIT_BAD_INPUT, options
+        assert message in one_error_line(capsys.readouterr().err), options
+
+
+@pytest.mark.parametrize("options,message", [
+    (["--mass-scale", "0"], "--mass-scale: expected a finite number > 0, got 0.0"),
+    (["--mass-scale", "-1"], "--mass-scale: expected a finite number > 0"),
+    (["--rotor-lag", "-0.005"], "--rotor-lag: expected a finite number >= 0"),
+    (["--delay", "nan"], "--delay: expected a finite number >= 0, got nan"),
+    (["--disturbance", "1,0.5,10"], "argument --disturbance: expected START,DURATION,FX,FY,FZ[,TX,TY,TZ]"),
+    (["--disturbance", "1,0.5,10,x,0"], "got 'x' in '1,0.5,10,x,0'"),
+    (["--disturbance", "1,0.5,nan,0,0"], "got 'nan' in"),
+    (["--disturbance", "1,-0.5,1,0,0"], "got a negative duration"),
+    (["--noise", "position_m"], "argument --noise: expected GROUP=STD[,GROUP=STD...]"),
+    (["--noise", "positon_m=0.1"], "unknown group 'positon_m' (did you mean 'position_m'?)"),
+    (["--noise", "position_m=nan"], "got position_m='nan'"),
+    (["--noise", "position_m=-1"], "got position_m='-1'"),
+    (["--extra-time", "5000"], "--extra-time: expected the closed loop"),
+    (["--horizon", "1"], "argument --horizon: expected an integer from 2 to 1000, got 1"),
+    (["--iters", "0"], "argument --iters: expected an integer from 1 to 1000, got 0"),
+])
+def test_bad_plant_and_mpc_options_exit_2_before_solving(no_jax, capsys, options, message):
+    assert cli.main(["simulate", "hover", *options]) == cli.EXIT_BAD_INPUT
+    assert message in one_error_line(capsys.readouterr().err)
+
+
+# -- a fast stand-in for the solver: output paths, the control bounds -----------------------
+
+def fake_solver(us_offset=0.0):
+    """solve_with_progress returning the warm start (+ us_offset) as a converged solution."""
+    def solve(problem, solver, xs, us, *, on_iteration=None, on_compiled=None, max_iter=None):
+        import jax.numpy as jnp
+
+        from borinot_jax.solvers import IterationLog, ProgressSolution, Solution
+
+        N, nu = us.shape
+        z = lambda v: jnp.asarray(v, xs.dtype)  # noqa: E731
+        sol = Solution(xs=xs, us=us + us_offset, K=jnp.zeros((N, nu, xs.shape[-1] - 1), xs.dtype),
+                       k=jnp.zeros((N, nu), xs.dtype), cost=z(1.0), stop=z(0.0), gap=z(0.0), iterations=jnp.asarray(1),
+                       status=jnp.asarray(0), feasible=jnp.asarray(True), reg=z(1e-9), log=IterationLog.empty(1, xs.dtype))
+        return ProgressSolution(sol, 0.5, 0.01)
+
+    return solve
+
+
+def test_out_folder_and_suffix_and_the_reported_path(tmp_path, capsys, monkeypatch):
+    from borinot_jax import solvers
+
+    monkeypatch.setattr(solvers, "solve_with_progress", fake_solver())
+    for out, written in ((str(tmp_path), tmp_path / "hover.npz"),            # an existing folder
+                         (str(tmp_path / "new") + "/", tmp_path / "new" / "hover.npz"),  # a folder to create
+                         (str(tmp_path / "traj"), tmp_path / "traj.npz")):   # .npz appended
+        assert cli.main(["solve", "hover", "--out", out, "--json", "--quiet"]) == 0
+        captured = capsys.readouterr()
+        summary = json.loads(captured.out.strip().splitlines()[-1])
+        assert summary["out"] == str(written) and written.is_file()
+        assert f"saved {written} " in captured.err
+        assert load_trajectory(summary["out"]).us.shape == (125, 8)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hover.npz", "new", "traj.npz"]  # no temporary files left
+
+
+def test_saved_controls_are_never_outside_their_bounds(tmp_path, capsys, monkeypatch):
+    from borinot_jax import solvers
+
+    monkeypatch.setattr(solvers, "solve_with_progress", fake_solver(us_offset=20.0))
+    out = tmp_path / "h.npz"
+    assert cli.main(["solve", "hover", "--out", str(out), "--json", "--quiet"]) == cli.EXIT_NOT_CONVERGED
+    captured = capsys.readouterr()
+    assert "leaves the control bounds by up to" in captured.err and "clipped" in captured.err
+    traj = load_trajectory(out)
+    bounds = load_trajectory(out).metadata
+    assert bounds["controls_clipped_by"] > 0
+    assert np.all(traj.us[:, :6] <= 16.1) and np.all(np.abs(traj.us[:, 6:]) <= 2.5)
+
+
+# -- Ctrl-C -----------------------------------------------------------------------------------
+
+def test_ctrl_c_saves_the_last_iterate_and_exits_130(tmp_path, capsys, monkeypatch):
+    from borinot_jax import missions, solvers
+
+    def interrupt_at_2(record):
+        if record.iteration == 2:
+            raise KeyboardInterrupt
+        return "progress line"
+
+    monkeypatch.setattr(solvers.IterationRecord, "line", interrupt_at_2)
+    out = tmp_path / "h.npz"
+    code = cli.main(["solve", "hover", "--out", str(out), *cache_args()])
+    captured = capsys.readouterr()
+    assert code == cli.EXIT_INTERRUPTED == 130 and "Traceback" not in captured.err + captured.out
+    lines = [line for line in captured.out.splitlines() if "interrupted" in line]
+    assert len(lines) == 1 and "after 3 iterations" in lines[0] and str(out) in lines[0]
+    traj = load_trajectory(out)
+    assert traj.metadata["status"] == "INTERRUPTED" and traj.metadata["iterations"] == 3
+
+    # the library: the same iterate as a solve stopped after 3 iterations
+    monkeypatch.undo()
+    m = missions.compile_mission(missions.load_mission("hover"))
+    solver = solvers.BoxFDDP(max_iter=m.spec.max_iter)
+    three = solvers.solve_with_progress(m.problem, solver, m.xs_init, m.us_init, max_iter=3).solution
+
+    def stop(record):
+        if record.iteration == 2:
+            raise KeyboardInterrupt
+
+    sol = solvers.solve_with_progress(m.problem, solver, m.xs_init, m.us_init, on_iteration=stop).solution
+    assert solvers.Status(int(sol.status)) == solvers.Status.INTERRUPTED and int(sol.iterations) == 3
+    np.testing.assert_array_equal(np.asarray(sol.us), np.asarray(three.us))
+    np.testing.assert_array_equal(np.asarray(sol.xs), np.asarray(three.xs))
+    xs, us = m.trim(sol.xs, sol.us)
+    np.testing.assert_array_equal(traj.us, us)
+    np.testing.assert_array_equal(traj.xs, xs)
+
+
+# -- figures are written atomically -----------------------------------------------------------
+
+def test_figures_are_written_atomically(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.figure
+
+    from borinot_jax import plots
+
+    fig = matplotlib.figure.Figure()
+    fig.add_subplot().plot([0, 1], [0, 1])
+    path = plots._save(fig, tmp_path / "ok.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and [p.name for p in tmp_path.iterdir()] == ["ok.png"]
+
+    def half_then_fail(self, f, **kw):
+        (open(f, "wb") if isinstance(f, (str, Path)) else f).write(b"\x89PNG half")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", half_then_fail)
+    fig = matplotlib.figure.Figure()
+    with pytest.raises(OSError):
+        plots._save(fig, tmp_path / "broken.png")
+    assert [p.name for p in tmp_path.iterdir()] == ["ok.png"]  # no half-written figure, no temporary file
+
+
+# -- validate, --version, help ----------------------------------------------------------------
+
+def test_validate_lists_every_file(tmp_path, capsys):
+    good = short_mission(tmp_path, "borinot")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot: borinot\ndt_s: 0.02\nstagse: []\n")
+    assert cli.main(["validate", str(good), "hover"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 2 and out[0].startswith(f"ok: {good}: mission bare_hover, 20 nodes") and "hover" in out[1]
+    assert cli.main(["validate", str(good), str(bad), "nope"]) == cli.EXIT_BAD_INPUT
+    captured = capsys.readouterr()
+    errors = captured.err.splitlines()
+    assert len(errors) == 2 and "stagse: unknown key (did you mean 'stages'?)" in errors[0] and "'nope'" in errors[1]
+    assert captured.out.startswith("ok: ")
+
+
+def run_python(code: str) -> dict:
+    import os
+    import subprocess
+    import sys
+
+    root = Path(cli.__file__).parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def test_validate_compiles_nothing_and_version_imports_no_jax(tmp_path):
+    good = short_mission(tmp_path, "borinot")
+    code = textwrap.dedent(f"""\
+        import contextlib, io, json, sys
+        from borinot_jax import cli
+        with contextlib.redirect_stdout(io.StringIO()) as version:
+            assert cli.main(["--version"]) == 0
+        assert cli.main(["solve", "hover", "--max-iter", "0"]) == 2
+        before = "jax" in sys.modules
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = cli.main(["validate", {str(good)!r}, "sagittal_2.0"])
+        from jax._src import xla_bridge
+        print(json.dumps({{"rc": rc, "version": version.getvalue(), "jax_before": before,
+                          "backends": xla_bridge.backends_are_initialized()}}))
+        """)
+    res = run_python(code)
+    assert res["rc"] == 0 and res["version"].startswith("borinot ")
+    assert not res["jax_before"]  # --version and a bad option import no JAX
+    # validation imports JAX (through borinot_jax.dynamics and borinot_jax.costs) but runs none:
+    assert not res["backends"]
+
+
+def test_every_argument_has_help_and_the_help_lists_missions_and_exit_codes(capsys):
+    import argparse
+
+    parser = cli.build_parser()
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, sub in [("borinot", parser)] + list(subparsers.choices.items()):
+        for action in sub._actions:
+            if not isinstance(action, argparse._SubParsersAction):
+                assert action.help, f"{name} {action.dest} has no help"
+        assert "exit status:" in sub.epilog and "130" in sub.epilog, name
+    for command in ("solve", "simulate"):
+        assert cli.main([command, "--help"]) == 0
+        out = capsys.readouterr().out
+        for mission in ("hover", "sagittal_2.0", "bench_sagittal"):
+            assert f"  {mission} " in out
+        assert "2    bad input" in out and "130  interrupted" in out

@@ -367,3 +367,21 @@ def test_every_argument_has_help_and_the_help_lists_missions_and_exit_codes(caps
         for mission in ("hover", "sagittal_2.0", "bench_sagittal"):
             assert f"  {mission} " in out
         assert "2    bad input" in out and "130  interrupted" in out
+
+
+def test_a_robot_that_cannot_hover_exits_2_before_solving(no_jax, tmp_path, capsys):
+    weak = tmp_path / "weak.yaml"
+    weak.write_text((PLATFORM_DIR / "borinot.yaml").read_text().replace("thrust_bounds_n: [0.0, 16.1]", "thrust_bounds_n: [0, 1]")
+                    )
+    mission = short_mission(tmp_path, "weak.yaml")
+    assert cli.main(["solve", str(mission), "--json"]) == cli.EXIT_BAD_INPUT
+    line = one_error_line(capsys.readouterr().err)
+    assert f"{mission}: robot: robot 'borinot' cannot hover at the initial state" in line and "bounds [0, 1] N" in line
+
+
+def test_size_limits_exit_2_before_solving(no_jax, tmp_path, capsys):
+    mission = short_mission(tmp_path, "borinot")
+    mission.write_text(mission.read_text().replace("duration_s: 0.4", "duration_s: 1.0e+6"))
+    assert cli.main(["solve", str(mission)]) == cli.EXIT_BAD_INPUT
+    line = one_error_line(capsys.readouterr().err)
+    assert "stages[0].duration_s: expected at most 100,000 running nodes per mission, got 50,000,000" in line

@@ -371,8 +371,8 @@ def test_every_argument_has_help_and_the_help_lists_missions_and_exit_codes(caps
 
 def test_a_robot_that_cannot_hover_exits_2_before_solving(no_jax, tmp_path, capsys):
     weak = tmp_path / "weak.yaml"
-    weak.write_text((PLATFORM_DIR / "borinot.yaml").read_text().replace("thrust_bounds_n: [0.0, 16.1]", "thrust_bounds_n: [0, 1]")
-                    )
+    text = (PLATFORM_DIR / "borinot.yaml").read_text()
+    weak.write_text(text.replace("thrust_bounds_n: [0.0, 16.1]", "thrust_bounds_n: [0, 1]"))
     mission = short_mission(tmp_path, "weak.yaml")
     assert cli.main(["solve", str(mission), "--json"]) == cli.EXIT_BAD_INPUT
     line = one_error_line(capsys.readouterr().err)

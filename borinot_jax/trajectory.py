@@ -26,8 +26,11 @@ K         (N, nu, ndx)     optional: feedback gains, u = us[k] + K[k] (x (-) xs[
 ========= ================ ===========================================================
 
 The metadata that ``borinot solve`` writes (:func:`solution_metadata`, plus the CLI's
-``compile_s``, ``solve_s``, ``peak_pitch_deg``, ``peak_roll_deg``, ``energy_kj``,
-``peak_power_w``; the last two ``null`` when the robot declares no power model):
+``solver`` (the mission's solver kind), ``controls_clipped_by`` (0, or how far an
+unconstrained solver's controls left their bounds before they were clipped), ``compile_s``,
+``solve_s``, ``peak_pitch_deg``, ``peak_roll_deg``, ``energy_kj``, ``peak_power_w``; the last
+two ``null`` when the robot declares no power model; the analysis keys are absent from a solve
+interrupted with Ctrl-C, whose ``status`` is ``INTERRUPTED``):
 ``mission``, ``source`` (mission file), ``robot``, ``status`` (a
 :class:`~borinot_jax.solvers.Status` name), ``cost``, ``iterations``, ``integrator``,
 ``dt_s``, ``state_layout``, ``control_layout``, ``joint_names``, ``rotor_names``, ``stages``

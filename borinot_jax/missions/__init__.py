@@ -2,8 +2,8 @@
 
     spec = load_mission("sagittal_2.0")          # bundled name or a path; validated, no JAX
     mission = compile_mission(spec)              # Problem + cold start + metadata
-    sol = solvers.solve(mission.problem, solvers.BoxFDDP(max_iter=spec.max_iter),
-                        mission.xs_init, mission.us_init)
+    sol = solvers.solve(mission.problem, make_solver(spec),      # the file's solver block
+                        mission.xs_init, mission.us_init)            # the file's initial_guess
     xs, us = mission.trim(sol.xs, sol.us)
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._validate import ConfigError, bundled_yaml_files, did_you_mean, resolve_file
-from .compile import DEFAULT_BUCKET, CompiledMission, compile_mission, mission_slots, union_slots
+from .compile import DEFAULT_BUCKET, CompiledMission, compile_mission, make_solver, mission_slots, union_slots
 from .schema import MissionSpec, StageSpec, TermSpec, load_mission_file
 
 LIBRARY = Path(__file__).parent / "library"
@@ -35,5 +35,5 @@ def load_mission(mission: str | Path) -> MissionSpec:
 
 __all__ = [
     "DEFAULT_BUCKET", "CompiledMission", "MissionSpec", "StageSpec", "TermSpec", "bundled_missions",
-    "compile_mission", "load_mission", "load_mission_file", "mission_slots", "union_slots",
+    "compile_mission", "load_mission", "load_mission_file", "make_solver", "mission_slots", "union_slots",
 ]

@@ -14,15 +14,15 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "borinot_jax"
 
 LAYERS = {
-    "_struct": 0, "_choices": 0, "_validate": 0, "_lazy": 0, "_cpu": 0, "linalg": 0,
+    "_struct": 0, "_choices": 0, "_validate": 0, "_lazy": 0, "_cpu": 0, "_atomic": 0, "linalg": 0,
     "dynamics": 1,
     "costs": 2, "analysis": 2,
     "problem": 3, "plots": 3,
     "solvers": 4,
-    "missions": 5,
-    "mpc": 6,
-    "sim": 7,
-    "trajectory": 8,
+    "trajectory": 5,
+    "missions": 6,
+    "mpc": 7,
+    "sim": 8,
     "cli": 9,
 }
 

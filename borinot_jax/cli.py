@@ -9,7 +9,8 @@ Every input (mission file, options, output paths, plant options) is checked befo
 program is compiled: a problem is one ``error: ...`` line naming the file and key (or the
 option) and what was expected, exit status 2. Exit status: 0 converged (``simulate``: no
 fallback), 2 bad input, 3 not converged (the output file is still written), 130 interrupted
-(Ctrl-C; ``solve`` saves the last completed iterate with status ``interrupted``).
+(Ctrl-C; ``solve`` saves the last completed iterate with status ``interrupted``), 1 an
+internal error (a bug: one line; ``BORINOT_DEBUG=1`` shows the traceback).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+EXIT_OK, EXIT_INTERNAL_ERROR, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 #: Longest closed loop ``simulate`` runs (mission + --extra-time) [s]: its logs grow with it.
 MAX_SIMULATED_S = 1800.0
@@ -52,6 +53,7 @@ exit status:
   2    bad input: mission file, option or output path (one error line, before any compilation)
   3    {not_converged}
   130  interrupted (Ctrl-C){interrupted}
+  1    internal error (a bug; BORINOT_DEBUG=1 shows the traceback)
 """
 
 
@@ -638,6 +640,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted (nothing saved)", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as err:  # a bug: one line, unless asked for the traceback
+        if os.environ.get("BORINOT_DEBUG"):
+            raise
+        print(f"error: internal error in 'borinot {args.command}': {type(err).__name__}: {err} "
+              "(a bug; BORINOT_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL_ERROR
 
 
 if __name__ == "__main__":

@@ -385,3 +385,13 @@ def test_size_limits_exit_2_before_solving(no_jax, tmp_path, capsys):
     assert cli.main(["solve", str(mission)]) == cli.EXIT_BAD_INPUT
     line = one_error_line(capsys.readouterr().err)
     assert "stages[0].duration_s: expected at most 100,000 running nodes per mission, got 50,000,000" in line
+
+
+def test_an_internal_error_is_one_line_not_a_traceback(capsys, monkeypatch):
+    monkeypatch.setattr(cli, "cmd_validate", lambda args: 1 / 0)
+    assert cli.main(["validate", "hover"]) == cli.EXIT_INTERNAL_ERROR
+    line = one_error_line(capsys.readouterr().err)
+    assert "internal error in 'borinot validate': ZeroDivisionError" in line and "BORINOT_DEBUG=1" in line
+    monkeypatch.setenv("BORINOT_DEBUG", "1")
+    with pytest.raises(ZeroDivisionError):
+        cli.main(["validate", "hover"])

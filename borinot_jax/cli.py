@@ -20,6 +20,7 @@ import json
 import math
 import os
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -47,18 +48,19 @@ BORINOT_CACHE_DIR to move it, --no-cache to disable), solves it with the mission
 see borinot_jax.trajectory).
 """
 
-EXIT_CODES = """\
-exit status:
-  0    {ok}
-  2    bad input: mission file, option or output path (one error line, before any compilation)
-  3    {not_converged}
-  130  interrupted (Ctrl-C){interrupted}
-  1    internal error (a bug; BORINOT_DEBUG=1 shows the traceback)
-"""
+def _exit_codes(ok: str, not_converged: str | None, interrupted: str = "") -> str:
+    """The 'exit status' epilog of a command's --help."""
+    lines = ["exit status:", f"  0    {ok}",
+             "  2    bad input: mission file, option or output path (one error line, before any compilation)"]
+    if not_converged:
+        lines.append(f"  3    {not_converged}")
+    lines += [f"  130  interrupted (Ctrl-C){interrupted}",
+              "  1    internal error (a bug; BORINOT_DEBUG=1 shows the traceback)"]
+    return "\n".join(lines) + "\n"
 
 
-def _exit_codes(ok: str, not_converged: str, interrupted: str = "") -> str:
-    return EXIT_CODES.format(ok=ok, not_converged=not_converged, interrupted=interrupted)
+def _wrap(text: str, indent: str = "") -> str:
+    return textwrap.fill(text, 88, initial_indent=indent, subsequent_indent=indent + (" " * 16 if indent else ""))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -220,7 +222,7 @@ def _mission_names() -> str:
             description = str((yaml.safe_load(file.read_text()) or {}).get("description", ""))
         except Exception:  # help text only: never fail on it
             pass
-        lines.append(f"  {name:16s}{description}")
+        lines.append(_wrap(f"{name:16s}{description}", "  "))
     return "\n".join(lines)
 
 
@@ -549,14 +551,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("missions", help="list the bundled missions", formatter_class=fmt,
                        description="List the bundled missions (nodes, duration, description).",
-                       epilog=_exit_codes("listed", "(not used)"))
+                       epilog=_exit_codes("listed", None))
     m.set_defaults(func=cmd_missions)
 
     v = sub.add_parser("validate", help="check mission files without solving them", formatter_class=fmt,
-                       description="Validate mission files (and the robots and trajectory files they name) as 'solve' "
-                                   "does, without compiling or solving anything: one 'ok:' line per valid file, one "
-                                   "'error:' line (file, key path, expectation) per invalid one.",
-                       epilog=_exit_codes("every file is valid", "(not used)"))
+                       description=_wrap("Validate mission files (and the robots and trajectory files they name) as "
+                                         "'solve' does, without compiling or solving anything: one 'ok:' line per valid "
+                                         "file, one 'error:' line (file, key path, expectation) per invalid one."),
+                       epilog=_exit_codes("every file is valid", None))
     v.add_argument("files", nargs="+", metavar="MISSION",
                    help="mission .yaml files or bundled mission names")
     v.add_argument("--quiet", action="store_true", help="print only the errors")
@@ -586,8 +588,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("simulate", help="solve a mission offline, then track it in closed loop in MuJoCo",
                        formatter_class=fmt,
-                       description="Solve a mission offline, then track it with an MPC in a MuJoCo closed loop "
-                                   f"and save the log.\n\nbundled missions:\n{bundled}",
+                       description=_wrap("Solve a mission offline, then track it with an MPC in a MuJoCo closed loop "
+                                         "and save the log.") + f"\n\nbundled missions:\n{bundled}",
                        epilog=_exit_codes("no MPC fallback", "offline solve not converged, or MPC fallbacks (the log "
                                           "is still written)", "; nothing is saved"))
     m.add_argument("mission", help="a bundled mission name (listed above) or a mission .yaml file")

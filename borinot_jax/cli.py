@@ -415,7 +415,7 @@ _PLANT_OPTIONS = {"mass_scale": "--mass-scale", "rotor_time_constant_s": "--roto
                   "noise_std": "--noise", "disturbances": "--disturbance", "seed": "--seed"}
 
 
-def _plant_options(args, spec):
+def _plant_options(args):
     """PlantOptions of the simulate options; a bad value is a _BadOption naming the option."""
     from .sim.plant import Disturbance, PlantOptionError, PlantOptions
 
@@ -444,7 +444,7 @@ def cmd_simulate(args) -> int:
         if spec.duration_s + args.extra_time > MAX_SIMULATED_S:
             raise _BadOption("--extra-time", f"expected the closed loop (mission {spec.duration_s:.2f} s + --extra-time "
                                              f"{args.extra_time:g} s) to last at most {MAX_SIMULATED_S:g} s")
-        opts = _plant_options(args, spec)
+        opts = _plant_options(args)
     except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
     _setup_jax(args)

@@ -274,6 +274,18 @@ def test_ctrl_c_saves_the_last_iterate_and_exits_130(tmp_path, capsys, monkeypat
     np.testing.assert_array_equal(traj.us, us)
     np.testing.assert_array_equal(traj.xs, xs)
 
+    # a real SIGINT (Ctrl-C) during iteration 1 is deferred to its end; the handler is restored
+    import os
+    import signal
+
+    def ctrl_c(record):
+        if record.iteration == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    sol = solvers.solve_with_progress(m.problem, solver, m.xs_init, m.us_init, on_iteration=ctrl_c).solution
+    assert solvers.Status(int(sol.status)) == solvers.Status.INTERRUPTED and int(sol.iterations) == 2
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
 
 # -- figures are written atomically -----------------------------------------------------------
 

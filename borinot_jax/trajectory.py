@@ -26,8 +26,11 @@ K         (N, nu, ndx)     optional: feedback gains, u = us[k] + K[k] (x (-) xs[
 ========= ================ ===========================================================
 
 The metadata that ``borinot solve`` writes (:func:`solution_metadata`, plus the CLI's
-``compile_s``, ``solve_s``, ``peak_pitch_deg``, ``peak_roll_deg``, ``energy_kj``,
-``peak_power_w``; the last two ``null`` when the robot declares no power model):
+``solver`` (the mission's solver kind), ``controls_clipped_by`` (0, or how far an
+unconstrained solver's controls left their bounds before they were clipped), ``compile_s``,
+``solve_s``, ``peak_pitch_deg``, ``peak_roll_deg``, ``energy_kj``, ``peak_power_w``; the last
+two ``null`` when the robot declares no power model; the analysis keys are absent from a solve
+interrupted with Ctrl-C, whose ``status`` is ``INTERRUPTED``):
 ``mission``, ``source`` (mission file), ``robot``, ``status`` (a
 :class:`~borinot_jax.solvers.Status` name), ``cost``, ``iterations``, ``integrator``,
 ``dt_s``, ``state_layout``, ``control_layout``, ``joint_names``, ``rotor_names``, ``stages``
@@ -64,13 +67,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import uuid
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_file
 from ._validate import ConfigError
 
 TRAJECTORY_FORMAT = "borinot_jax.trajectory"
@@ -264,7 +266,9 @@ def _closed_loop_shape_problem(a: dict) -> tuple[str, str] | None:
 # -- the container -----------------------------------------------------------------------------
 
 
-def _npz_path(path) -> Path:
+def npz_path(path) -> Path:
+    """The file :func:`save_trajectory` / :func:`save_closed_loop` write for ``path``
+    (``.npz`` appended when the name lacks it)."""
     path = Path(path)
     return path if path.name.endswith(".npz") else path.with_name(path.name + ".npz")
 
@@ -275,18 +279,10 @@ def _write(path, fmt: str, version: int, arrays: dict, metadata: dict) -> Path:
         text = json.dumps(meta)
     except (TypeError, ValueError) as err:
         raise ValueError(f"metadata: expected JSON-serialisable values ({err})") from None
-    path = _npz_path(path)
+    path = npz_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "xb") as f:
-            np.savez(f, format=np.array(fmt), format_version=np.array(version), **arrays, metadata=np.array(text))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as f:
+        np.savez(f, format=np.array(fmt), format_version=np.array(version), **arrays, metadata=np.array(text))
     return path
 
 

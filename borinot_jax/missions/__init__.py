@@ -2,8 +2,8 @@
 
     spec = load_mission("sagittal_2.0")          # bundled name or a path; validated, no JAX
     mission = compile_mission(spec)              # Problem + cold start + metadata
-    sol = solvers.solve(mission.problem, solvers.BoxFDDP(max_iter=spec.max_iter),
-                        mission.xs_init, mission.us_init)
+    sol = solvers.solve(mission.problem, make_solver(spec),      # the file's solver block
+                        mission.xs_init, mission.us_init)            # the file's initial_guess
     xs, us = mission.trim(sol.xs, sol.us)
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._lazy import lazy_exports
-from .._validate import ConfigError, bundled_yaml_files, resolve_file
+from .._validate import ConfigError, bundled_yaml_files, did_you_mean, resolve_file
 from .schema import MissionSpec, StageSpec, TermSpec, load_mission_file
 
 LIBRARY = Path(__file__).parent / "library"
@@ -29,15 +29,16 @@ def load_mission(mission: str | Path) -> MissionSpec:
     file = resolve_file(mission, bundled)
     if file is not None:
         return load_mission_file(file)
-    raise ConfigError(None, "mission", f"no bundled mission or file named {str(mission)!r}; bundled: {', '.join(bundled)}")
+    raise ConfigError(None, "mission", f"no bundled mission or file named {str(mission)!r}"
+                                       f"{did_you_mean(str(mission), bundled)}; bundled: {', '.join(bundled)}")
 
 
 __all__ = [
     "DEFAULT_BUCKET", "CompiledMission", "MissionSpec", "StageSpec", "TermSpec", "bundled_missions",
-    "compile_mission", "load_mission", "load_mission_file", "mission_slots", "union_slots",
+    "compile_mission", "load_mission", "load_mission_file", "make_solver", "mission_slots", "union_slots",
 ]
 
 
 # The compiler (JAX) is imported on first use: listing and validating missions need no JAX.
 __getattr__, __dir__ = lazy_exports(__name__, {name: "compile" for name in (
-    "DEFAULT_BUCKET", "CompiledMission", "compile_mission", "mission_slots", "union_slots")})
+    "DEFAULT_BUCKET", "CompiledMission", "compile_mission", "make_solver", "mission_slots", "union_slots")})

@@ -3,7 +3,7 @@
 Runs the CLI as a new process each time (what a user waits for, imports included), with a
 fresh cache folder per route:
 
-- ``missions`` (list the bundled missions) and ``--help``;
+- ``missions`` (list the bundled missions), ``--help`` and ``validate`` of the bundled files;
 - ``solve sagittal_2.0`` with an empty cache (cold), then again (warm);
 - ``solve sagittal_1.8`` (a new mission of an already compiled structure: same cost terms,
   other numbers);
@@ -92,7 +92,9 @@ def main() -> None:
               + (f"  compile/load {result['compile_s']:6.2f} s  solve {result['solve_s']:.3f} s" if "compile_s" in result else ""),
               flush=True)
 
-    for argv, case in ((["missions"], "borinot missions"), (["--help"], "borinot --help")):
+    library = sorted(str(f) for f in (ROOT / "borinot_jax" / "missions" / "library").glob("*.yaml"))
+    for argv, case in ((["missions"], "borinot missions"), (["--help"], "borinot --help"),
+                       (["validate", *library], f"borinot validate ({len(library)} files)")):
         walls = [run([sys.executable, "-m", "borinot_jax.cli", *argv], dict(os.environ))[0] for _ in range(args.repeats)]
         row(case, "-", {"wall_s": statistics.median(walls), "runs": len(walls)})
 

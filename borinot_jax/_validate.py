@@ -120,10 +120,14 @@ def load_yaml(file: str | Path) -> Any:
     except _DuplicateKey as err:
         raise ConfigError(file, err.path, f"duplicate key at {err.where} (first at {err.first}); "
                                           "each key may appear once in a mapping") from None
+    except yaml.reader.ReaderError as err:  # a control character (NUL, ...) in the text
+        raise ConfigError(file, "", f"invalid YAML: character {err.character!r} at offset {err.position} "
+                                    "is not allowed (control characters)") from None
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
-        raise ConfigError(file, "", f"invalid YAML at {where}: {getattr(err, 'problem', err)}") from None
+        problem = " ".join(str(getattr(err, "problem", None) or err).split())  # one line
+        raise ConfigError(file, "", f"invalid YAML at {where}: {problem}") from None
 
 
 # YAML 1.1 (PyYAML) reads a float only with a '.' in it: '2e-2' and '1e6' are strings.

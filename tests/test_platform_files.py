@@ -76,6 +76,12 @@ BAD_CASES = [
     ("number as string", GOOD.replace("moment_ratio_m: 0.0169", "moment_ratio_m: fast"), "moment_ratio_m", "expected a number"),
     ("duplicate rotor", GOOD.replace("name: r1", "name: r0"), "rotors[1].name", "duplicate"),
     ("invalid yaml", GOOD.replace("rotors:", "rotors: ["), "<root>", "invalid YAML"),
+    # found by tests/test_fuzz_inputs.py: these reached numpy / Pinocchio exceptions
+    ("huge rotor inertia", GOOD + "rotor_body: {mass_kg: 0.005, inertia_kgm2: [1.0e+308, 1.0e-4, 1.0e-4]}\n",
+     "rotor_body.inertia_kgm2", "principal moments"),
+    ("negative rotor inertia", GOOD + "rotor_body: {mass_kg: 0.005, inertia_kgm2: [-1, 1.0e-4, 1.0e-4]}\n",
+     "rotor_body.inertia_kgm2", "principal moments"),
+    ("rotor far away", GOOD.replace("[0.0, 0.185, 0.05]", "[1.0e+300, 0.185, 0.05]"), "rotors[1].position_m", "within"),
     ("power model one point", GOOD + POWER.replace("    - {thrust_n: 16.1, current_a: 35.0}\n", ""),
      "power_model.rotor_current", "expected 2 points"),
     ("power model falling current", GOOD + POWER.replace("current_a: 35.0", "current_a: 4.0"),

@@ -222,6 +222,8 @@ def load_platform_file(file: str | Path) -> RobotDescription:
             raise r["name"].error(f"duplicate rotor name {rname!r}")
         names.add(rname)
         pos = np.array(r["position_m"].vector(3))
+        if np.linalg.norm(pos) > _MAX_ROTOR_BODY:
+            raise r["position_m"].error(f"expected a rotor within {_MAX_ROTOR_BODY:g} m of the base, got {pos.tolist()}")
         axis = np.array(r["axis"].vector(3)) if "axis" in r else np.array([0.0, 0.0, 1.0])
         norm = np.linalg.norm(axis)
         if norm < 1e-9:
@@ -255,10 +257,16 @@ def load_platform_file(file: str | Path) -> RobotDescription:
 
     if "rotor_body" in keys:
         rb = keys["rotor_body"].mapping(required=("mass_kg", "inertia_kgm2"))
-        mass = rb["mass_kg"].number(min=0.0)
-        inertia = np.diag(rb["inertia_kgm2"].vector(3))
+        mass = rb["mass_kg"].number(min=0.0, max=_MAX_ROTOR_BODY)
+        diag = rb["inertia_kgm2"].vector(3)
+        if any(not 0.0 <= d <= _MAX_ROTOR_BODY for d in diag):
+            raise rb["inertia_kgm2"].error(f"expected three principal moments in [0, {_MAX_ROTOR_BODY:g}] kg m^2, got {list(diag)}")
+        inertia = np.diag(diag)
         for rotor in rotors:
-            model.inertias[1] = model.inertias[1] + pin.Inertia(mass, rotor.position, inertia)
+            try:
+                model.inertias[1] = model.inertias[1] + pin.Inertia(mass, rotor.position, inertia)
+            except RuntimeError as err:  # Pinocchio's physical-validity checks
+                raise keys["rotor_body"].error(f"not a physical rigid body at rotor {rotor.name!r}: {err}") from None
 
     torque_bounds = np.stack([-model.effortLimit[6:], model.effortLimit[6:]], axis=1) if model.nv > 6 else np.zeros((0, 2))
     if "joint_torque_bounds_nm" in keys:
@@ -430,6 +438,10 @@ def _floating_base_urdf(path: Path, where: Node) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+# A rotor's body [kg, kg m^2]: anything larger is a typo, and overflows the mass matrix.
+_MAX_ROTOR_BODY = 100.0
+
+
 def _check_mass_matrix(model, node: Node) -> None:
     """Refuse a description whose joint-space mass matrix is singular (a joint moving no inertia)."""
     import pinocchio as pin
@@ -438,6 +450,8 @@ def _check_mass_matrix(model, node: Node) -> None:
     for q in (pin.neutral(model), pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))):
         M = pin.crba(model, data, q)
         M = np.triu(M) + np.triu(M, 1).T
+        if not np.all(np.isfinite(M)) or np.max(np.abs(M)) > 1e12:
+            raise node.error("the mass matrix is not finite (masses, inertias or positions far too large)")
         eig = np.linalg.eigvalsh(M)
         if eig[0] > 1e-12 * max(eig[-1], 1e-300):
             continue

@@ -107,6 +107,7 @@ def test_a_file_the_package_lacks_names_the_installed_version(tmp_path):
         ("{package: example-robot-data}", "expected exactly one of"),
         ("{path: a.urdf, package: example-robot-data, file: b.urdf}", "expected exactly one of"),
         ("{package: example-robot-data, file: ../../etc/passwd}", "relative path inside the package"),
+        ("{package: '', file: robots/x.urdf}", "name of an installed Python distribution"),  # found by fuzzing
     ],
 )
 def test_malformed_urdf_entries(tmp_path, urdf, message):

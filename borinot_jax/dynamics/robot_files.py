@@ -39,6 +39,8 @@ def find_package_file(package: str, relative: str) -> Path:
       RobotFileNotFound: naming the package (and the pip command) when it is not installed, or
         the file and the installed version when the package lacks it.
     """
+    if not package.strip() or any(c in package for c in "/\\\0"):
+        raise RobotFileNotFound(f"expected the name of an installed Python distribution, got {package!r}")
     relative = relative.strip().strip("/").replace("\\", "/")
     if not relative or ".." in relative.split("/"):
         raise RobotFileNotFound(f"expected a relative path inside the package's data, got {relative!r}")
@@ -51,7 +53,7 @@ def find_package_file(package: str, relative: str) -> Path:
             return path.resolve()
     try:
         version = metadata.version(package)
-    except metadata.PackageNotFoundError:
+    except (metadata.PackageNotFoundError, ValueError):
         raise RobotFileNotFound(
             f"the robot files come from the Python package {package!r}, which is not installed "
             f"(pip install {package!r}, or name a URDF file with {{path: ...}})"
@@ -65,7 +67,7 @@ def find_package_file(package: str, relative: str) -> Path:
 def _from_distribution(package: str, relative: str) -> Path | None:
     try:
         files = metadata.distribution(package).files or []
-    except metadata.PackageNotFoundError:
+    except (metadata.PackageNotFoundError, ValueError):
         return None
     suffix = "/" + relative
 

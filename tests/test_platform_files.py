@@ -81,6 +81,8 @@ BAD_CASES = [
      "rotor_body.inertia_kgm2", "principal moments"),
     ("negative rotor inertia", GOOD + "rotor_body: {mass_kg: 0.005, inertia_kgm2: [-1, 1.0e-4, 1.0e-4]}\n",
      "rotor_body.inertia_kgm2", "principal moments"),
+    ("implicit duplicate rotor name", GOOD.replace("name: r0", "name: rotor1").replace("{name: r1, ", "{"), "rotors[1]",
+     "duplicate rotor name 'rotor1'"),
     ("rotor far away", GOOD.replace("[0.0, 0.185, 0.05]", "[1.0e+300, 0.185, 0.05]"), "rotors[1].position_m", "within"),
     ("power model one point", GOOD + POWER.replace("    - {thrust_n: 16.1, current_a: 35.0}\n", ""),
      "power_model.rotor_current", "expected 2 points"),

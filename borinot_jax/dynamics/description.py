@@ -219,7 +219,8 @@ def load_platform_file(file: str | Path) -> RobotDescription:
         )
         rname = r["name"].string() if "name" in r else f"rotor{len(rotors)}"
         if rname in names:
-            raise r["name"].error(f"duplicate rotor name {rname!r}")
+            where = r["name"] if "name" in r else node  # an implicit name (rotorK) may collide too
+            raise where.error(f"duplicate rotor name {rname!r}")
         names.add(rname)
         pos = np.array(r["position_m"].vector(3))
         if np.linalg.norm(pos) > _MAX_ROTOR_BODY:

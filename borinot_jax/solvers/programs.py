@@ -36,16 +36,16 @@ import numpy as np
 
 from . import fddp
 
-PROGRAMS = ("init", "step", "finish")
 _FORMAT = 1
 
 
-def _functions(problem, solver):
-    return {
-        "init": lambda p, s, xs, us: fddp.initial_state(p, s, xs, us, False),
-        "step": fddp.step,
-        "finish": fddp.finish,
-    }
+def _initial_state(problem, solver, xs, us):
+    return fddp.initial_state(problem, solver, xs, us, False)
+
+
+# The host-driven loop's programs: (problem, solver, xs, us) -> state; (problem, solver, state)
+# -> state; (problem, solver, state) -> Solution.
+_FUNCTIONS = {"init": _initial_state, "step": fddp.step, "finish": fddp.finish}
 
 
 @functools.cache
@@ -156,7 +156,7 @@ def host_programs(problem, solver, xs_init, us_init, store: ProgramStore | None)
 
     Without a store the programs are traced and compiled as usual (``jax.jit(...).lower().compile()``).
     """
-    fns = _functions(problem, solver)
+    fns = _FUNCTIONS
     if store is None:
         init = jax.jit(fns["init"]).lower(problem, solver, xs_init, us_init).compile()
         state = jax.eval_shape(fns["init"], problem, solver, xs_init, us_init)

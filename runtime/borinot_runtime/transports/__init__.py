@@ -1,0 +1,2 @@
+"""Vehicle transports: each implements :class:`~borinot_runtime.interfaces.FlightController`
+or :class:`~borinot_runtime.interfaces.JointDriver` over one wire protocol."""

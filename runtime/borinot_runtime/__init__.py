@@ -10,7 +10,8 @@ the PX4 and ODRI drivers, the real robot. Pieces, one concept each:
 - :mod:`.scheduler` — absolute-deadline fixed-rate scheduling and timing statistics;
 - :mod:`.log` — MCAP logging from a background thread, and reading logs back;
 - :mod:`.transports` — vehicle transports (the SIL vehicle's UDP one here; PX4/ODRI next);
-- :mod:`.sim_vehicle` — the simulated vehicle process (MuJoCo in real time at 1 kHz).
+- :mod:`.sim_vehicle` — the simulated vehicle process (MuJoCo in real time at 1 kHz; its
+  logic in :mod:`.sim_vehicle_model`).
 
 Frames and units everywhere in this package are borinot_jax's (docs/architecture.md): world
 frame z up, base frame x forward z up, base velocities in the base frame, SI units, times in

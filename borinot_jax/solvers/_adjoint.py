@@ -90,12 +90,16 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     _, lam_run = jax.lax.scan(costate, lxN, (lg[:, :ndx], Fx), reverse=True)
     lam = jnp.concatenate([lam_run, lxN[None]], axis=0)  # lambda_0 .. lambda_N
 
-    # Exact stage Hessians of the Lagrangian.
+    # Exact stage Hessians of the Lagrangian, forward over forward: the same matrices as
+    # jax.hessian (forward over reverse) to round-off, and 10 % less XLA compile time on
+    # Borinot (64 s vs 71 s for a 12-node gradient, RESULTS.md).
+    hessian = lambda f: jax.jacfwd(jax.jacfwd(f))  # noqa: E731
+
     def stage_hessian(x, u, x_next, lam_next, data, dt):
-        return jax.hessian(_stage_lagrangian(problem, x, u, x_next, lam_next, data, dt))(zeros)
+        return hessian(_stage_lagrangian(problem, x, u, x_next, lam_next, data, dt))(zeros)
 
     H = jax.vmap(stage_hessian)(xs[:-1], us, xs[1:], lam[1:], problem.cost.running, problem.dt)
-    HN = jax.hessian(_terminal_fn(problem, xs[-1]))(jnp.zeros(ndx, dtype))
+    HN = hessian(_terminal_fn(problem, xs[-1]))(jnp.zeros(ndx, dtype))
 
     # Controls on an active bound are fixed in the sensitivity problem.
     scale = 1e-9 * (1.0 + jnp.abs(us))

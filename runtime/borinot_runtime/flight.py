@@ -1,0 +1,417 @@
+"""One flight: the 400 Hz tracking loop, the MPC worker, the supervisor and the log, composed.
+
+The same code flies the software-in-the-loop vehicle and the real robot: a :class:`Flight`
+talks to a :class:`Vehicle` (a :class:`~.interfaces.FlightController` and, for a robot with
+limbs, a :class:`~.interfaces.JointDriver`) and nothing else.
+
+The flight, in supervisor states (:mod:`.supervisor`)::
+
+    wait for odometry (and joints) -> ARMED (offboard + armed requested, joints enabled)
+    -> TAKEOFF: the hover-hold LQR holds the plan's start; the MPC worker already solves at
+       mission time 0, so its plan is converged when the mission starts
+    -> MISSION: the MPC plan, interpolated at the tick's mission time, with its Riccati gains
+    -> HOVER at the plan's end (hold LQR) -> LANDING (hold point descending) -> ARMED
+    -> disarm -> DISARMED
+
+Each tracking tick (absolute deadlines, :class:`~.scheduler.RateScheduler`): read the
+newest odometry (through :class:`~.odometry_gate.OdometryGate`: a rejected sample is never
+used, so its age grows), joint state and plan; ask the supervisor; compute the control of
+the source it names; check and clamp it (:func:`~.supervisor.clamp_command`); send rotor
+thrusts and the joint command; log; record timings. The MPC runs in
+:class:`~.mpc_worker.MPCWorker`'s thread. Nothing in the tick blocks on I/O, and no
+exception leaves it: a failing tick sends the safe action and the flight ends in SAFE.
+
+Times: ``now`` is the runtime clock [s]; mission time ``tau = now - t_mission_start`` [s]
+(0 before the mission starts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+import traceback
+
+import numpy as np
+
+from .clock import Clock, MonotonicClock
+from .interfaces import FlightController, FlightMode, JointCommand, JointDriver, Odometry
+from .mpc_worker import MPCWorker
+from .odometry_gate import OdometryGate, OdometryVerdict
+from .plan import Plan, PlanSource, Tracker
+from .scheduler import PeriodicSummary, RateScheduler, TimingStats
+from .supervisor import ControlSource, JointAction, State, Supervisor, TickInputs, WatchdogConfig, clamp_command
+
+
+@dataclasses.dataclass(frozen=True)
+class Vehicle:
+    """What a flight commands: a flight controller and, for robots with limbs, a joint driver."""
+
+    flight_controller: FlightController
+    joints: JointDriver | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightConfig:
+    """Settings of a flight.
+
+    Attributes:
+      tracking_rate_hz, mpc_rate_hz: loop rates (Borinot: 400 and 100).
+      tracking_mode: ``"riccati"`` (the plan's gains) | ``"pd"``.
+      takeoff_hold_s: hold at the plan's start before the mission starts [s].
+      hover_after_s: hold at the plan's end before landing [s].
+      landing_speed_mps: descent speed of the landing hold point [m/s].
+      ground_z_m: world height of the ground [m] (landing ends there).
+      sensor_timeout_s: wait this long for the first odometry / joint state [s].
+      proof_of_life_hz: rate of the offboard keep-alive.
+      watchdogs: the supervisor's thresholds.
+      max_duration_s: the flight is stopped (landing) after this long [s].
+    """
+
+    tracking_rate_hz: float = 400.0
+    mpc_rate_hz: float = 100.0
+    tracking_mode: str = "riccati"
+    takeoff_hold_s: float = 1.0
+    hover_after_s: float = 1.0
+    landing_speed_mps: float = 0.5
+    ground_z_m: float = -0.5
+    sensor_timeout_s: float = 5.0
+    proof_of_life_hz: float = 10.0
+    watchdogs: WatchdogConfig = WatchdogConfig()
+    max_duration_s: float = 120.0
+
+
+@dataclasses.dataclass
+class FlightReport:
+    """What a flight did (JSON-ready through :meth:`as_dict`)."""
+
+    status: str
+    final_state: str
+    pos_rms_m: float
+    pos_max_m: float
+    loop_period_ms: dict
+    loop_lateness_ms: dict
+    compute_ms: dict
+    overruns: int
+    mpc_solve_ms: dict
+    mpc_ticks: int
+    mpc_deadline_misses: int
+    fallbacks: int
+    supervisor: dict
+    odometry: dict
+    mission_s: float
+    error: str | None = None
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _percentiles_ms(values) -> dict:
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"median": float("nan"), "p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"median": float(np.median(v)), "p50": float(np.median(v)), "p99": float(np.percentile(v, 99)),
+            "max": float(v.max())}
+
+
+class Flight:
+    """Flies ``mpc`` along its reference on ``vehicle``.
+
+    Args:
+      vehicle: the transports. mpc: a compiled :class:`borinot_jax.mpc.MPC` (its reference
+        is the mission). model: the robot model (bounds, hover LQR). x_ref (M+1, nx), dt_ref:
+        the offline trajectory (for the hold points and the tracking error).
+      clock: the runtime clock. logger: a :class:`~.log.FlightLogger` or None.
+      config: :class:`FlightConfig`.
+    """
+
+    def __init__(self, vehicle: Vehicle, mpc, model, x_ref, dt_ref: float, *, clock: Clock | None = None,
+                 logger=None, config: FlightConfig = FlightConfig(), progress=None):
+        from borinot_jax.mpc.hover import hold_plan, hover_lqr_gain
+
+        self.vehicle, self.mpc, self.model, self.config = vehicle, mpc, model, config
+        self.clock = clock or MonotonicClock()
+        self.logger = logger
+        self._progress = progress or (lambda message: None)
+        self.x_ref = np.asarray(x_ref, float)
+        self.dt_ref = float(dt_ref)
+        self.nr, self.nj = int(model.nr), int(model.nj)
+        self.u_lb, self.u_ub = np.asarray(model.u_lb, float), np.asarray(model.u_ub, float)
+        self.horizon = mpc.config.horizon
+        self.tracker = Tracker(self.u_lb, self.u_ub, mpc.config.dt, config.tracking_mode,
+                               np.dtype(mpc.params.reference.xs.dtype))
+        self.u_hover, self.K_hover = hover_lqr_gain(model, self.x_ref[0], mpc.config.dt)
+        self._hold_plan = lambda x: hold_plan(x, self.u_hover, self.K_hover, self.horizon, self.nj)
+        self.supervisor = Supervisor(self.clock, n_joints=self.nj, watchdogs=config.watchdogs)
+        self.gate = OdometryGate()
+        self.stats = TimingStats(capacity=int(config.tracking_rate_hz * 600))
+        self._plan: Plan | None = None
+        self._estimate: tuple[np.ndarray, float] | None = None
+        self._t_mission: float | None = None
+        self._odometry: Odometry | None = None
+        self._last_odometry_seen: Odometry | None = None
+        self._stop_requests = 0
+        self._lock = threading.Lock()
+        self.worker = MPCWorker(mpc, self.clock, config.mpc_rate_hz, self._worker_estimate, self._publish_plan,
+                                self._worker_failed)
+        self.errors: list[str] = []
+        self._track_samples: list[tuple[float, np.ndarray]] = []
+
+    # -- worker side ------------------------------------------------------------------------
+
+    def _worker_estimate(self):
+        return self._estimate
+
+    def _publish_plan(self, plan: Plan) -> None:
+        self._plan = plan
+        if self.logger is not None:
+            self.logger.log("/mpc/plan", plan.t_received, {
+                "t0": plan.t0, "dt": plan.dt, "solve_ms": plan.solve_ms, "status": plan.status,
+                "iterations": plan.iterations, "cost": plan.cost, "xs": np.asarray(plan.xs), "us": np.asarray(plan.us)})
+
+    def _worker_failed(self, text: str) -> None:
+        self.errors.append(text)
+        if self.logger is not None:
+            self.logger.log("/supervisor", self.clock.now(), {"state": self.supervisor.state.value,
+                                                               "events": [{"kind": "mpc_worker_died", "message": text}]})
+
+    # -- operator ---------------------------------------------------------------------------
+
+    def request_stop(self) -> None:
+        """Ctrl-C / SIGTERM: land (a second request: the safe action). Thread- and signal-safe."""
+        self._stop_requests += 1
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def _state_estimate(self, odom: Odometry, joints) -> np.ndarray | None:
+        if self.nj and joints is None:
+            return None
+        qj = joints.position_rad if self.nj else np.zeros(0)
+        dqj = joints.velocity_radps if self.nj else np.zeros(0)
+        return np.concatenate([odom.position_m, odom.quaternion_xyzw, qj, odom.velocity_mps,
+                               odom.angular_velocity_radps, dqj])
+
+    def _read_odometry(self) -> Odometry | None:
+        odom = self.vehicle.flight_controller.latest_odometry()
+        if odom is not None and odom is not self._last_odometry_seen:
+            self._last_odometry_seen = odom
+            if self.gate.check(odom) is OdometryVerdict.ACCEPTED:
+                self._odometry = odom
+        return self._odometry
+
+    def _wait_for_sensors(self) -> bool:
+        deadline = self.clock.now() + self.config.sensor_timeout_s
+        while self.clock.now() < deadline:
+            odom = self._read_odometry()
+            joints = self.vehicle.joints.latest() if self.vehicle.joints is not None else None
+            if odom is not None and (not self.nj or joints is not None):
+                return True
+            time.sleep(0.005)
+        return False
+
+    def run(self) -> FlightReport:
+        """Fly: blocks until DISARMED or SAFE (or a stop); returns the report."""
+        cfg = self.config
+        fc, jd = self.vehicle.flight_controller, self.vehicle.joints
+        if not self._wait_for_sensors():
+            return self._report("no_sensors", f"no odometry{' / joint state' if self.nj else ''} within "
+                                              f"{cfg.sensor_timeout_s:g} s")
+        odom = self._odometry
+        x = self._state_estimate(odom, jd.latest() if jd else None)
+        self.tracker.warm_up(self._hold_as_plan(self.x_ref[0]), x)
+        self._estimate = (x, 0.0)
+        self.worker.start()
+        sched = RateScheduler(self.clock, cfg.tracking_rate_hz)
+        summary = PeriodicSummary(self.stats, 1.0, sink=self._log_timing)
+        pol_every = max(1, int(round(cfg.tracking_rate_hz / cfg.proof_of_life_hz)))
+        mission_T = self.dt_ref * (len(self.x_ref) - 1)
+        phase_t = self.clock.now()  # entry time of the current state
+        last_state = None
+        hold_point = self.x_ref[0]
+        land_from = None
+        requested_mode = requested_armed = None
+        bad_command = (False, False)
+        u_last = np.concatenate([self.u_hover[: self.nr], np.zeros(self.nj)])
+        t_start = self.clock.now()
+        fc.send_proof_of_life()
+        if jd is not None:
+            jd.enable()
+        try:
+            while True:
+                tick = sched.wait_next()
+                t_compute = self.clock.now()
+                now = tick.woke
+                # -- inputs
+                odom = self._read_odometry()
+                joints = jd.latest() if jd is not None else None
+                status = fc.latest_status()
+                x = self._state_estimate(odom, joints) if odom is not None else None
+                tau = 0.0 if self._t_mission is None else now - self._t_mission
+                if x is not None:
+                    self._estimate = (x, max(tau, 0.0))
+                plan = self._plan
+                t_base = now if self._t_mission is None else self._t_mission
+                inputs = TickInputs.from_messages(
+                    odom, joints, status, plan_t_received=None if plan is None else plan.t_received,
+                    plan_valid_until=None if plan is None else t_base + plan.valid_until,
+                    command_nonfinite=bad_command[0], command_out_of_range=bad_command[1], overrun=tick.overrun)
+                # -- operator script (phase changes) and stop requests
+                state = self.supervisor.state
+                if self._stop_requests:
+                    self._stop_requests -= 1
+                    self.supervisor.request_stop()
+                elif now - t_start > cfg.max_duration_s and state in (State.TAKEOFF, State.MISSION, State.HOVER):
+                    self.supervisor.land()
+                elif state is State.IDLE:
+                    self.supervisor.arm()
+                elif state is State.ARMED and last_state is State.LANDING:
+                    fc.arm(False)
+                    self.supervisor.disarm()
+                elif state is State.ARMED:
+                    if requested_mode is not FlightMode.OFFBOARD:
+                        fc.request_mode(FlightMode.OFFBOARD)
+                        requested_mode = FlightMode.OFFBOARD
+                    if requested_armed is not True:
+                        fc.arm(True)
+                        requested_armed = True
+                    self.supervisor.takeoff()
+                elif state is State.TAKEOFF and now - phase_t >= cfg.takeoff_hold_s:
+                    if self.supervisor.start_mission():
+                        self._t_mission = now
+                        tau = 0.0
+                elif state is State.MISSION and tau >= mission_T:
+                    self.supervisor.mission_finished()
+                elif state is State.HOVER and now - phase_t >= cfg.hover_after_s:
+                    self.supervisor.land()
+                elif state is State.LANDING and x is not None and x[2] <= cfg.ground_z_m + 0.02:
+                    self.supervisor.landed()
+                decision = self.supervisor.decide(now, inputs)
+                if decision.state is not last_state:
+                    phase_t = now
+                    if decision.state in (State.HOVER, State.LANDING, State.TAKEOFF):
+                        hold_point = self._hold_point(decision.state, x)
+                        land_from = hold_point.copy()
+                    self._progress(f"{decision.state.value} (t = {now - t_start:.2f} s)")
+                    last_state = decision.state
+                # -- flight-controller requests
+                if decision.flight_mode is not None and decision.flight_mode is not requested_mode:
+                    fc.request_mode(decision.flight_mode)
+                    requested_mode = decision.flight_mode
+                if decision.armed is not None and decision.armed is not requested_armed:
+                    fc.arm(decision.armed)
+                    requested_armed = decision.armed
+                if tick.index % pol_every == 0 and decision.send_rotor_commands:
+                    fc.send_proof_of_life()
+                # -- the control
+                u = None
+                src = decision.source
+                if x is not None and src is ControlSource.MPC_PLAN and plan is not None:
+                    u = self.tracker(plan, x, tau)
+                elif x is not None and src is ControlSource.HOLD:
+                    u = self.tracker(self._hold_as_plan(hold_point), x, 0.0)
+                elif x is not None and src is ControlSource.LAND:
+                    target = land_from.copy()
+                    target[2] = max(cfg.ground_z_m, land_from[2] - cfg.landing_speed_mps * (now - phase_t))
+                    u = self.tracker(self._hold_as_plan(target), x, 0.0)
+                elif src is ControlSource.IDLE:
+                    u = np.zeros(self.nr + self.nj)
+                if u is not None:
+                    check = clamp_command(u, self.u_lb, self.u_ub, u_last)
+                    u = check.value
+                    bad_command = (check.nonfinite, check.out_of_range)
+                    u_last = u
+                else:
+                    bad_command = (False, False)
+                # -- send
+                if decision.send_rotor_commands and u is not None:
+                    fc.send_rotor_thrusts(u[: self.nr], now)
+                if jd is not None:
+                    if decision.joint_action is JointAction.DAMPING:
+                        jd.send(decision.joint_command)
+                    elif decision.joint_action is JointAction.FOLLOW_SOURCE and u is not None:
+                        z = np.zeros(self.nj)
+                        jd.send(JointCommand(u[self.nr:], z, z, z, z))
+                compute_s = self.clock.now() - t_compute
+                self.stats.record(tick.lateness_s, compute_s, tick.period_s, decision.odometry_age_s,
+                                  decision.joint_age_s, decision.plan_age_s, overrun=tick.overrun)
+                summary.poll(now)
+                if decision.state is State.MISSION and x is not None:
+                    self._track_samples.append((tau, x[:3].copy()))
+                self._log_tick(now, x, u, decision, tau, joints)
+                if decision.state in (State.DISARMED, State.SAFE):
+                    if decision.state is State.SAFE and jd is not None:
+                        jd.send(self.supervisor.decide(now, inputs).joint_command or JointCommand.damping(self.nj, 0.5))
+                    break
+        except Exception:  # noqa: BLE001 - never leave the vehicle with a stale command
+            self.errors.append(traceback.format_exc())
+            self._safe_action()
+        finally:
+            self.worker.stop()
+        status = "ok" if self.supervisor.state is State.DISARMED and not self.errors else "fallback"
+        return self._report(status, self.errors[-1] if self.errors else None)
+
+    def _safe_action(self) -> None:
+        try:
+            self.vehicle.flight_controller.request_mode(FlightMode.POSITION)
+            if self.vehicle.joints is not None:
+                self.vehicle.joints.send(JointCommand.damping(self.nj, 0.5))
+            self.supervisor.request_safe("exception in the control loop")
+        except Exception:  # noqa: BLE001
+            self.errors.append(traceback.format_exc())
+
+    def _hold_point(self, state: State, x) -> np.ndarray:
+        if state is State.TAKEOFF:
+            return self.x_ref[0].copy()
+        if x is None:
+            return self.x_ref[-1].copy()
+        if state is State.HOVER and self._t_mission is not None:
+            return self.x_ref[-1].copy()
+        return np.asarray(x, float).copy()  # landing (and fallbacks) from where the vehicle is
+
+    def _hold_as_plan(self, x_hold) -> Plan:
+        xs, us, K = self._hold_plan(x_hold)
+        return Plan(xs, us, K, 0.0, self.mpc.config.dt, PlanSource.HOLD, self.clock.now())
+
+    # -- logging and the report -------------------------------------------------------------
+
+    def _log_timing(self, summary: dict) -> None:
+        if self.logger is not None:
+            self.logger.log("/timing", self.clock.now(), summary)
+
+    def _log_tick(self, now, x, u, decision, tau, joints) -> None:
+        log = self.logger
+        if log is None:
+            return
+        if x is not None:
+            log.log("/odometry", now, {"x": x, "tau": tau})
+        if u is not None:
+            log.log("/commands/rotors", now, {"thrust_n": u[: self.nr], "source": decision.source.value})
+            if self.nj:
+                log.log("/commands/joints", now, {"torque_nm": u[self.nr:], "action": decision.joint_action.value})
+        if decision.events:
+            log.log("/supervisor", now, {"state": decision.state.value,
+                                         "events": [{"kind": e.kind.value, "message": e.message} for e in decision.events]})
+
+    def _report(self, status: str, error: str | None = None) -> FlightReport:
+        cfg = self.config
+        err = np.full(1, np.nan)
+        if self._track_samples:
+            taus = np.array([s[0] for s in self._track_samples])
+            pos = np.array([s[1] for s in self._track_samples])
+            t_ref = self.dt_ref * np.arange(len(self.x_ref))
+            ref = np.stack([np.interp(taus, t_ref, self.x_ref[:, k]) for k in range(3)], axis=1)
+            err = np.linalg.norm(pos - ref, axis=1)
+        s = self.stats
+        ms = lambda name: 1e3 * s.values(name)  # noqa: E731
+        counters = self.supervisor.counters()
+        fallbacks = int(sum(counters["fallbacks"].values()))
+        return FlightReport(
+            status=status, final_state=self.supervisor.state.value,
+            pos_rms_m=float(np.sqrt(np.mean(err**2))), pos_max_m=float(np.max(err)),
+            loop_period_ms=_percentiles_ms(ms("period_s")), loop_lateness_ms=_percentiles_ms(ms("wake_lateness_s")),
+            compute_ms=_percentiles_ms(ms("compute_s")), overruns=int(np.sum(s.overrun_flags())) if hasattr(s, "overrun_flags") else 0,
+            mpc_solve_ms=_percentiles_ms(self.worker.solve_ms), mpc_ticks=self.worker.ticks,
+            mpc_deadline_misses=self.worker.deadline_misses, fallbacks=fallbacks, supervisor=counters,
+            odometry=self.gate.counts(), mission_s=float(self.dt_ref * (len(self.x_ref) - 1)), error=error,
+        )

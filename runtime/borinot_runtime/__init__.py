@@ -7,7 +7,9 @@ the PX4 and ODRI drivers, the real robot. Pieces, one concept each:
 - :mod:`.interfaces` — the typed messages and the two vehicle-side protocols (flight
   controller, joint driver) every transport implements;
 - :mod:`.supervisor` — the safety state machine and its watchdogs (pure logic);
+- :mod:`.odometry_gate` — rejects NaN or implausible odometry samples on receipt;
 - :mod:`.scheduler` — absolute-deadline fixed-rate scheduling and timing statistics;
+- :mod:`.realtime` — best-effort SCHED_FIFO / affinity / mlockall / gc.freeze, with a report;
 - :mod:`.log` — MCAP logging from a background thread, and reading logs back;
 - :mod:`.transports` — vehicle transports (the SIL vehicle's UDP one here; PX4/ODRI next);
 - :mod:`.sim_vehicle` — the simulated vehicle process (MuJoCo in real time at 1 kHz).

@@ -445,33 +445,14 @@ def _plant_options(args):
         raise _BadOption(option, err.expectation) from None
 
 
-def cmd_simulate(args) -> int:
-    from ._validate import ConfigError
-
-    try:
-        from .missions import load_mission
-
-        spec = load_mission(args.mission)
-        out_path = _output_file("--out", args.out, f"{spec.name}_closed_loop.npz")
-        plot_dir = _output_folder("--plot", args.plot) if args.plot else None
-        if spec.duration_s + args.extra_time > MAX_SIMULATED_S:
-            raise _BadOption("--extra-time", f"expected the closed loop (mission {spec.duration_s:.2f} s + --extra-time "
-                                             f"{args.extra_time:g} s) to last at most {MAX_SIMULATED_S:g} s")
-        opts = _plant_options(args)
-    except (ConfigError, _BadOption) as err:
-        return _fail(str(err), EXIT_BAD_INPUT)
-    store = _setup_jax(args)
-    import numpy as np
-
-    from . import mpc as bm
-    from . import solvers, trajectory
-    from .analysis import frame_translation_errors
+def solve_offline(spec, store, log):
+    """Solve a mission offline for a closed loop (``simulate``, ``fly``): returns
+    ``(mission, xs, us)`` trimmed to the mission's nodes with controls inside their bounds, or
+    the exit code after a logged reason (interrupted, not converged, bounds left)."""
+    from . import solvers
     from .missions import compile_mission
     from .missions.compile import make_solver
-    from .sim.closed_loop import run_closed_loop
-    from .sim.plant import MujocoPlant
 
-    log = _log(args)
     mission = compile_mission(spec)
     solver = make_solver(spec)
     log(f"offline: solving {spec.name} ({spec.n_nodes} nodes, {spec.solver_kind}) ...")
@@ -492,6 +473,38 @@ def cmd_simulate(args) -> int:
         log(f"error: the offline {spec.solver_kind} solution leaves the control bounds by up to {excess:.4g}; "
             "use solver kind box_fddp or box_ddp")
         return EXIT_NOT_CONVERGED
+    return mission, xs, us
+
+
+def cmd_simulate(args) -> int:
+    from ._validate import ConfigError
+
+    try:
+        from .missions import load_mission
+
+        spec = load_mission(args.mission)
+        out_path = _output_file("--out", args.out, f"{spec.name}_closed_loop.npz")
+        plot_dir = _output_folder("--plot", args.plot) if args.plot else None
+        if spec.duration_s + args.extra_time > MAX_SIMULATED_S:
+            raise _BadOption("--extra-time", f"expected the closed loop (mission {spec.duration_s:.2f} s + --extra-time "
+                                             f"{args.extra_time:g} s) to last at most {MAX_SIMULATED_S:g} s")
+        opts = _plant_options(args)
+    except (ConfigError, _BadOption) as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    store = _setup_jax(args)
+    import numpy as np
+
+    from . import mpc as bm
+    from . import trajectory
+    from .analysis import frame_translation_errors
+    from .sim.closed_loop import run_closed_loop
+    from .sim.plant import MujocoPlant
+
+    log = _log(args)
+    solved = solve_offline(spec, store, log)
+    if isinstance(solved, int):
+        return solved
+    mission, xs, us = solved
     kw = dict(iterations=args.iters, horizon=args.horizon)
     if args.controller == "rail":
         ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, **kw)

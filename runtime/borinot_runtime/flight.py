@@ -410,7 +410,7 @@ class Flight:
             status=status, final_state=self.supervisor.state.value,
             pos_rms_m=float(np.sqrt(np.mean(err**2))), pos_max_m=float(np.max(err)),
             loop_period_ms=_percentiles_ms(ms("period_s")), loop_lateness_ms=_percentiles_ms(ms("wake_lateness_s")),
-            compute_ms=_percentiles_ms(ms("compute_s")), overruns=int(np.sum(s.overrun_flags())) if hasattr(s, "overrun_flags") else 0,
+            compute_ms=_percentiles_ms(ms("compute_s")), overruns=int(s.overruns_total),
             mpc_solve_ms=_percentiles_ms(self.worker.solve_ms), mpc_ticks=self.worker.ticks,
             mpc_deadline_misses=self.worker.deadline_misses, fallbacks=fallbacks, supervisor=counters,
             odometry=self.gate.counts(), mission_s=float(self.dt_ref * (len(self.x_ref) - 1)), error=error,

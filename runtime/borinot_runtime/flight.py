@@ -28,6 +28,7 @@ Times: ``now`` is the runtime clock [s]; mission time ``tau = now - t_mission_st
 from __future__ import annotations
 
 import dataclasses
+import os
 import threading
 import time
 import traceback
@@ -38,7 +39,8 @@ from .clock import Clock, MonotonicClock
 from .interfaces import FlightController, FlightMode, JointCommand, JointDriver, Odometry
 from .mpc_worker import MPCWorker
 from .odometry_gate import OdometryGate, OdometryVerdict
-from .plan import Plan, PlanSource, Tracker
+from .plan import Plan, PlanSource, Tracker, hover_state
+from .realtime import configure_realtime
 from .scheduler import PeriodicSummary, RateScheduler, TimingStats
 from .supervisor import ControlSource, JointAction, State, Supervisor, TickInputs, WatchdogConfig, clamp_command
 
@@ -66,6 +68,10 @@ class FlightConfig:
       proof_of_life_hz: rate of the offboard keep-alive.
       watchdogs: the supervisor's thresholds.
       max_duration_s: the flight is stopped (landing) after this long [s].
+      realtime_priority: SCHED_FIFO priority of the loop thread (only; the MPC and receive
+        threads keep the normal policy, so the loop pre-empts a solve at once), with
+        ``gc.freeze``; None: the normal scheduler. Where not permitted the flight goes on
+        and the report says why (:func:`~.realtime.configure_realtime`).
     """
 
     tracking_rate_hz: float = 400.0
@@ -79,6 +85,7 @@ class FlightConfig:
     proof_of_life_hz: float = 10.0
     watchdogs: WatchdogConfig = WatchdogConfig()
     max_duration_s: float = 120.0
+    realtime_priority: int | None = 80
 
 
 @dataclasses.dataclass
@@ -101,6 +108,7 @@ class FlightReport:
     odometry: dict
     mission_s: float
     error: str | None = None
+    realtime: dict | None = None
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -128,7 +136,7 @@ class Flight:
 
     def __init__(self, vehicle: Vehicle, mpc, model, x_ref, dt_ref: float, *, clock: Clock | None = None,
                  logger=None, config: FlightConfig = FlightConfig(), progress=None):
-        from borinot_jax.mpc.hover import hold_plan, hover_lqr_gain
+        from borinot_jax.mpc.hover import hover_lqr_gain
 
         self.vehicle, self.mpc, self.model, self.config = vehicle, mpc, model, config
         self.clock = clock or MonotonicClock()
@@ -142,15 +150,16 @@ class Flight:
         self.tracker = Tracker(self.u_lb, self.u_ub, mpc.config.dt, config.tracking_mode,
                                np.dtype(mpc.params.reference.xs.dtype))
         self.u_hover, self.K_hover = hover_lqr_gain(model, self.x_ref[0], mpc.config.dt)
-        self._hold_plan = lambda x: hold_plan(x, self.u_hover, self.K_hover, self.horizon, self.nj)
         self.supervisor = Supervisor(self.clock, n_joints=self.nj, watchdogs=config.watchdogs)
         self.gate = OdometryGate()
         self.stats = TimingStats(capacity=int(config.tracking_rate_hz * 600))
         self._plan: Plan | None = None
         self._estimate: tuple[np.ndarray, float] | None = None
         self._t_mission: float | None = None
+        self._mission_done = False
         self._odometry: Odometry | None = None
         self._last_odometry_seen: Odometry | None = None
+        self._odometry_logged = self._joints_logged = None
         self._stop_requests = 0
         self._lock = threading.Lock()
         self.worker = MPCWorker(mpc, self.clock, config.mpc_rate_hz, self._worker_estimate, self._publish_plan,
@@ -167,14 +176,15 @@ class Flight:
         self._plan = plan
         if self.logger is not None:
             self.logger.log("/mpc/plan", plan.t_received, {
-                "t0": plan.t0, "dt": plan.dt, "solve_ms": plan.solve_ms, "status": plan.status,
-                "iterations": plan.iterations, "cost": plan.cost, "xs": np.asarray(plan.xs), "us": np.asarray(plan.us)})
+                "t": plan.t0, "dt_s": plan.dt, "solve_ms": plan.solve_ms, "status": plan.status,
+                "iterations": plan.iterations, "cost": plan.cost, "states": np.asarray(plan.xs),
+                "controls": np.asarray(plan.us)})
 
     def _worker_failed(self, text: str) -> None:
         self.errors.append(text)
         if self.logger is not None:
             self.logger.log("/supervisor", self.clock.now(), {"state": self.supervisor.state.value,
-                                                               "events": [{"kind": "mpc_worker_died", "message": text}]})
+                                                               "events": ["mpc_worker_died"], "reason": text})
 
     # -- operator ---------------------------------------------------------------------------
 
@@ -219,9 +229,17 @@ class Flight:
                                               f"{cfg.sensor_timeout_s:g} s")
         odom = self._odometry
         x = self._state_estimate(odom, jd.latest() if jd else None)
-        self.tracker.warm_up(self._hold_as_plan(self.x_ref[0]), x)
+        from borinot_jax.mpc.hover import hold_plan
+
+        xs, us, K = hold_plan(self.x_ref[0], self.u_hover, self.K_hover, self.horizon, self.nj)
+        self.tracker.warm_up(Plan(xs, us, K, 0.0, self.mpc.config.dt, PlanSource.HOLD, 0.0), x, self.u_hover,
+                             self.K_hover)
         self._estimate = (x, 0.0)
         self.worker.start()
+        self.realtime = configure_realtime(priority=cfg.realtime_priority, lock_memory=False,
+                                           freeze_gc=cfg.realtime_priority is not None)
+        if cfg.realtime_priority is not None and not self.realtime.all_applied:
+            self._progress(self.realtime.message())
         sched = RateScheduler(self.clock, cfg.tracking_rate_hz)
         summary = PeriodicSummary(self.stats, 1.0, sink=self._log_timing)
         pol_every = max(1, int(round(cfg.tracking_rate_hz / cfg.proof_of_life_hz)))
@@ -230,6 +248,7 @@ class Flight:
         last_state = None
         hold_point = self.x_ref[0]
         land_from = None
+        touched_down = False
         requested_mode = requested_armed = None
         bad_command = (False, False)
         u_last = np.concatenate([self.u_hover[: self.nr], np.zeros(self.nj)])
@@ -265,8 +284,9 @@ class Flight:
                     self.supervisor.land()
                 elif state is State.IDLE:
                     self.supervisor.arm()
-                elif state is State.ARMED and last_state is State.LANDING:
+                elif state is State.ARMED and touched_down:
                     fc.arm(False)
+                    requested_armed = False
                     self.supervisor.disarm()
                 elif state is State.ARMED:
                     if requested_mode is not FlightMode.OFFBOARD:
@@ -281,11 +301,11 @@ class Flight:
                         self._t_mission = now
                         tau = 0.0
                 elif state is State.MISSION and tau >= mission_T:
-                    self.supervisor.mission_finished()
+                    self._mission_done = bool(self.supervisor.mission_finished())
                 elif state is State.HOVER and now - phase_t >= cfg.hover_after_s:
                     self.supervisor.land()
                 elif state is State.LANDING and x is not None and x[2] <= cfg.ground_z_m + 0.02:
-                    self.supervisor.landed()
+                    touched_down = bool(self.supervisor.landed())
                 decision = self.supervisor.decide(now, inputs)
                 if decision.state is not last_state:
                     phase_t = now
@@ -309,11 +329,11 @@ class Flight:
                 if x is not None and src is ControlSource.MPC_PLAN and plan is not None:
                     u = self.tracker(plan, x, tau)
                 elif x is not None and src is ControlSource.HOLD:
-                    u = self.tracker(self._hold_as_plan(hold_point), x, 0.0)
+                    u = self.tracker.hold(self.u_hover, self.K_hover, hold_point, x)
                 elif x is not None and src is ControlSource.LAND:
                     target = land_from.copy()
                     target[2] = max(cfg.ground_z_m, land_from[2] - cfg.landing_speed_mps * (now - phase_t))
-                    u = self.tracker(self._hold_as_plan(target), x, 0.0)
+                    u = self.tracker.hold(self.u_hover, self.K_hover, target, x)
                 elif src is ControlSource.IDLE:
                     u = np.zeros(self.nr + self.nj)
                 if u is not None:
@@ -326,19 +346,22 @@ class Flight:
                 # -- send
                 if decision.send_rotor_commands and u is not None:
                     fc.send_rotor_thrusts(u[: self.nr], now)
+                joint_command = None
                 if jd is not None:
                     if decision.joint_action is JointAction.DAMPING:
-                        jd.send(decision.joint_command)
+                        joint_command = decision.joint_command
                     elif decision.joint_action is JointAction.FOLLOW_SOURCE and u is not None:
                         z = np.zeros(self.nj)
-                        jd.send(JointCommand(u[self.nr:], z, z, z, z))
+                        joint_command = JointCommand(u[self.nr:], z, z, z, z)
+                    if joint_command is not None:
+                        jd.send(joint_command)
                 compute_s = self.clock.now() - t_compute
                 self.stats.record(tick.lateness_s, compute_s, tick.period_s, decision.odometry_age_s,
                                   decision.joint_age_s, decision.plan_age_s, overrun=tick.overrun)
                 summary.poll(now)
                 if decision.state is State.MISSION and x is not None:
                     self._track_samples.append((tau, x[:3].copy()))
-                self._log_tick(now, x, u, decision, tau, joints)
+                self._log_tick(now, u, decision, tau, joints, joint_command, bad_command[1])
                 if decision.state in (State.DISARMED, State.SAFE):
                     if decision.state is State.SAFE and jd is not None:
                         jd.send(self.supervisor.decide(now, inputs).joint_command or JointCommand.damping(self.nj, 0.5))
@@ -348,6 +371,11 @@ class Flight:
             self._safe_action()
         finally:
             self.worker.stop()
+            if cfg.realtime_priority is not None and hasattr(os, "sched_setscheduler"):
+                try:  # back to the normal policy for whatever this thread does next
+                    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
         status = "ok" if self.supervisor.state is State.DISARMED and not self.errors else "fallback"
         return self._report(status, self.errors[-1] if self.errors else None)
 
@@ -361,40 +389,49 @@ class Flight:
             self.errors.append(traceback.format_exc())
 
     def _hold_point(self, state: State, x) -> np.ndarray:
-        if state is State.TAKEOFF:
-            return self.x_ref[0].copy()
-        if x is None:
-            return self.x_ref[-1].copy()
-        if state is State.HOVER and self._t_mission is not None:
-            return self.x_ref[-1].copy()
-        return np.asarray(x, float).copy()  # landing (and fallbacks) from where the vehicle is
-
-    def _hold_as_plan(self, x_hold) -> Plan:
-        xs, us, K = self._hold_plan(x_hold)
-        return Plan(xs, us, K, 0.0, self.mpc.config.dt, PlanSource.HOLD, self.clock.now())
+        """The hover a hold state holds: the plan's start (take-off), the plan's end (the
+        hover after a completed mission), else where the vehicle is (landing, fallbacks)."""
+        if state is State.TAKEOFF or x is None:
+            return hover_state(self.x_ref[0] if state is State.TAKEOFF else self.x_ref[-1], self.nj)
+        if state is State.HOVER and self._t_mission is not None and self._mission_done:
+            return hover_state(self.x_ref[-1], self.nj)
+        return hover_state(x, self.nj)
 
     # -- logging and the report -------------------------------------------------------------
 
     def _log_timing(self, summary: dict) -> None:
-        if self.logger is not None:
-            self.logger.log("/timing", self.clock.now(), summary)
+        if self.logger is None:
+            return
 
-    def _log_tick(self, now, x, u, decision, tau, joints) -> None:
+        def ms(q):
+            v = summary.get(q) or {}
+            return {k: (None if v.get(k) is None else 1e3 * v[k]) for k in ("p50", "p99", "max")}
+
+        self.logger.log("/timing", self.clock.now(), {
+            "window_s": 1.0, "ticks": summary["ticks"], "overruns": summary["overruns"],
+            "wake_late_ms": ms("wake_lateness_s"), "compute_ms": ms("compute_s"), "period_ms": ms("period_s"),
+            "input_age_ms": {q[:-6]: ms(q) for q in ("odometry_age_s", "joint_age_s", "plan_age_s")}})
+
+    def _log_tick(self, now, u, decision, tau, joints, joint_command, clamped) -> None:
         log = self.logger
         if log is None:
             return
-        if x is not None:
-            log.log("/odometry", now, {"x": x, "tau": tau})
-        if u is not None:
-            log.log("/commands/rotors", now, {"thrust_n": u[: self.nr], "source": decision.source.value})
-            if self.nj:
-                log.log("/commands/joints", now, {"torque_nm": u[self.nr:], "action": decision.joint_action.value})
+        if self._odometry is not None and self._odometry is not self._odometry_logged:
+            self._odometry_logged = self._odometry
+            log.log("/odometry", now, self._odometry)
+        if joints is not None and joints is not self._joints_logged:
+            self._joints_logged = joints
+            log.log("/joint_state", now, joints)
+        if u is not None and decision.send_rotor_commands:
+            log.log("/commands/rotors", now, {"thrust_n": u[: self.nr], "source": decision.source.value,
+                                              "clamped": int(clamped), "tau": tau})
+        if joint_command is not None:
+            log.log("/commands/joints", now, joint_command)
         if decision.events:
             log.log("/supervisor", now, {"state": decision.state.value,
-                                         "events": [{"kind": e.kind.value, "message": e.message} for e in decision.events]})
+                                         "events": [f"{e.kind.value}: {e.message}" for e in decision.events]})
 
     def _report(self, status: str, error: str | None = None) -> FlightReport:
-        cfg = self.config
         err = np.full(1, np.nan)
         if self._track_samples:
             taus = np.array([s[0] for s in self._track_samples])
@@ -413,5 +450,6 @@ class Flight:
             compute_ms=_percentiles_ms(ms("compute_s")), overruns=int(s.overruns_total),
             mpc_solve_ms=_percentiles_ms(self.worker.solve_ms), mpc_ticks=self.worker.ticks,
             mpc_deadline_misses=self.worker.deadline_misses, fallbacks=fallbacks, supervisor=counters,
+            realtime=self.realtime.as_dict() if getattr(self, "realtime", None) is not None else None,
             odometry=self.gate.counts(), mission_s=float(self.dt_ref * (len(self.x_ref) - 1)), error=error,
         )

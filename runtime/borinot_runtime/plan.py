@@ -70,20 +70,44 @@ class Tracker:
         import jax
         import jax.numpy as jnp
 
+        from borinot_jax.dynamics import state as st
         from borinot_jax.mpc import tracking_control
 
         self.dtype = dtype
         self.u_lb, self.u_ub = np.asarray(u_lb, float), np.asarray(u_ub, float)
         lb, ub = jnp.asarray(u_lb, dtype), jnp.asarray(u_ub, dtype)
         self._fn = jax.jit(lambda xs, us, K, t0, x, t: tracking_control(xs, us, K, t0, dt, x, t, lb, ub, mode))
+        self._hold = jax.jit(lambda u_h, K, x_h, x: jnp.clip(u_h + K @ st.difference(x_h, x), lb, ub))
         self._jnp = jnp
 
-    def warm_up(self, plan: Plan, x) -> None:
-        """Compile (or load) the program before the loop starts."""
+    def warm_up(self, plan: Plan, x, u_hover, K_hover) -> None:
+        """Compile (or load) both programs before the loop starts."""
         self(plan, x, plan.t0)
+        self.hold(u_hover, K_hover, x, x)
+
+    def hold(self, u_hover, K_hover, x_hold, x) -> np.ndarray:
+        """The hover-hold LQR's control (nu,): clip(u_h + K (x (-) x_hold)); x_hold must be a
+        hover state (:func:`hover_state`), K_hover (nu, ndx) from
+        :func:`~borinot_jax.mpc.hover.hover_lqr_gain`."""
+        a = self._jnp.asarray
+        return np.asarray(self._hold(a(u_hover, self.dtype), a(K_hover, self.dtype), a(x_hold, self.dtype),
+                                     a(x, self.dtype)), float)
 
     def __call__(self, plan: Plan, x, t: float) -> np.ndarray:
         """Control (nu,) at mission time t [s] from state x (nx,); numpy float64."""
         a = self._jnp.asarray
         return np.asarray(self._fn(a(plan.xs, self.dtype), a(plan.us, self.dtype), a(plan.K, self.dtype),
                                    a(plan.t0, self.dtype), a(x, self.dtype), a(t, self.dtype)), float)
+
+
+def hover_state(x, nj: int) -> np.ndarray:
+    """x with roll and pitch removed (yaw kept) and zero velocities: a hover to hold (numpy
+    twin of :func:`borinot_jax.mpc.hover_hold`, cheap enough for every tick)."""
+    x = np.asarray(x, float)
+    qx, qy, qz, qw = x[3:7]
+    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    out = np.zeros_like(x)
+    out[:3] = x[:3]
+    out[3:7] = [0.0, 0.0, np.sin(0.5 * yaw), np.cos(0.5 * yaw)]
+    out[7 : 7 + nj] = x[7 : 7 + nj]
+    return out

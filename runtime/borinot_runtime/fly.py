@@ -1,0 +1,161 @@
+"""``borinot fly``: solve (or load) a mission's offline plan and fly it with the runtime.
+
+``--sim`` flies the software-in-the-loop vehicle (:mod:`.sim_vehicle`, MuJoCo in real time
+at 1 kHz in its own process) through real UDP sockets on 127.0.0.1; on the robot the same
+:class:`~.flight.Flight` gets the PX4 / ODRI transports instead (next issue).
+
+CPU layout on a small machine: this process (the 400 Hz loop, the MPC thread and JAX) is
+pinned to one core, the simulated vehicle to another (on Borinot's NUC: isolate a core for
+the loop, see the README).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class OfflinePlan:
+    """The trajectory a flight follows and the robot it is for."""
+
+    name: str
+    platform: str  # platform name or file (what the simulated vehicle loads)
+    model: object
+    description: object
+    xs: np.ndarray
+    us: np.ndarray
+    dt: float
+
+
+def runtime_cpus() -> tuple[int | None, int | None]:
+    """(CPU for this process, CPU for the simulated vehicle): the last and the first allowed."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None, None
+    cpus = sorted(os.sched_getaffinity(0))
+    return cpus[-1], (cpus[0] if len(cpus) > 1 else None)
+
+
+def plan_from_mission(spec, store, log) -> OfflinePlan | int:
+    """Solve the mission offline (the CLI's ``simulate`` path); an int is an exit code."""
+    from borinot_jax.cli import solve_offline
+
+    solved = solve_offline(spec, store, log)
+    if isinstance(solved, int):
+        return solved
+    mission, xs, us = solved
+    desc = spec.robot.description
+    return OfflinePlan(spec.name, desc.source or desc.name, mission.model, desc, np.asarray(xs), np.asarray(us),
+                       spec.dt)
+
+
+def plan_from_file(path: Path) -> OfflinePlan:
+    """A trajectory saved by ``borinot solve`` (its metadata names the mission and robot)."""
+    from borinot_jax import dynamics as bd
+    from borinot_jax.missions import load_mission
+    from borinot_jax.trajectory import TrajectoryFileError, load_trajectory
+
+    traj = load_trajectory(path)
+    source = traj.metadata.get("source") or traj.metadata.get("mission")
+    if not source:
+        raise TrajectoryFileError(f"{path}: metadata: expected the mission the trajectory was solved for")
+    spec = load_mission(source)
+    desc = spec.robot.description
+    if traj.xs.shape[1] != 13 + 2 * (desc.pin_model.nv - 6):
+        raise TrajectoryFileError(f"{path}: xs: expected states of the robot {desc.name}, got shape {traj.xs.shape}")
+    model = bd.build_model(desc)
+    return OfflinePlan(spec.name, desc.source or desc.name, model, desc, traj.xs, traj.us, traj.dt)
+
+
+def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail", iterations: int = 1,
+            horizon: int = 35, tracking: str = "riccati", vehicle_options=None, flight_config=None,
+            fault=None, progress=print) -> dict:
+    """Fly ``plan`` on the simulated vehicle; returns the JSON summary (FlightReport + log path).
+
+    ``fault`` (tests, benchmarks): a callable ``fault(flight, vehicle_handle)`` started in a
+    thread once the flight runs, to inject failures (kill the MPC worker, the vehicle, ...).
+    """
+    import threading
+
+    from borinot_jax import mpc as bm
+    from borinot_jax.dynamics import hover_controls
+
+    from .flight import Flight, FlightConfig, Vehicle
+    from .log import FlightLogger, install_signal_handlers
+    from .sim_vehicle import spawn_sim_vehicle
+    from .sim_vehicle_model import SimVehicleOptions
+    from .supervisor import WatchdogConfig
+    from .transports.sil_udp import SilLink
+
+    model = plan.model
+    u_hover = np.asarray(hover_controls(model, plan.xs[0]))
+    if controller != "rail":
+        raise ValueError(f"controller {controller!r}: only 'rail' flies from a trajectory")
+    t0 = time.perf_counter()
+    ctrl = bm.rail_mpc(model, plan.xs, plan.us, plan.dt, u_hover, horizon=horizon, iterations=iterations)
+    ctrl.compile(plan.xs[0])
+    # On a shared machine without an RT kernel a solve can delay the loop a few periods:
+    # 8 consecutive overruns (20 ms, under the odometry timeout) before falling back.
+    config = flight_config or FlightConfig(tracking_mode=tracking, watchdogs=WatchdogConfig(overrun_limit=8))
+    progress(f"MPC (rail, {horizon} x {ctrl.config.dt * 1e3:g} ms, {iterations} iteration(s)) compiled in "
+             f"{time.perf_counter() - t0:.1f} s")
+    _, vehicle_cpu = runtime_cpus()
+    options = vehicle_options or SimVehicleOptions(ground_z_m=config.ground_z_m)
+    logger = FlightLogger(log_path, overwrite=True) if log_path is not None else None
+    if logger is not None:
+        logger.log_meta(plan.name, plan.platform, config={"controller": controller, "horizon": horizon,
+                                                          "iterations": iterations, "tracking": tracking,
+                                                          "flight": dataclasses.asdict(config)})
+    sys.setswitchinterval(2e-4)  # a woken loop thread gets the GIL within 0.2 ms (log.py's finding)
+    link = SilLink(model.nr, model.nj)
+    handle = None
+    try:
+        handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port,
+                                   cpus=str(vehicle_cpu) if vehicle_cpu is not None else "all")
+        link.set_vehicle_port(handle.vehicle_port)
+        vehicle = Vehicle(link.flight_controller(), link.joint_driver() if model.nj else None)
+        flight = Flight(vehicle, ctrl, model, plan.xs, plan.dt, logger=logger, config=config, progress=progress)
+        restore = None
+        if threading.current_thread() is threading.main_thread():
+            restore = _stop_on_signals(flight)
+        if fault is not None:
+            threading.Thread(target=fault, args=(flight, handle), daemon=True).start()
+        t_fly = time.perf_counter()
+        report = flight.run()
+        if restore is not None:
+            restore()
+        summary = report.as_dict()
+        summary["flight_s"] = time.perf_counter() - t_fly
+        summary["link"] = link.stats()
+    finally:
+        vehicle_stats = handle.stop() if handle is not None else None
+        link.close()
+        if logger is not None:
+            logger.close()
+    summary["vehicle"] = vehicle_stats
+    summary["log"] = str(log_path) if log_path is not None else None
+    _ = install_signal_handlers  # the logger's own handlers are for processes without a Flight
+    return summary
+
+
+def _stop_on_signals(flight):
+    """SIGINT / SIGTERM ask the flight to land (a second one: the safe action)."""
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum, frame):
+        flight.request_stop()
+
+    for s in previous:
+        signal.signal(s, handler)
+
+    def restore():
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+    return restore

@@ -655,6 +655,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
     _add_cache_arguments(m)
     m.set_defaults(func=cmd_simulate, float32=False)
+
+    from borinot_runtime.cli import add_commands  # fly, log: the onboard runtime's commands
+
+    add_commands(sub, fmt, _wrap, _exit_codes, bundled, _add_cache_arguments)
     return ap
 
 

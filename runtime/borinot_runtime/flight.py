@@ -109,6 +109,7 @@ class FlightReport:
     mission_s: float
     error: str | None = None
     realtime: dict | None = None
+    stopped: bool = False  # the operator stopped the flight (Ctrl-C / SIGTERM)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -161,6 +162,7 @@ class Flight:
         self._last_odometry_seen: Odometry | None = None
         self._odometry_logged = self._joints_logged = None
         self._stop_requests = 0
+        self._stops_total = 0
         self._lock = threading.Lock()
         self.worker = MPCWorker(mpc, self.clock, config.mpc_rate_hz, self._worker_estimate, self._publish_plan,
                                 self._worker_failed)
@@ -191,6 +193,7 @@ class Flight:
     def request_stop(self) -> None:
         """Ctrl-C / SIGTERM: land (a second request: the safe action). Thread- and signal-safe."""
         self._stop_requests += 1
+        self._stops_total += 1
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -451,5 +454,5 @@ class Flight:
             mpc_solve_ms=_percentiles_ms(self.worker.solve_ms), mpc_ticks=self.worker.ticks,
             mpc_deadline_misses=self.worker.deadline_misses, fallbacks=fallbacks, supervisor=counters,
             realtime=self.realtime.as_dict() if getattr(self, "realtime", None) is not None else None,
-            odometry=self.gate.counts(), mission_s=float(self.dt_ref * (len(self.x_ref) - 1)), error=error,
+            stopped=self._stops_total > 0, odometry=self.gate.counts(), mission_s=float(self.dt_ref * (len(self.x_ref) - 1)), error=error,
         )

@@ -75,11 +75,14 @@ def plan_from_file(path: Path) -> OfflinePlan:
 
 def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail", iterations: int = 1,
             horizon: int = 35, tracking: str = "riccati", vehicle_options=None, flight_config=None,
-            fault=None, progress=print) -> dict:
+            fault=None, mpc=None, vehicle_priority: int = 70, progress=print) -> dict:
     """Fly ``plan`` on the simulated vehicle; returns the JSON summary (FlightReport + log path).
 
     ``fault`` (tests, benchmarks): a callable ``fault(flight, vehicle_handle)`` started in a
     thread once the flight runs, to inject failures (kill the MPC worker, the vehicle, ...).
+    ``mpc``: a compiled Rail MPC of this plan to reuse (default: built and compiled here).
+    ``vehicle_priority``: SCHED_FIFO priority of the simulated vehicle (a plant runs in real
+    time whatever else the machine does; 0: normal scheduler; a warning where not permitted).
     """
     import threading
 
@@ -98,8 +101,10 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     if controller != "rail":
         raise ValueError(f"controller {controller!r}: only 'rail' flies from a trajectory")
     t0 = time.perf_counter()
-    ctrl = bm.rail_mpc(model, plan.xs, plan.us, plan.dt, u_hover, horizon=horizon, iterations=iterations)
-    ctrl.compile(plan.xs[0])
+    ctrl = mpc
+    if ctrl is None:
+        ctrl = bm.rail_mpc(model, plan.xs, plan.us, plan.dt, u_hover, horizon=horizon, iterations=iterations)
+        ctrl.compile(plan.xs[0])
     # On a shared machine without an RT kernel a solve can delay the loop a few periods:
     # 8 consecutive overruns (20 ms, under the odometry timeout) before falling back.
     config = flight_config or FlightConfig(tracking_mode=tracking, watchdogs=WatchdogConfig(overrun_limit=8))
@@ -117,7 +122,8 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     handle = None
     try:
         handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port,
-                                   cpus=str(vehicle_cpu) if vehicle_cpu is not None else "all")
+                                   cpus=str(vehicle_cpu) if vehicle_cpu is not None else "all",
+                                   realtime_priority=vehicle_priority)
         link.set_vehicle_port(handle.vehicle_port)
         vehicle = Vehicle(link.flight_controller(), link.joint_driver() if model.nj else None)
         flight = Flight(vehicle, ctrl, model, plan.xs, plan.dt, logger=logger, config=config, progress=progress)

@@ -1,0 +1,178 @@
+"""The runtime's subcommands of ``borinot``: ``fly`` and ``log summary|plot``.
+
+Registered by :func:`borinot_jax.cli.build_parser` through :func:`add_commands`; this module
+imports nothing heavy at import time (``--help`` and bad options stay instant), and every
+input is checked before anything is compiled, solved or started.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def add_commands(sub, fmt, wrap, exit_codes, mission_names: str, cache_arguments) -> None:
+    """Add ``fly`` and ``log`` to the ``borinot`` subparsers ``sub``."""
+    f = sub.add_parser("fly", help="fly a mission with the onboard runtime (--sim: the simulated vehicle)",
+                       formatter_class=fmt,
+                       description=wrap(
+                           "Solve a mission offline (or load a trajectory saved by 'borinot solve'), then fly it "
+                           "with the onboard runtime: 400 Hz tracking loop, 100 Hz MPC worker, supervisor and "
+                           "watchdogs, MCAP log. --sim flies the software-in-the-loop vehicle (MuJoCo in real "
+                           "time at 1 kHz, its own process) through UDP on 127.0.0.1: arm, take off, fly the "
+                           "mission, hover, land, disarm. Ctrl-C lands (a second one: the safe action).")
+                       + f"\n\nbundled missions:\n{mission_names}",
+                       epilog=exit_codes("flown, landed and disarmed without a fallback",
+                                         "a fallback or the safe action happened, or the offline solve did not "
+                                         "converge (the log is still written)", ": the vehicle lands first, the log is complete"))
+    f.add_argument("mission", help="a bundled mission name, a mission .yaml file, or a trajectory .npz")
+    f.add_argument("--sim", action="store_true",
+                   help="fly the simulated vehicle (required today: the PX4/ODRI drivers are the next step)")
+    f.add_argument("--log", metavar="FILE.mcap", help="write the flight log (MCAP, opens in Foxglove)")
+    f.add_argument("--iters", type=int, default=1, metavar="N", help="MPC solver iterations per tick (default 1)")
+    f.add_argument("--horizon", type=int, default=35, metavar="N", help="MPC nodes of 20 ms (default 35)")
+    f.add_argument("--tracking", choices=["riccati", "pd"], default="riccati", help="400 Hz tracking feedback")
+    f.add_argument("--no-realtime", action="store_true",
+                   help="keep the loop thread on the normal scheduler (default: SCHED_FIFO 80 where permitted)")
+    f.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
+    cache_arguments(f)
+    f.set_defaults(func=cmd_fly, float32=False)
+
+    lg = sub.add_parser("log", help="summarise or plot a flight log (.mcap)", formatter_class=fmt,
+                        description=wrap("Read a flight log written by 'borinot fly --log' (also one cut short by a "
+                                         "crash) and print its summary or draw its figure."),
+                        epilog=exit_codes("done", None))
+    lsub = lg.add_subparsers(dest="log_command", required=True, metavar="{summary,plot}")
+    s = lsub.add_parser("summary", help="print the log's summary (JSON with --json)", formatter_class=fmt)
+    s.add_argument("file", help="an .mcap flight log")
+    s.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    s.set_defaults(func=cmd_log_summary)
+    p = lsub.add_parser("plot", help="draw the log's figure (PNG)", formatter_class=fmt)
+    p.add_argument("file", help="an .mcap flight log")
+    p.add_argument("--out", metavar="FILE.png", help="figure file (default: the log's name with .png)")
+    p.set_defaults(func=cmd_log_plot)
+
+
+def _check_int(option: str, value: int, lo: int, hi: int) -> None:
+    from borinot_jax.cli import _BadOption
+
+    if not lo <= value <= hi:
+        raise _BadOption(option, f"expected an integer from {lo} to {hi}, got {value}")
+
+
+def cmd_fly(args) -> int:
+    from borinot_jax._validate import ConfigError
+    from borinot_jax.cli import (
+        EXIT_BAD_INPUT,
+        EXIT_INTERRUPTED,
+        EXIT_NOT_CONVERGED,
+        EXIT_OK,
+        _BadOption,
+        _fail,
+        _log,
+        _setup_jax,
+    )
+
+    try:
+        if not args.sim:
+            raise _BadOption("--sim", "expected --sim: flying the real robot needs the PX4/ODRI drivers "
+                                      "(not in this release)")
+        _check_int("--iters", args.iters, 1, 100)
+        _check_int("--horizon", args.horizon, 2, 200)
+        log_path = None
+        if args.log:
+            log_path = Path(args.log)
+            if log_path.suffix != ".mcap":
+                raise _BadOption("--log", f"expected a file name ending in .mcap, got {args.log!r}")
+            if log_path.is_dir():
+                raise _BadOption("--log", f"expected a file, got the folder {args.log!r}")
+            if not log_path.parent.resolve().is_dir():
+                raise _BadOption("--log", f"the folder {log_path.parent} does not exist")
+        from borinot_jax.missions import load_mission
+
+        is_trajectory = args.mission.endswith(".npz")
+        if is_trajectory:
+            from borinot_jax.trajectory import load_trajectory
+
+            load_trajectory(args.mission)  # validated before any JAX runs
+            spec = None
+        else:
+            spec = load_mission(args.mission)
+    except (ConfigError, _BadOption) as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    from .fly import fly_sim, plan_from_file, plan_from_mission, runtime_cpus
+
+    cpu, _ = runtime_cpus()
+    from borinot_jax._cpu import configure_cpu_process
+
+    configure_cpu_process(cpu)  # the loop, the MPC and JAX on one core; the vehicle on another
+    store = _setup_jax(args)
+    log = _log(args)
+    try:
+        plan = plan_from_file(Path(args.mission)) if is_trajectory else plan_from_mission(spec, store, log)
+    except ConfigError as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    if isinstance(plan, int):
+        return plan
+    from .flight import FlightConfig
+    from .supervisor import WatchdogConfig
+
+    config = FlightConfig(tracking_mode=args.tracking, watchdogs=WatchdogConfig(overrun_limit=8),
+                          realtime_priority=None if args.no_realtime else 80)
+    summary = fly_sim(plan, log_path=log_path, iterations=args.iters, horizon=args.horizon, tracking=args.tracking,
+                      flight_config=config, progress=log)
+    p, m = summary["loop_period_ms"], summary["mpc_solve_ms"]
+    log(f"{summary['status']}: final state {summary['final_state']}; base position error during the mission: RMS "
+        f"{summary['pos_rms_m'] * 100:.2f} cm, max {summary['pos_max_m'] * 100:.2f} cm")
+    log(f"loop period [ms]: p50 {p['p50']:.3f}, p99 {p['p99']:.3f}, max {p['max']:.3f}; overruns {summary['overruns']}; "
+        f"MPC solve [ms]: median {m['median']:.2f}, p99 {m['p99']:.2f}, max {m['max']:.2f}; deadline misses "
+        f"{summary['mpc_deadline_misses']}/{summary['mpc_ticks']}; fallbacks {summary['fallbacks']}")
+    if summary.get("log"):
+        log(f"log: {summary['log']}")
+    if args.json:
+        print(json.dumps(summary, default=str))
+    if summary.get("stopped"):
+        return EXIT_INTERRUPTED
+    return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
+
+
+def _read(args):
+    from .log import read_log
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise FileNotFoundError(f"{args.file}: expected an .mcap flight log, no such file")
+    return read_log(path)
+
+
+def cmd_log_summary(args) -> int:
+    from borinot_jax.cli import EXIT_BAD_INPUT, EXIT_OK, _fail
+
+    try:
+        flight_log = _read(args)
+    except Exception as err:  # noqa: BLE001 - any unreadable file is a bad input, one line
+        return _fail(f"{args.file}: cannot read the flight log: {err}", EXIT_BAD_INPUT)
+    summary = flight_log.summary()
+    if args.json:
+        print(json.dumps(summary, default=str))
+    else:
+        for key, value in summary.items():
+            print(f"{key}: {json.dumps(value, default=str)}")
+    return EXIT_OK
+
+
+def cmd_log_plot(args) -> int:
+    from borinot_jax.cli import EXIT_BAD_INPUT, EXIT_OK, _fail
+
+    try:
+        flight_log = _read(args)
+    except Exception as err:  # noqa: BLE001
+        return _fail(f"{args.file}: cannot read the flight log: {err}", EXIT_BAD_INPUT)
+    out = Path(args.out) if args.out else Path(args.file).with_suffix(".png")
+    try:
+        written = flight_log.plot(out)
+    except OSError as err:
+        return _fail(f"--out: cannot write {out}: {err.strerror or err}", EXIT_BAD_INPUT)
+    print(written, file=sys.stderr)
+    return EXIT_OK

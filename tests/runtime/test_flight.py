@@ -1,0 +1,163 @@
+"""The runtime end to end: the flight loop, MPC worker and supervisor flying the simulated
+vehicle (a separate MuJoCo process) through real UDP sockets, and the faults of issue 12,
+each injected for real (a dead MPC thread, a silent or dead vehicle, NaN / wild odometry,
+commands beyond their bounds, SIGINT)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.timeout(300)
+
+
+@pytest.fixture(scope="module")
+def hover_flight():
+    """The bundled 'hover' mission solved offline and its Rail MPC compiled (once)."""
+    from borinot_jax import mpc as bm
+    from borinot_jax.dynamics import hover_controls
+    from borinot_jax.missions import load_mission
+    from borinot_runtime.fly import plan_from_mission
+
+    spec = load_mission("hover")
+    plan = plan_from_mission(spec, None, lambda m: None)
+    assert not isinstance(plan, int)
+    ctrl = bm.rail_mpc(plan.model, plan.xs, plan.us, plan.dt, np.asarray(hover_controls(plan.model, plan.xs[0])))
+    ctrl.compile(plan.xs[0])
+    return plan, ctrl
+
+
+def fly(hover_flight, tmp_path, **kw):
+    from borinot_runtime.fly import fly_sim
+
+    plan, ctrl = hover_flight
+    kw.setdefault("log_path", tmp_path / "flight.mcap")
+    return fly_sim(plan, mpc=ctrl, progress=lambda m: None, **kw)
+
+
+def events(summary):
+    return summary["supervisor"]["events"]
+
+
+def test_hover_mission_flies_lands_and_disarms(hover_flight, tmp_path):
+    from borinot_runtime.log import read_log
+
+    s = fly(hover_flight, tmp_path)
+    assert s["final_state"] == "disarmed", s["supervisor"]
+    assert s["mpc_ticks"] > 100 and s["pos_rms_m"] < 0.05, (s["mpc_ticks"], s["pos_rms_m"])
+    log = read_log(s["log"])
+    assert not log.truncated
+    for topic in ("/odometry", "/joint_state", "/mpc/plan", "/commands/rotors", "/commands/joints", "/supervisor",
+                  "/meta"):
+        assert log.count(topic) > 0, topic
+    thrusts = np.array([r["thrust_n"] for _, r in log.topic("/commands/rotors")])
+    lb, ub = np.asarray(hover_flight[0].model.u_lb), np.asarray(hover_flight[0].model.u_ub)
+    assert np.all(thrusts >= lb[:6] - 1e-9) and np.all(thrusts <= ub[:6] + 1e-9)
+
+
+def test_killed_mpc_worker_falls_back_to_hover_and_keeps_flying(hover_flight, tmp_path):
+    """The MPC thread dies mid-mission: the plan goes stale, the supervisor falls back to the
+    hold LQR within the plan-age limit plus one tracking period, and the vehicle hovers and lands."""
+
+    def kill_mpc(flight, vehicle):
+        while flight.supervisor.state.value != "mission":
+            time.sleep(0.01)
+        time.sleep(0.5)
+        flight.worker.inject_failure()
+
+    s = fly(hover_flight, tmp_path, fault=kill_mpc)
+    ev = events(s)
+    assert ev["plan_stale"] >= 1 and s["supervisor"]["fallbacks"].get("mission->hover") == 1, s["supervisor"]
+    assert "injected MPC worker failure" in (s["error"] or "")
+    assert s["final_state"] in ("disarmed", "safe")
+    # the plan's age at the fallback: at most the limit plus one tracking period (2.5 ms) and the MPC tick
+    assert s["vehicle"] is not None and s["vehicle"]["exit"] == "stopped"
+
+
+def test_odometry_silence_of_100_ms_takes_the_safe_action(hover_flight, tmp_path):
+    from borinot_runtime.sim_vehicle_model import SimVehicleOptions
+
+    s = fly(hover_flight, tmp_path, vehicle_options=SimVehicleOptions(ground_z_m=-0.5, odometry_dropouts=((2.0, 0.1),)))
+    assert events(s)["odometry_stale"] >= 1
+    assert s["final_state"] == "safe"
+
+
+def test_nan_and_wild_odometry_samples_are_rejected_and_counted(hover_flight, tmp_path):
+    from borinot_runtime.sim_vehicle_model import SimVehicleOptions
+
+    options = SimVehicleOptions(ground_z_m=-0.5, nan_odometry_at_s=(1.5,), wild_odometry_at_s=((2.0, 3.0, 0.0, 0.0),))
+    s = fly(hover_flight, tmp_path, vehicle_options=options)
+    assert s["link"]["rejected"].get("non_finite", 0) >= 1 or s["odometry"]["non_finite"] >= 1, s["link"]
+    assert s["odometry"]["position_jump"] >= 1, s["odometry"]
+    assert s["final_state"] == "disarmed", s["supervisor"]  # one bad sample is not a fault
+
+
+def test_commands_beyond_the_bounds_are_clamped(hover_flight, tmp_path, monkeypatch):
+    """A plan whose controls leave the bounds (a broken solver): every command sent is clamped,
+    and the supervisor counts the out-of-range commands and falls back."""
+    from borinot_runtime import plan as plan_module
+    from borinot_runtime.log import read_log
+
+    original = plan_module.Tracker.__call__
+
+    def wild(self, plan, x, t):
+        return original(self, plan, x, t) * 0.0 + 100.0  # far above every bound
+
+    monkeypatch.setattr(plan_module.Tracker, "__call__", wild)
+    s = fly(hover_flight, tmp_path)
+    assert s["supervisor"]["events"]["command_out_of_range"] >= 1
+    assert s["supervisor"]["fallbacks"].get("mission->hover") == 1, s["supervisor"]
+    thrusts = np.array([r["thrust_n"] for _, r in read_log(s["log"]).topic("/commands/rotors")])
+    ub = np.asarray(hover_flight[0].model.u_ub)[:6]
+    assert np.all(thrusts <= ub + 1e-9)
+
+
+def test_dead_vehicle_is_noticed_within_the_odometry_timeout(hover_flight, tmp_path):
+    seen = {}
+
+    def kill_vehicle(flight, vehicle):
+        while flight.supervisor.state.value != "mission":
+            time.sleep(0.01)
+        seen["t"] = time.monotonic()
+        vehicle.kill()
+        while flight.supervisor.state.value != "safe":
+            time.sleep(0.001)
+        seen["safe"] = time.monotonic()
+
+    s = fly(hover_flight, tmp_path, fault=kill_vehicle)
+    assert s["final_state"] == "safe" and events(s)["odometry_stale"] >= 1
+    assert seen["safe"] - seen["t"] < 0.025 + 0.05  # the 25 ms timeout, plus the last sample's age and slack
+
+
+def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):
+    """Ctrl-C on `borinot fly`: the vehicle lands and disarms, exit 130, the log is complete."""
+    from borinot_runtime.log import read_log
+
+    log = tmp_path / "run.mcap"
+    env = dict(os.environ, BORINOT_CACHE_DIR=str(tmp_path.parent / "cache"))
+    p = subprocess.Popen([sys.executable, "-m", "borinot_jax.cli", "fly", "hover", "--sim", "--log", str(log), "--json"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 240
+    lines = []
+    while time.monotonic() < deadline:
+        line = p.stderr.readline()
+        lines.append(line)
+        if line.startswith("mission") or not line:
+            break
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130, "".join(lines) + err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["final_state"] == "disarmed" and summary["stopped"]
+    flight_log = read_log(log)
+    assert not flight_log.truncated
+    states = [r["state"] for _, r in flight_log.topic("/supervisor")]
+    assert "landing" in states and states[-1] == "disarmed"

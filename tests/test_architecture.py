@@ -67,3 +67,30 @@ def test_no_import_points_up(file):
         if there is None or there == here:
             continue
         assert LAYERS[there] < LAYERS[here], f"{file.relative_to(PACKAGE)}:{line} imports {target} (layer {there} is not below {here})"
+
+
+RUNTIME = PACKAGE.parent / "runtime" / "borinot_runtime"
+
+
+@pytest.mark.parametrize("file", FILES, ids=[str(f.relative_to(PACKAGE)) for f in FILES])
+def test_the_library_never_imports_the_runtime_except_the_command_line(file):
+    if file.name == "cli.py" and file.parent == PACKAGE:
+        return
+    for node in ast.walk(ast.parse(file.read_text())):
+        names = ([node.module or ""] if isinstance(node, ast.ImportFrom) else
+                 [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+        assert not any(n.startswith("borinot_runtime") for n in names), f"{file.relative_to(PACKAGE)} imports the runtime"
+
+
+_NO_JAX = ("supervisor.py", "odometry_gate.py", "scheduler.py", "realtime.py", "clock.py", "interfaces.py", "log.py",
+           "sim_vehicle.py", "sim_vehicle_model.py")
+
+
+@pytest.mark.parametrize("name", _NO_JAX)
+def test_runtime_logic_modules_import_no_jax_at_module_level(name):
+    """The supervisor, the log tools and the simulated vehicle start without JAX."""
+    tree = ast.parse((RUNTIME / name).read_text())
+    for node in tree.body:  # module level only: a deferred import inside a function is fine
+        names = ([node.module or ""] if isinstance(node, ast.ImportFrom) else
+                 [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+        assert not any(n == "jax" or n.startswith("jax.") for n in names), f"{name} imports {names}"

@@ -367,7 +367,7 @@ class Flight:
                 self._log_tick(now, u, decision, tau, joints, joint_command, bad_command[1])
                 if decision.state in (State.DISARMED, State.SAFE):
                     if decision.state is State.SAFE and jd is not None:
-                        jd.send(self.supervisor.decide(now, inputs).joint_command or JointCommand.damping(self.nj, 0.5))
+                        jd.send(decision.joint_command or self._damping())
                     break
         except Exception:  # noqa: BLE001 - never leave the vehicle with a stale command
             self.errors.append(traceback.format_exc())
@@ -382,11 +382,14 @@ class Flight:
         status = "ok" if self.supervisor.state is State.DISARMED and not self.errors else "fallback"
         return self._report(status, self.errors[-1] if self.errors else None)
 
+    def _damping(self) -> JointCommand:
+        return JointCommand.damping(self.nj, self.supervisor.safe_action.joint_damping_kd)
+
     def _safe_action(self) -> None:
         try:
             self.vehicle.flight_controller.request_mode(FlightMode.POSITION)
             if self.vehicle.joints is not None:
-                self.vehicle.joints.send(JointCommand.damping(self.nj, 0.5))
+                self.vehicle.joints.send(self._damping())
             self.supervisor.request_safe("exception in the control loop")
         except Exception:  # noqa: BLE001
             self.errors.append(traceback.format_exc())

@@ -207,6 +207,40 @@ _LOG_STATS = _obj(
     ["written", "dropped", "errors", "queue_max", "bytes"],
 )
 
+_LOOP = _obj(
+    "borinot.LoopTick",
+    "One tracking-loop tick: the scheduler's wake-up and whether an operator stop was taken (replay input).",
+    {
+        "index": {"type": "integer", "description": "deadline index k of t0 + k T"},
+        "lateness_s": _NUM, "period_s": _NUM,
+        "overrun": {"type": "boolean"}, "skipped": {"type": "integer"},
+        "stop": {"type": "boolean", "description": "a stop request (Ctrl-C) was taken at this tick"},
+    },
+    ["index", "lateness_s", "period_s", "overrun", "skipped", "stop"],
+)
+
+_MPC_INPUT = _obj(
+    "borinot.MPCInput",
+    "What one MPC tick solved from: the state estimate and its mission time (replay input).",
+    {
+        "tick": {"type": "integer", "description": "the worker's tick number (matches /mpc/plan's)"},
+        "x": _vec("state estimate (borinot_jax state layout)"),
+        "tau_s": {"type": "number", "description": "mission time [s]"},
+    },
+    ["tick", "x", "tau_s"],
+)
+
+_OFFLINE_PLAN = _obj(
+    "borinot.OfflinePlan",
+    "The offline trajectory the flight follows (once, at the start).",
+    {
+        "dt_s": {"type": "number"},
+        "states": _mat("(M+1, nx) node states"),
+        "controls": _mat("(M, nu) node controls"),
+    },
+    ["dt_s", "states", "controls"],
+)
+
 #: topic -> JSON schema of its records.
 CHANNELS: dict[str, dict] = {
     "/odometry": _ODOMETRY,
@@ -221,6 +255,9 @@ CHANNELS: dict[str, dict] = {
     "/inputs/raw": _RAW,
     "/meta": _META,
     "/log/stats": _LOG_STATS,
+    "/loop": _LOOP,
+    "/mpc/input": _MPC_INPUT,
+    "/offline_plan": _OFFLINE_PLAN,
 }
 
 

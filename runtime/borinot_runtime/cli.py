@@ -25,7 +25,8 @@ def add_commands(sub, fmt, wrap, exit_codes, mission_names: str, cache_arguments
                        + f"\n\nbundled missions:\n{mission_names}",
                        epilog=exit_codes("flown, landed and disarmed without a fallback",
                                          "a fallback or the safe action happened, or the offline solve did not "
-                                         "converge (the log is still written)", ": the vehicle lands first, the log is complete"))
+                                         "converge (the log is still written)",
+                                         ": the vehicle lands first, the log is complete"))
     f.add_argument("mission", help="a bundled mission name, a mission .yaml file, or a trajectory .npz")
     f.add_argument("--sim", action="store_true",
                    help="fly the simulated vehicle (required today: the PX4/ODRI drivers are the next step)")
@@ -125,7 +126,8 @@ def cmd_fly(args) -> int:
     p, m = summary["loop_period_ms"], summary["mpc_solve_ms"]
     log(f"{summary['status']}: final state {summary['final_state']}; base position error during the mission: RMS "
         f"{summary['pos_rms_m'] * 100:.2f} cm, max {summary['pos_max_m'] * 100:.2f} cm")
-    log(f"loop period [ms]: p50 {p['p50']:.3f}, p99 {p['p99']:.3f}, max {p['max']:.3f}; overruns {summary['overruns']}; "
+    log(f"loop period [ms]: p50 {p['p50']:.3f}, p99 {p['p99']:.3f}, max {p['max']:.3f}; "
+        f"overruns {summary['overruns']}; "
         f"MPC solve [ms]: median {m['median']:.2f}, p99 {m['p99']:.2f}, max {m['max']:.2f}; deadline misses "
         f"{summary['mpc_deadline_misses']}/{summary['mpc_ticks']}; fallbacks {summary['fallbacks']}")
     if summary.get("log"):

@@ -28,6 +28,7 @@ Times: ``now`` is the runtime clock [s]; mission time ``tau = now - t_mission_st
 from __future__ import annotations
 
 import dataclasses
+import gc
 import os
 import threading
 import time
@@ -41,7 +42,7 @@ from .mpc_worker import MPCWorker
 from .odometry_gate import OdometryGate, OdometryVerdict
 from .plan import Plan, PlanSource, Tracker, hover_state
 from .realtime import configure_realtime
-from .scheduler import PeriodicSummary, RateScheduler, TimingStats
+from .scheduler import PeriodicSummary, RateScheduler, Tick, TimingStats
 from .supervisor import ControlSource, JointAction, State, Supervisor, TickInputs, WatchdogConfig, clamp_command
 
 
@@ -51,6 +52,10 @@ class Vehicle:
 
     flight_controller: FlightController
     joints: JointDriver | None = None
+    #: the transports' input lock (e.g. ``SilLink.input_lock``): the loop holds it while it
+    #: reads its inputs and stamps the tick, so each tick sees exactly the inputs received
+    #: before its time stamp (what makes a replay exact); None: no such guarantee
+    input_lock: object | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +73,8 @@ class FlightConfig:
       proof_of_life_hz: rate of the offboard keep-alive.
       watchdogs: the supervisor's thresholds.
       max_duration_s: the flight is stopped (landing) after this long [s].
+      arming_timeout_s: armed but not yet taking off (the flight controller has not reported
+        armed and offboard) for this long [s]: the flight is aborted on the ground.
       realtime_priority: SCHED_FIFO priority of the loop thread (only; the MPC and receive
         threads keep the normal policy, so the loop pre-empts a solve at once), with
         ``gc.freeze``; None: the normal scheduler. Where not permitted the flight goes on
@@ -86,6 +93,7 @@ class FlightConfig:
     watchdogs: WatchdogConfig = WatchdogConfig()
     max_duration_s: float = 120.0
     realtime_priority: int | None = 80
+    arming_timeout_s: float = 5.0
 
 
 @dataclasses.dataclass
@@ -110,9 +118,29 @@ class FlightReport:
     error: str | None = None
     realtime: dict | None = None
     stopped: bool = False  # the operator stopped the flight (Ctrl-C / SIGTERM)
+    last_events: list | None = None  # the supervisor's last 20 events (why a flight ended where it did)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+_OFFBOARD_STATES = (State.ARMED, State.TAKEOFF, State.MISSION, State.HOVER, State.LANDING)
+
+
+@dataclasses.dataclass
+class _LoopMemory:
+    """What the tracking loop remembers between ticks."""
+
+    hold_point: np.ndarray
+    u_last: np.ndarray
+    t_start: float | None = None
+    phase_t: float = 0.0
+    last_state: State | None = None
+    touched_down: bool = False
+    requested_mode: FlightMode | None = None
+    requested_armed: bool | None = None
+    bad_command: tuple[bool, bool] = (False, False)
+    last_request_t: float = float("-inf")
 
 
 def _percentiles_ms(values) -> dict:
@@ -163,10 +191,13 @@ class Flight:
         self._odometry_logged = self._joints_logged = None
         self._stop_requests = 0
         self._stops_total = 0
-        self._lock = threading.Lock()
+        self._input_lock = vehicle.input_lock if vehicle.input_lock is not None else threading.Lock()
         self.worker = MPCWorker(mpc, self.clock, config.mpc_rate_hz, self._worker_estimate, self._publish_plan,
-                                self._worker_failed)
+                                self._worker_failed, self._log_mpc_input)
         self.errors: list[str] = []
+        self.events: list[str] = []  # the supervisor's events as logged ("kind: message")
+        self.mission_s = self.dt_ref * (len(self.x_ref) - 1)
+        self._proof_of_life_every = max(1, int(round(config.tracking_rate_hz / config.proof_of_life_hz)))
         self._track_samples: list[tuple[float, np.ndarray]] = []
 
     # -- worker side ------------------------------------------------------------------------
@@ -175,12 +206,19 @@ class Flight:
         return self._estimate
 
     def _publish_plan(self, plan: Plan) -> None:
-        self._plan = plan
+        with self._input_lock:  # stamped when it becomes visible to the loop
+            plan = dataclasses.replace(plan, t_received=self.clock.now())
+            self._plan = plan
         if self.logger is not None:
             self.logger.log("/mpc/plan", plan.t_received, {
-                "t": plan.t0, "dt_s": plan.dt, "solve_ms": plan.solve_ms, "status": plan.status,
-                "iterations": plan.iterations, "cost": plan.cost, "states": np.asarray(plan.xs),
+                "t": plan.t0, "tick": plan.tick, "t_received": plan.t_received, "dt_s": plan.dt,
+                "solve_ms": plan.solve_ms, "status": plan.status, "iterations": plan.iterations, "cost": plan.cost,
+                "states": np.asarray(plan.xs),
                 "controls": np.asarray(plan.us)})
+
+    def _log_mpc_input(self, tick: int, x, tau: float) -> None:
+        if self.logger is not None:
+            self.logger.log("/mpc/input", self.clock.now(), {"tick": tick, "x": np.asarray(x), "tau_s": float(tau)})
 
     def _worker_failed(self, text: str) -> None:
         self.errors.append(text)
@@ -216,7 +254,7 @@ class Flight:
     def _wait_for_sensors(self) -> bool:
         deadline = self.clock.now() + self.config.sensor_timeout_s
         while self.clock.now() < deadline:
-            odom = self._read_odometry()
+            odom = self.vehicle.flight_controller.latest_odometry()
             joints = self.vehicle.joints.latest() if self.vehicle.joints is not None else None
             if odom is not None and (not self.nj or joints is not None):
                 return True
@@ -226,161 +264,196 @@ class Flight:
     def run(self) -> FlightReport:
         """Fly: blocks until DISARMED or SAFE (or a stop); returns the report."""
         cfg = self.config
-        fc, jd = self.vehicle.flight_controller, self.vehicle.joints
         if not self._wait_for_sensors():
             return self._report("no_sensors", f"no odometry{' / joint state' if self.nj else ''} within "
                                               f"{cfg.sensor_timeout_s:g} s")
-        odom = self._odometry
-        x = self._state_estimate(odom, jd.latest() if jd else None)
-        from borinot_jax.mpc.hover import hold_plan
-
-        xs, us, K = hold_plan(self.x_ref[0], self.u_hover, self.K_hover, self.horizon, self.nj)
-        self.tracker.warm_up(Plan(xs, us, K, 0.0, self.mpc.config.dt, PlanSource.HOLD, 0.0), x, self.u_hover,
-                             self.K_hover)
-        self._estimate = (x, 0.0)
-        self.worker.start()
-        self.realtime = configure_realtime(priority=cfg.realtime_priority, lock_memory=False,
-                                           freeze_gc=cfg.realtime_priority is not None)
+        self.start()
+        gc.collect()  # a full collection holds the GIL for ~0.25 s: before any thread has a deadline
+        gc.freeze()
+        self.worker.start(warm_up=(self.x_ref[0], 0.0))
+        self.realtime = configure_realtime(priority=cfg.realtime_priority, lock_memory=False, freeze_gc=False)
         if cfg.realtime_priority is not None and not self.realtime.all_applied:
             self._progress(self.realtime.message())
         sched = RateScheduler(self.clock, cfg.tracking_rate_hz)
-        summary = PeriodicSummary(self.stats, 1.0, sink=self._log_timing)
-        pol_every = max(1, int(round(cfg.tracking_rate_hz / cfg.proof_of_life_hz)))
-        mission_T = self.dt_ref * (len(self.x_ref) - 1)
-        phase_t = self.clock.now()  # entry time of the current state
-        last_state = None
-        hold_point = self.x_ref[0]
-        land_from = None
-        touched_down = False
-        requested_mode = requested_armed = None
-        bad_command = (False, False)
-        u_last = np.concatenate([self.u_hover[: self.nr], np.zeros(self.nj)])
-        t_start = self.clock.now()
-        fc.send_proof_of_life()
-        if jd is not None:
-            jd.enable()
+        # The cyclic garbage collector stops every thread while it runs (measured: 60-280 ms
+        # stalls of the loop and the solve mid-flight); off for the flight, a young-generation
+        # pass each second (about 1 ms) keeps memory bounded, a full one afterwards.
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
         try:
-            while True:
-                tick = sched.wait_next()
-                t_compute = self.clock.now()
-                now = tick.woke
-                # -- inputs
-                odom = self._read_odometry()
-                joints = jd.latest() if jd is not None else None
-                status = fc.latest_status()
-                x = self._state_estimate(odom, joints) if odom is not None else None
-                tau = 0.0 if self._t_mission is None else now - self._t_mission
-                if x is not None:
-                    self._estimate = (x, max(tau, 0.0))
-                plan = self._plan
-                t_base = now if self._t_mission is None else self._t_mission
-                inputs = TickInputs.from_messages(
-                    odom, joints, status, plan_t_received=None if plan is None else plan.t_received,
-                    plan_valid_until=None if plan is None else t_base + plan.valid_until,
-                    command_nonfinite=bad_command[0], command_out_of_range=bad_command[1], overrun=tick.overrun)
-                # -- operator script (phase changes) and stop requests
-                state = self.supervisor.state
-                if self._stop_requests:
-                    self._stop_requests -= 1
-                    self.supervisor.request_stop()
-                elif now - t_start > cfg.max_duration_s and state in (State.TAKEOFF, State.MISSION, State.HOVER):
-                    self.supervisor.land()
-                elif state is State.IDLE:
-                    self.supervisor.arm()
-                elif state is State.ARMED and touched_down:
-                    fc.arm(False)
-                    requested_armed = False
-                    self.supervisor.disarm()
-                elif state is State.ARMED:
-                    if requested_mode is not FlightMode.OFFBOARD:
-                        fc.request_mode(FlightMode.OFFBOARD)
-                        requested_mode = FlightMode.OFFBOARD
-                    if requested_armed is not True:
-                        fc.arm(True)
-                        requested_armed = True
-                    self.supervisor.takeoff()
-                elif state is State.TAKEOFF and now - phase_t >= cfg.takeoff_hold_s:
-                    if self.supervisor.start_mission():
-                        self._t_mission = now
-                        tau = 0.0
-                elif state is State.MISSION and tau >= mission_T:
-                    self._mission_done = bool(self.supervisor.mission_finished())
-                elif state is State.HOVER and now - phase_t >= cfg.hover_after_s:
-                    self.supervisor.land()
-                elif state is State.LANDING and x is not None and x[2] <= cfg.ground_z_m + 0.02:
-                    touched_down = bool(self.supervisor.landed())
-                decision = self.supervisor.decide(now, inputs)
-                if decision.state is not last_state:
-                    phase_t = now
-                    if decision.state in (State.HOVER, State.LANDING, State.TAKEOFF):
-                        hold_point = self._hold_point(decision.state, x)
-                        land_from = hold_point.copy()
-                    self._progress(f"{decision.state.value} (t = {now - t_start:.2f} s)")
-                    last_state = decision.state
-                # -- flight-controller requests
-                if decision.flight_mode is not None and decision.flight_mode is not requested_mode:
-                    fc.request_mode(decision.flight_mode)
-                    requested_mode = decision.flight_mode
-                if decision.armed is not None and decision.armed is not requested_armed:
-                    fc.arm(decision.armed)
-                    requested_armed = decision.armed
-                if tick.index % pol_every == 0 and decision.send_rotor_commands:
-                    fc.send_proof_of_life()
-                # -- the control
-                u = None
-                src = decision.source
-                if x is not None and src is ControlSource.MPC_PLAN and plan is not None:
-                    u = self.tracker(plan, x, tau)
-                elif x is not None and src is ControlSource.HOLD:
-                    u = self.tracker.hold(self.u_hover, self.K_hover, hold_point, x)
-                elif x is not None and src is ControlSource.LAND:
-                    target = land_from.copy()
-                    target[2] = max(cfg.ground_z_m, land_from[2] - cfg.landing_speed_mps * (now - phase_t))
-                    u = self.tracker.hold(self.u_hover, self.K_hover, target, x)
-                elif src is ControlSource.IDLE:
-                    u = np.zeros(self.nr + self.nj)
-                if u is not None:
-                    check = clamp_command(u, self.u_lb, self.u_ub, u_last)
-                    u = check.value
-                    bad_command = (check.nonfinite, check.out_of_range)
-                    u_last = u
-                else:
-                    bad_command = (False, False)
-                # -- send
-                if decision.send_rotor_commands and u is not None:
-                    fc.send_rotor_thrusts(u[: self.nr], now)
-                joint_command = None
-                if jd is not None:
-                    if decision.joint_action is JointAction.DAMPING:
-                        joint_command = decision.joint_command
-                    elif decision.joint_action is JointAction.FOLLOW_SOURCE and u is not None:
-                        z = np.zeros(self.nj)
-                        joint_command = JointCommand(u[self.nr:], z, z, z, z)
-                    if joint_command is not None:
-                        jd.send(joint_command)
-                compute_s = self.clock.now() - t_compute
-                self.stats.record(tick.lateness_s, compute_s, tick.period_s, decision.odometry_age_s,
-                                  decision.joint_age_s, decision.plan_age_s, overrun=tick.overrun)
-                summary.poll(now)
-                if decision.state is State.MISSION and x is not None:
-                    self._track_samples.append((tau, x[:3].copy()))
-                self._log_tick(now, u, decision, tau, joints, joint_command, bad_command[1])
-                if decision.state in (State.DISARMED, State.SAFE):
-                    if decision.state is State.SAFE and jd is not None:
-                        jd.send(decision.joint_command or self._damping())
-                    break
+            while self.tick(sched.wait_next()):
+                pass
         except Exception:  # noqa: BLE001 - never leave the vehicle with a stale command
             self.errors.append(traceback.format_exc())
             self._safe_action()
         finally:
             self.worker.stop()
+            if gc_was_enabled:
+                gc.enable()
             if cfg.realtime_priority is not None and hasattr(os, "sched_setscheduler"):
                 try:  # back to the normal policy for whatever this thread does next
                     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
                 except OSError:
                     pass
+        return self.finish()
+
+    def finish(self) -> FlightReport:
         status = "ok" if self.supervisor.state is State.DISARMED and not self.errors else "fallback"
         return self._report(status, self.errors[-1] if self.errors else None)
+
+    def start(self) -> None:
+        """Prepare the loop: compile the tracker's programs, reset the loop's memory.
+        (:meth:`run` calls it; a replay calls it, then :meth:`tick` per recorded tick.)"""
+        from borinot_jax.mpc.hover import hold_plan
+
+        jd = self.vehicle.joints
+        xs, us, K = hold_plan(self.x_ref[0], self.u_hover, self.K_hover, self.horizon, self.nj)
+        x_warm = self.x_ref[0]
+        self.tracker.warm_up(Plan(xs, us, K, 0.0, self.mpc.config.dt, PlanSource.HOLD, 0.0), x_warm, self.u_hover,
+                             self.K_hover)
+        odom = self.vehicle.flight_controller.latest_odometry()
+        if odom is not None:
+            x = self._state_estimate(odom, jd.latest() if jd else None)
+            if x is not None:
+                self._estimate = (x, 0.0)
+        self._summary = PeriodicSummary(self.stats, 1.0, sink=self._log_timing)
+        if self.logger is not None:
+            self.logger.log("/offline_plan", self.clock.now(), {"dt_s": self.dt_ref, "states": self.x_ref,
+                                                                 "controls": np.asarray(self.mpc.params.reference.us)})
+        self._loop = _LoopMemory(hold_point=hover_state(self.x_ref[0], self.nj),
+                                 u_last=np.concatenate([self.u_hover[: self.nr], np.zeros(self.nj)]))
+        self.vehicle.flight_controller.send_proof_of_life()
+        if jd is not None:
+            jd.enable()
+
+    def tick(self, tick: Tick) -> bool:
+        """One tracking tick (see the module docstring); False once the flight is over."""
+        cfg, m = self.config, self._loop
+        fc, jd = self.vehicle.flight_controller, self.vehicle.joints
+        t_compute = self.clock.now()
+        # -- inputs; `now` is stamped after reading them (a replay feeds every input received by then)
+        with self._input_lock:
+            odom = self._read_odometry()
+            joints = jd.latest() if jd is not None else None
+            status = fc.latest_status()
+            plan = self._plan
+            stop = self._stop_requests > 0
+            now = self.clock.now()
+        if m.t_start is None:
+            m.t_start = now
+            m.phase_t = now
+        x = self._state_estimate(odom, joints) if odom is not None else None
+        tau = 0.0 if self._t_mission is None else now - self._t_mission
+        # The MPC solves from take-off (so its plan has converged when the mission starts) to
+        # the mission's end; the hold LQR flies the rest, and the worker idles.
+        if self._mission_done or self.supervisor.state in (State.LANDING, State.SAFE, State.DISARMED):
+            self._estimate = None
+        elif x is not None:
+            self._estimate = (x, max(tau, 0.0))
+        t_base = now if self._t_mission is None else self._t_mission
+        inputs = TickInputs.from_messages(
+            odom, joints, status, plan_t_received=None if plan is None else plan.t_received,
+            plan_valid_until=None if plan is None else t_base + plan.valid_until,
+            command_nonfinite=m.bad_command[0], command_out_of_range=m.bad_command[1], overrun=tick.overrun)
+        # -- operator script (phase changes) and stop requests
+        state = self.supervisor.state
+        if stop:
+            self._stop_requests -= 1
+            self.supervisor.request_stop()
+        elif now - m.t_start > cfg.max_duration_s and state in (State.TAKEOFF, State.MISSION, State.HOVER):
+            self.supervisor.land()
+        elif state is State.IDLE:
+            self.supervisor.arm()
+        elif state is State.ARMED and m.touched_down:
+            fc.arm(False)
+            m.requested_armed = False
+            self.supervisor.disarm()
+        elif state is State.ARMED and now - m.phase_t > cfg.arming_timeout_s:
+            self.errors.append(f"the flight controller did not report armed and offboard within "
+                               f"{cfg.arming_timeout_s:g} s (status: {status})")
+            self.supervisor.request_stop()  # on the ground: disarm
+        elif state is State.ARMED:
+            # ask (again every 0.5 s: a request may be refused or lost) until the flight
+            # controller reports armed and offboard
+            retry = now - m.last_request_t >= 0.5
+            offboard = status is not None and status.mode is FlightMode.OFFBOARD
+            if m.requested_mode is not FlightMode.OFFBOARD or (retry and not offboard):
+                fc.request_mode(FlightMode.OFFBOARD)
+                m.requested_mode, m.last_request_t = FlightMode.OFFBOARD, now
+            if m.requested_armed is not True or (retry and (status is None or not status.armed)):
+                fc.arm(True)
+                m.requested_armed, m.last_request_t = True, now
+            self.supervisor.takeoff()
+        elif state is State.TAKEOFF and now - m.phase_t >= cfg.takeoff_hold_s:
+            if self.supervisor.start_mission():
+                self._t_mission = now
+                tau = 0.0
+        elif state is State.MISSION and tau >= self.mission_s:
+            self._mission_done = bool(self.supervisor.mission_finished())
+        elif state is State.HOVER and now - m.phase_t >= cfg.hover_after_s:
+            self.supervisor.land()
+        elif state is State.LANDING and x is not None and x[2] <= cfg.ground_z_m + 0.02:
+            m.touched_down = bool(self.supervisor.landed())
+        decision = self.supervisor.decide(now, inputs)
+        self.events.extend(f"{e.kind.value}: {e.message}" for e in decision.events)
+        if decision.state is not m.last_state:
+            m.phase_t = now
+            if decision.state in (State.HOVER, State.LANDING, State.TAKEOFF):
+                m.hold_point = self._hold_point(decision.state, x)
+            self._progress(f"{decision.state.value} (t = {now - m.t_start:.2f} s)")
+            m.last_state = decision.state
+        # -- flight-controller requests
+        if decision.flight_mode is not None and decision.flight_mode is not m.requested_mode:
+            fc.request_mode(decision.flight_mode)
+            m.requested_mode = decision.flight_mode
+        if decision.armed is not None and decision.armed is not m.requested_armed:
+            fc.arm(decision.armed)
+            m.requested_armed = decision.armed
+        if tick.index % self._proof_of_life_every == 0 and decision.state in _OFFBOARD_STATES:
+            fc.send_proof_of_life()  # the offboard stream PX4 wants before and while in offboard
+        # -- the control
+        u = None
+        src = decision.source
+        if x is not None and src is ControlSource.MPC_PLAN and plan is not None:
+            u = self.tracker(plan, x, tau)
+        elif x is not None and src is ControlSource.HOLD:
+            u = self.tracker.hold(self.u_hover, self.K_hover, m.hold_point, x)
+        elif x is not None and src is ControlSource.LAND:
+            target = m.hold_point.copy()
+            target[2] = max(cfg.ground_z_m, m.hold_point[2] - cfg.landing_speed_mps * (now - m.phase_t))
+            u = self.tracker.hold(self.u_hover, self.K_hover, target, x)
+        elif src is ControlSource.IDLE:
+            u = np.zeros(self.nr + self.nj)
+        if u is not None:
+            check = clamp_command(u, self.u_lb, self.u_ub, m.u_last)
+            u = check.value
+            m.bad_command = (check.nonfinite, check.out_of_range)
+            m.u_last = u
+        else:
+            m.bad_command = (False, False)
+        # -- send (rotor commands are stamped with the sample time of the odometry they use)
+        if decision.send_rotor_commands and u is not None:
+            fc.send_rotor_thrusts(u[: self.nr], odom.t_sample if odom is not None else now)
+        joint_command = None
+        if jd is not None:
+            if decision.joint_action is JointAction.DAMPING:
+                joint_command = decision.joint_command
+            elif decision.joint_action is JointAction.FOLLOW_SOURCE and u is not None:
+                z = np.zeros(self.nj)
+                joint_command = JointCommand(u[self.nr:], z, z, z, z)
+            if decision.state is State.SAFE and joint_command is None:
+                joint_command = self._damping()
+            if joint_command is not None:
+                jd.send(joint_command)
+        compute_s = self.clock.now() - t_compute
+        self.stats.record(tick.lateness_s, compute_s, tick.period_s, decision.odometry_age_s,
+                          decision.joint_age_s, decision.plan_age_s, overrun=tick.overrun)
+        if self._summary.poll(now) is not None and not gc.isenabled():
+            gc.collect(0)
+        if decision.state is State.MISSION and x is not None:
+            self._track_samples.append((tau, x[:3].copy()))
+        self._log_tick(now, tick, stop, u, decision, tau, joints, joint_command, m.bad_command[1])
+        return decision.state not in (State.DISARMED, State.SAFE)
 
     def _damping(self) -> JointCommand:
         return JointCommand.damping(self.nj, self.supervisor.safe_action.joint_damping_kd)
@@ -418,10 +491,12 @@ class Flight:
             "wake_late_ms": ms("wake_lateness_s"), "compute_ms": ms("compute_s"), "period_ms": ms("period_s"),
             "input_age_ms": {q[:-6]: ms(q) for q in ("odometry_age_s", "joint_age_s", "plan_age_s")}})
 
-    def _log_tick(self, now, u, decision, tau, joints, joint_command, clamped) -> None:
+    def _log_tick(self, now, tick, stop, u, decision, tau, joints, joint_command, clamped) -> None:
         log = self.logger
         if log is None:
             return
+        log.log("/loop", now, {"t": now, "index": tick.index, "lateness_s": tick.lateness_s, "period_s": tick.period_s,
+                               "overrun": tick.overrun, "skipped": tick.skipped, "stop": stop})
         if self._odometry is not None and self._odometry is not self._odometry_logged:
             self._odometry_logged = self._odometry
             log.log("/odometry", now, self._odometry)
@@ -435,7 +510,7 @@ class Flight:
             log.log("/commands/joints", now, joint_command)
         if decision.events:
             log.log("/supervisor", now, {"state": decision.state.value,
-                                         "events": [f"{e.kind.value}: {e.message}" for e in decision.events]})
+                                         "events": self.events[len(self.events) - len(decision.events):]})
 
     def _report(self, status: str, error: str | None = None) -> FlightReport:
         err = np.full(1, np.nan)
@@ -457,5 +532,5 @@ class Flight:
             mpc_solve_ms=_percentiles_ms(self.worker.solve_ms), mpc_ticks=self.worker.ticks,
             mpc_deadline_misses=self.worker.deadline_misses, fallbacks=fallbacks, supervisor=counters,
             realtime=self.realtime.as_dict() if getattr(self, "realtime", None) is not None else None,
-            stopped=self._stops_total > 0, odometry=self.gate.counts(), mission_s=float(self.dt_ref * (len(self.x_ref) - 1)), error=error,
+            stopped=self._stops_total > 0, last_events=self.events[-20:], odometry=self.gate.counts(), mission_s=float(self.mission_s), error=error,
         )

@@ -118,14 +118,28 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
                                                           "iterations": iterations, "tracking": tracking,
                                                           "flight": dataclasses.asdict(config)})
     sys.setswitchinterval(2e-4)  # a woken loop thread gets the GIL within 0.2 ms (log.py's finding)
-    link = SilLink(model.nr, model.nj)
+    on_packet = None
+    if logger is not None:  # every datagram as received: the replay's input (borinot replay)
+        def on_packet(packet, data, t):
+            logger.log("/inputs/raw", t, {"source": "sil", "data": data, "t_received": t})
+    link = SilLink(model.nr, model.nj, on_packet=on_packet)
+    # The loop and the MPC keep this process's core; the receive and log-writer threads (no
+    # JAX in them) run beside the simulated vehicle (measured: with them on the loop's core
+    # the solve's median rose from 3.4 to 5-7.7 ms).
+    if vehicle_cpu is not None:
+        for tid in (link.thread_id, logger.thread_id if logger is not None else None):
+            if tid is not None:
+                try:
+                    os.sched_setaffinity(tid, {vehicle_cpu})
+                except OSError:
+                    pass
     handle = None
     try:
         handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port,
                                    cpus=str(vehicle_cpu) if vehicle_cpu is not None else "all",
                                    realtime_priority=vehicle_priority)
         link.set_vehicle_port(handle.vehicle_port)
-        vehicle = Vehicle(link.flight_controller(), link.joint_driver() if model.nj else None)
+        vehicle = Vehicle(link.flight_controller(), link.joint_driver() if model.nj else None, link.input_lock)
         flight = Flight(vehicle, ctrl, model, plan.xs, plan.dt, logger=logger, config=config, progress=progress)
         restore = None
         if threading.current_thread() is threading.main_thread():

@@ -290,6 +290,11 @@ class FlightLogger:
 
     # Set-up side ------------------------------------------------------------------------------
 
+    @property
+    def thread_id(self) -> int | None:
+        """The writer thread's native id (e.g. to pin it with ``os.sched_setaffinity``)."""
+        return self._thread.native_id
+
     def register_channel(self, topic: str, schema: dict) -> None:
         """Add a channel: ``schema`` is an ``"type": "object"`` JSON schema of its records.
 

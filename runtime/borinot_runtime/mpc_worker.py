@@ -26,6 +26,26 @@ from .clock import Clock
 from .plan import Plan, PlanSource
 
 
+def mpc_tick(mpc, state, x, t: float):
+    """One MPC tick from ``state`` (None: the first), synchronously: (new state, output).
+    The worker and a replay run exactly this, so a replay recomputes the same plans."""
+    import jax
+    import jax.numpy as jnp
+
+    if state is None:
+        state = mpc.init(jnp.asarray(x, mpc.params.reference.xs.dtype), t)
+    out = mpc.step(state, x, t)
+    jax.block_until_ready(out.us)
+    return out.state, out
+
+
+def plan_of(out, t: float, dt: float, t_received: float, solve_ms: float, tick: int) -> Plan:
+    """The :class:`Plan` of an MPC output solved at mission time t."""
+    stats = out.stats
+    return Plan(out.xs, out.us, out.K, float(t), dt, PlanSource.MPC, t_received, solve_ms, int(stats.status),
+                int(stats.iterations), float(stats.cost), tick)
+
+
 class MPCWorker:
     """Runs ``mpc`` (a compiled :class:`borinot_jax.mpc.MPC`) at ``rate_hz``.
 
@@ -35,12 +55,14 @@ class MPCWorker:
       estimate: returns ``(x (nx,), mission time [s])`` or None when no estimate exists yet.
       publish: receives each new plan (called from the worker thread).
       on_error: receives the traceback text when a tick raises.
+      on_input: receives ``(tick, x, tau)`` before each solve (the log's replay input).
     """
 
     def __init__(self, mpc, clock: Clock, rate_hz: float, estimate: Callable[[], tuple[np.ndarray, float] | None],
-                 publish: Callable[[Plan], None], on_error: Callable[[str], None] | None = None):
+                 publish: Callable[[Plan], None], on_error: Callable[[str], None] | None = None,
+                 on_input: Callable[[int, np.ndarray, float], None] | None = None):
         self.mpc, self.clock, self.period = mpc, clock, 1.0 / rate_hz
-        self._estimate, self._publish, self._on_error = estimate, publish, on_error
+        self._estimate, self._publish, self._on_error, self._on_input = estimate, publish, on_error, on_input
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._state = None
@@ -50,9 +72,16 @@ class MPCWorker:
         self.error: str | None = None
         self._fail_next = False
 
-    def start(self) -> None:
+    def start(self, warm_up: tuple[np.ndarray, float] | None = None, timeout_s: float = 60.0) -> None:
+        """Start the thread; with ``warm_up = (x, t)`` it first runs one throw-away tick from
+        there and this returns once it has (measured: the first tick in a new thread took
+        0.29-0.38 s even after one in the main thread; later ones, 3-5 ms)."""
+        self._warm_up = warm_up
+        self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, name="mpc-worker", daemon=True)
         self._thread.start()
+        if warm_up is not None and not self._ready.wait(timeout_s):
+            raise TimeoutError(f"the MPC worker's warm-up tick took more than {timeout_s:g} s")
 
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
@@ -68,34 +97,36 @@ class MPCWorker:
         self._fail_next = True
 
     def _tick(self) -> None:
-        import jax
-        import jax.numpy as jnp
-
         got = self._estimate()
         if got is None:
             return
         x, t = got
-        dtype = self.mpc.params.reference.xs.dtype
-        if self._state is None:
-            self._state = self.mpc.init(jnp.asarray(x, dtype), t)
         if self._fail_next:
             raise RuntimeError("injected MPC worker failure")
+        if self._on_input is not None:
+            self._on_input(self.ticks, x, t)
         start = time.perf_counter()
-        out = self.mpc.step(self._state, x, t)
-        jax.block_until_ready(out.us)
+        self._state, out = mpc_tick(self.mpc, self._state, x, t)
         solve_ms = 1e3 * (time.perf_counter() - start)
-        self._state = out.state
-        self.ticks += 1
         self.solve_ms.append(solve_ms)
         if solve_ms > 1e3 * self.period:
             self.deadline_misses += 1
-        stats = out.stats
-        self._publish(Plan(out.xs, out.us, out.K, float(t), self.mpc.config.dt, PlanSource.MPC, self.clock.now(),
-                           solve_ms, int(stats.status), int(stats.iterations), float(stats.cost)))
+        self._publish(plan_of(out, t, self.mpc.config.dt, self.clock.now(), solve_ms, self.ticks))
+        self.ticks += 1
 
     def _run(self) -> None:
         from .scheduler import RateScheduler
 
+        try:
+            if self._warm_up is not None:
+                mpc_tick(self.mpc, None, *self._warm_up)
+        except Exception:  # noqa: BLE001 - reported like a failed tick
+            self.error = traceback.format_exc()
+            if self._on_error is not None:
+                self._on_error(self.error)
+            return
+        finally:
+            self._ready.set()
         sched = RateScheduler(self.clock, 1.0 / self.period)
         while not self._stop.is_set():
             try:

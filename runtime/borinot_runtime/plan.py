@@ -32,7 +32,8 @@ class Plan:
     Attributes:
       xs (N+1, nx), us (N, nu), K (N, nu, ndx); t0: mission time of node 0 [s]; dt [s].
       source: MPC or HOLD. t_received: runtime clock time it was published [s].
-      solve_ms, status, iterations, cost: the MPC tick's (NaN / -1 for a hold plan).
+      solve_ms, status, iterations, cost: the MPC tick's (NaN / -1 for a hold plan); tick:
+        the worker's tick number.
     """
 
     xs: object
@@ -46,6 +47,7 @@ class Plan:
     status: int = -1
     iterations: int = 0
     cost: float = float("nan")
+    tick: int = -1  # the MPC worker's tick number (-1: not an MPC plan)
 
     @property
     def horizon(self) -> int:

@@ -50,7 +50,7 @@ def test_hover_mission_flies_lands_and_disarms(hover_flight, tmp_path):
     from borinot_runtime.log import read_log
 
     s = fly(hover_flight, tmp_path)
-    assert s["final_state"] == "disarmed", s["supervisor"]
+    assert s["final_state"] == "disarmed", (s["last_events"], s["error"], s["supervisor"])
     assert s["mpc_ticks"] > 100 and s["pos_rms_m"] < 0.05, (s["mpc_ticks"], s["pos_rms_m"])
     log = read_log(s["log"])
     assert not log.truncated

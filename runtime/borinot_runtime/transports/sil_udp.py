@@ -60,6 +60,9 @@ class SilLink:
         self.clock = clock if clock is not None else MonotonicClock()
         self.accept_non_finite = accept_non_finite
         self.on_packet = on_packet
+        #: held while a datagram is stamped, decoded and stored; a control loop holding it while it
+        #: reads its inputs and stamps its tick sees exactly the datagrams received before the stamp
+        self.input_lock = threading.Lock()
         self.odometry: Latest[Odometry] = Latest()
         self.status: Latest[FlightStatus] = Latest()
         self.battery: Latest[Battery] = Latest()
@@ -100,6 +103,11 @@ class SilLink:
         return SilJointDriver(self)
 
     # --- sending ---------------------------------------------------------------------------
+
+    @property
+    def thread_id(self) -> int | None:
+        """The receive thread's native id (e.g. to pin it with ``os.sched_setaffinity``)."""
+        return self._thread.native_id
 
     def send(self, msg: sp.Message) -> bool:
         """Encode and send ``msg`` without blocking; False if it was dropped (counted)."""
@@ -146,6 +154,10 @@ class SilLink:
                 self._handle(data, addr)
 
     def _handle(self, data: bytes, addr) -> None:
+        with self.input_lock:  # stamped and stored atomically w.r.t. a control tick's read (replay exactness)
+            self._handle_locked(data, addr)
+
+    def _handle_locked(self, data: bytes, addr) -> None:
         t = self.clock.now()
         try:
             packet = sp.decode(data, nr=self.nr, nj=self.nj)

@@ -21,10 +21,11 @@ pytestmark = pytest.mark.timeout(300)
 @pytest.fixture(scope="module")
 def hover_flight():
     """The bundled 'hover' mission solved offline and its Rail MPC compiled (once)."""
+    from borinot_runtime.fly import plan_from_mission
+
     from borinot_jax import mpc as bm
     from borinot_jax.dynamics import hover_controls
     from borinot_jax.missions import load_mission
-    from borinot_runtime.fly import plan_from_mission
 
     spec = load_mission("hover")
     plan = plan_from_mission(spec, None, lambda m: None)

@@ -40,6 +40,25 @@ def add_commands(sub, fmt, wrap, exit_codes, mission_names: str, cache_arguments
     cache_arguments(f)
     f.set_defaults(func=cmd_fly, float32=False)
 
+    r = sub.add_parser("replay", help="re-run a flight log through the same code and compare the commands",
+                       formatter_class=fmt,
+                       description=wrap("Re-run a flight recorded by 'borinot fly --log' as fast as possible on a "
+                                        "fake clock: the recorded datagrams through the same decoding, the MPC "
+                                        "re-solved on its recorded inputs, every tracking tick at its recorded "
+                                        "time. Prints how far the recomputed rotor and joint commands, plans and "
+                                        "supervisor events are from the recorded ones (a deterministic regression "
+                                        "test of a real run)."),
+                       epilog=exit_codes("the replay reproduces the log (within --tolerance)",
+                                         "the replay differs from the log"))
+    r.add_argument("file", help="an .mcap flight log")
+    r.add_argument("--tolerance", type=float, default=1e-9, metavar="TOL",
+                   help="largest command/control deviation that counts as equal (default %(default)g)")
+    r.add_argument("--tracking", choices=["riccati", "pd"], default=None,
+                   help="replay with another tracking feedback than recorded (a what-if: it will differ)")
+    r.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    cache_arguments(r)
+    r.set_defaults(func=cmd_replay, float32=False)
+
     lg = sub.add_parser("log", help="summarise or plot a flight log (.mcap)", formatter_class=fmt,
                         description=wrap("Read a flight log written by 'borinot fly --log' (also one cut short by a "
                                          "crash) and print its summary or draw its figure."),
@@ -137,6 +156,41 @@ def cmd_fly(args) -> int:
     if summary.get("stopped"):
         return EXIT_INTERRUPTED
     return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
+
+
+def cmd_replay(args) -> int:
+    from borinot_jax.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, _BadOption, _fail, _log, _setup_jax
+
+    try:
+        if not args.tolerance >= 0:
+            raise _BadOption("--tolerance", f"expected a number >= 0, got {args.tolerance}")
+        _read(args)  # readable before any JAX runs
+    except _BadOption as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    except Exception as err:  # noqa: BLE001 - any unreadable file is a bad input, one line
+        return _fail(f"{args.file}: cannot read the flight log: {err}", EXIT_BAD_INPUT)
+    from borinot_jax._cpu import configure_cpu_process
+
+    configure_cpu_process()
+    _setup_jax(args)
+    from .replay import replay_log
+
+    log = _log(args)
+    try:
+        report = replay_log(args.file, tolerance=args.tolerance, tracking=args.tracking, progress=log)
+    except (ValueError, KeyError) as err:
+        return _fail(f"{args.file}: cannot replay: {err}", EXIT_BAD_INPUT)
+    d = report.as_dict()
+    log(f"replayed {d['ticks']} ticks, {d['plans']} MPC plans: rotor commands {d['rotor_commands']} (max deviation "
+        f"{d['max_thrust_deviation_n']:.3g} N), joint commands {d['joint_commands']} (max "
+        f"{d['max_torque_deviation_nm']:.3g} N m), plan controls max {d['max_plan_control_deviation']:.3g}; "
+        f"supervisor events {'equal' if d['states_match'] else 'DIFFERENT'}; missing {d['commands_missing']}, "
+        f"extra {d['commands_extra']}: {'reproduced' if report.ok else 'DIFFERS'}")
+    if args.json:
+        d.pop("recorded_states")
+        d.pop("replayed_states")
+        print(json.dumps(d))
+    return EXIT_OK if report.ok else EXIT_NOT_CONVERGED
 
 
 def _read(args):

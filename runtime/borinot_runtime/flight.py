@@ -74,7 +74,8 @@ class FlightConfig:
       watchdogs: the supervisor's thresholds.
       max_duration_s: the flight is stopped (landing) after this long [s].
       arming_timeout_s: armed but not yet taking off (the flight controller has not reported
-        armed and offboard) for this long [s]: the flight is aborted on the ground.
+        armed and offboard) for this long [s]: the flight is aborted on the ground; in the
+        take-off hover without a usable MPC plan this long after ``takeoff_hold_s``: it lands.
       realtime_priority: SCHED_FIFO priority of the loop thread (only; the MPC and receive
         threads keep the normal policy, so the loop pre-empts a solve at once), with
         ``gc.freeze``; None: the normal scheduler. Where not permitted the flight goes on
@@ -384,6 +385,11 @@ class Flight:
                 fc.arm(True)
                 m.requested_armed, m.last_request_t = True, now
             self.supervisor.takeoff()
+        elif state is State.TAKEOFF and now - m.phase_t > cfg.takeoff_hold_s + cfg.arming_timeout_s:
+            plan_age = "none" if plan is None else f"{1e3 * (now - plan.t_received):.1f} ms old"
+            self.errors.append(f"no usable MPC plan {cfg.arming_timeout_s:g} s after the take-off hold (plan: "
+                               f"{plan_age}; worker alive: {self.worker.alive}; {self.worker.error or ''})")
+            self.supervisor.land()
         elif state is State.TAKEOFF and now - m.phase_t >= cfg.takeoff_hold_s:
             if self.supervisor.start_mission():
                 self._t_mission = now
@@ -532,5 +538,6 @@ class Flight:
             mpc_solve_ms=_percentiles_ms(self.worker.solve_ms), mpc_ticks=self.worker.ticks,
             mpc_deadline_misses=self.worker.deadline_misses, fallbacks=fallbacks, supervisor=counters,
             realtime=self.realtime.as_dict() if getattr(self, "realtime", None) is not None else None,
-            stopped=self._stops_total > 0, last_events=self.events[-20:], odometry=self.gate.counts(), mission_s=float(self.mission_s), error=error,
+            stopped=self._stops_total > 0, last_events=self.events[-20:], odometry=self.gate.counts(),
+            mission_s=float(self.mission_s), error=error,
         )

@@ -47,10 +47,16 @@ def events(summary):
     return summary["supervisor"]["events"]
 
 
-def test_hover_mission_flies_lands_and_disarms(hover_flight, tmp_path):
+@pytest.fixture(scope="module")
+def flown(hover_flight, tmp_path_factory):
+    """One clean flight of the hover mission, with its log."""
+    return fly(hover_flight, tmp_path_factory.mktemp("flight"))
+
+
+def test_hover_mission_flies_lands_and_disarms(hover_flight, flown):
     from borinot_runtime.log import read_log
 
-    s = fly(hover_flight, tmp_path)
+    s = flown
     assert s["final_state"] == "disarmed", (s["last_events"], s["error"], s["supervisor"])
     assert s["mpc_ticks"] > 100 and s["pos_rms_m"] < 0.05, (s["mpc_ticks"], s["pos_rms_m"])
     log = read_log(s["log"])
@@ -61,6 +67,20 @@ def test_hover_mission_flies_lands_and_disarms(hover_flight, tmp_path):
     thrusts = np.array([r["thrust_n"] for _, r in log.topic("/commands/rotors")])
     lb, ub = np.asarray(hover_flight[0].model.u_lb), np.asarray(hover_flight[0].model.u_ub)
     assert np.all(thrusts >= lb[:6] - 1e-9) and np.all(thrusts <= ub[:6] + 1e-9)
+
+
+def test_replay_reproduces_the_flight_and_a_changed_controller_does_not(flown):
+    """`borinot replay`: the recorded datagrams, MPC inputs and tick times through the same code
+    give the recorded commands and plans exactly; the PD tracking feedback instead of Riccati
+    gives other commands (the check can fail)."""
+    from borinot_runtime.replay import replay_log
+
+    same = replay_log(flown["log"], progress=lambda m: None)
+    assert same.ok, same.as_dict()
+    assert same.rotor_commands > 1000 and same.plans > 100
+    assert same.max_thrust_deviation_n == 0.0 and same.max_plan_control_deviation == 0.0
+    other = replay_log(flown["log"], tracking="pd", progress=lambda m: None)
+    assert not other.ok and other.max_thrust_deviation_n > 1e-3
 
 
 def test_killed_mpc_worker_falls_back_to_hover_and_keeps_flying(hover_flight, tmp_path):
@@ -143,8 +163,8 @@ def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):
 
     log = tmp_path / "run.mcap"
     env = dict(os.environ, BORINOT_CACHE_DIR=str(tmp_path.parent / "cache"))
-    p = subprocess.Popen([sys.executable, "-m", "borinot_jax.cli", "fly", "hover", "--sim", "--log", str(log), "--json"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    command = [sys.executable, "-m", "borinot_jax.cli", "fly", "hover", "--sim", "--log", str(log), "--json"]
+    p = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.monotonic() + 240
     lines = []
     while time.monotonic() < deadline:

@@ -76,6 +76,8 @@ class FlightConfig:
       arming_timeout_s: armed but not yet taking off (the flight controller has not reported
         armed and offboard) for this long [s]: the flight is aborted on the ground; in the
         take-off hover without a usable MPC plan this long after ``takeoff_hold_s``: it lands.
+      mpc_enabled: False: no MPC worker; the hold LQR hovers at the plan's start for the
+        mission's duration, then lands (a baseline of the loop without a solve beside it).
       realtime_priority: SCHED_FIFO priority of the loop thread (only; the MPC and receive
         threads keep the normal policy, so the loop pre-empts a solve at once), with
         ``gc.freeze``; None: the normal scheduler. Where not permitted the flight goes on
@@ -95,6 +97,7 @@ class FlightConfig:
     max_duration_s: float = 120.0
     realtime_priority: int | None = 80
     arming_timeout_s: float = 5.0
+    mpc_enabled: bool = True
 
 
 @dataclasses.dataclass
@@ -271,7 +274,8 @@ class Flight:
         self.start()
         gc.collect()  # a full collection holds the GIL for ~0.25 s: before any thread has a deadline
         gc.freeze()
-        self.worker.start(warm_up=(self.x_ref[0], 0.0))
+        if cfg.mpc_enabled:
+            self.worker.start(warm_up=(self.x_ref[0], 0.0))
         self.realtime = configure_realtime(priority=cfg.realtime_priority, lock_memory=False, freeze_gc=False)
         if cfg.realtime_priority is not None and not self.realtime.all_applied:
             self._progress(self.realtime.message())
@@ -385,6 +389,9 @@ class Flight:
                 fc.arm(True)
                 m.requested_armed, m.last_request_t = True, now
             self.supervisor.takeoff()
+        elif state is State.TAKEOFF and not cfg.mpc_enabled:
+            if now - m.phase_t >= cfg.takeoff_hold_s + self.mission_s:
+                self.supervisor.land()
         elif state is State.TAKEOFF and now - m.phase_t > cfg.takeoff_hold_s + cfg.arming_timeout_s:
             plan_age = "none" if plan is None else f"{1e3 * (now - plan.t_received):.1f} ms old"
             self.errors.append(f"no usable MPC plan {cfg.arming_timeout_s:g} s after the take-off hold (plan: "

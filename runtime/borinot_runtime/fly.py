@@ -34,11 +34,18 @@ class OfflinePlan:
     dt: float
 
 
+_ALLOWED_CPUS: list[int] | None = None
+
+
 def runtime_cpus() -> tuple[int | None, int | None]:
-    """(CPU for this process, CPU for the simulated vehicle): the last and the first allowed."""
+    """(CPU for this process, CPU for the simulated vehicle): the last and the first CPU this
+    process was allowed at its first call (call it before pinning the process)."""
+    global _ALLOWED_CPUS
     if not hasattr(os, "sched_getaffinity"):
         return None, None
-    cpus = sorted(os.sched_getaffinity(0))
+    if _ALLOWED_CPUS is None:
+        _ALLOWED_CPUS = sorted(os.sched_getaffinity(0))
+    cpus = _ALLOWED_CPUS
     return cpus[-1], (cpus[0] if len(cpus) > 1 else None)
 
 
@@ -75,7 +82,8 @@ def plan_from_file(path: Path) -> OfflinePlan:
 
 def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail", iterations: int = 1,
             horizon: int = 35, tracking: str = "riccati", vehicle_options=None, flight_config=None,
-            fault=None, mpc=None, vehicle_priority: int = 70, progress=print) -> dict:
+            fault=None, mpc=None, vehicle_priority: int = 70, pin_vehicle: bool = False,
+            progress=print) -> dict:
     """Fly ``plan`` on the simulated vehicle; returns the JSON summary (FlightReport + log path).
 
     ``fault`` (tests, benchmarks): a callable ``fault(flight, vehicle_handle)`` started in a
@@ -123,20 +131,18 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
         def on_packet(packet, data, t):
             logger.log("/inputs/raw", t, {"source": "sil", "data": data, "t_received": t})
     link = SilLink(model.nr, model.nj, on_packet=on_packet)
-    # The loop and the MPC keep this process's core; the receive and log-writer threads (no
-    # JAX in them) run beside the simulated vehicle (measured: with them on the loop's core
-    # the solve's median rose from 3.4 to 5-7.7 ms).
-    if vehicle_cpu is not None:
-        for tid in (link.thread_id, logger.thread_id if logger is not None else None):
-            if tid is not None:
-                try:
-                    os.sched_setaffinity(tid, {vehicle_cpu})
-                except OSError:
-                    pass
+    # The log writer (no JAX; JSON encoding is its work) runs beside the simulated vehicle. The
+    # receive thread stays on the loop's core: it holds the input lock, and pre-empted there by
+    # the vehicle's real-time thread it would stall the loop (measured: 179 overruns a flight).
+    if vehicle_cpu is not None and logger is not None and pin_vehicle:
+        try:
+            os.sched_setaffinity(logger.thread_id, {vehicle_cpu})
+        except OSError:
+            pass
     handle = None
     try:
         handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port,
-                                   cpus=str(vehicle_cpu) if vehicle_cpu is not None else "all",
+                                   cpus=str(vehicle_cpu) if (vehicle_cpu is not None and pin_vehicle) else "all",
                                    realtime_priority=vehicle_priority)
         link.set_vehicle_port(handle.vehicle_port)
         vehicle = Vehicle(link.flight_controller(), link.joint_driver() if model.nj else None, link.input_lock)

@@ -135,6 +135,7 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
     sock.setblocking(False)
     peer = (host, int(runtime_port))
     encoder, timing, rejected = sp.Encoder(), _Timing(), collections.Counter()
+    latency: list[float] = []  # [s] per rotor command: its odometry sample time to the plant step
     sequence = sp.SequenceTracker()
     sent = collections.Counter()
     dt, exit_reason = vehicle.dt, "stopped"
@@ -163,6 +164,9 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
                     rejected["stale"] += 1
                 else:
                     vehicle.handle(packet.msg, t)
+                    if isinstance(packet.msg, sp.RotorThrustsMsg) and len(latency) < 1_000_000:
+                        # end to end: the sample the command was computed from -> the plant step using it
+                        latency.append(t - packet.msg.t_sample)
             for msg in vehicle.tick(t, t - t0):
                 try:
                     sock.sendto(encoder.encode(msg, clock.now()), peer)
@@ -188,8 +192,11 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
                     break
     finally:
         sock.close()
-    return timing.summary() | {"exit": exit_reason, "sim_time_s": vehicle.plant.t, "received": dict(vehicle.counts),
-                               "rejected": dict(rejected), "lost": sequence.lost, "sent": dict(sent)}
+    lat = np.asarray(latency) * 1e3
+    lat_ms = ({"p50": float(np.median(lat)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
+               "n": int(lat.size)} if lat.size else None)
+    return timing.summary() | {"command_latency_ms": lat_ms, "exit": exit_reason, "sim_time_s": vehicle.plant.t,
+                               "received": dict(vehicle.counts), "rejected": dict(rejected), "lost": sequence.lost, "sent": dict(sent)}
 
 
 # --- process entry point and spawning ----------------------------------------------------

@@ -59,7 +59,8 @@ class CpuProbe:
         from borinot_runtime.supervisor import State
 
         main = threading.main_thread().native_id
-        while flight.supervisor.state is not State.MISSION:
+        phase = State.MISSION if flight.config.mpc_enabled else State.TAKEOFF  # hold_only hovers in take-off
+        while flight.supervisor.state is not phase:
             if flight.supervisor.state in (State.SAFE, State.DISARMED):
                 return
             time.sleep(0.002)
@@ -70,7 +71,7 @@ class CpuProbe:
         paths["vehicle_process"] = f"/proc/{vehicle.pid}/stat"
         self.t[0] = time.monotonic()
         self.start = {k: _cpu_s(p) for k, p in paths.items()}
-        while flight.supervisor.state is State.MISSION:
+        while flight.supervisor.state is phase:
             time.sleep(0.01)
         self.t[1] = time.monotonic()
         self.end = {k: _cpu_s(p) for k, p in paths.items()}

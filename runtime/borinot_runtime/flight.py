@@ -172,7 +172,9 @@ class Flight:
         from borinot_jax.mpc.hover import hover_lqr_gain
 
         self.vehicle, self.mpc, self.model, self.config = vehicle, mpc, model, config
-        self.clock = clock or MonotonicClock()
+        # No busy wait before a deadline: in one process the spin holds the GIL the MPC thread
+        # needs (measured: the normal scheduler's solves went from ~5 ms to ~0.5 s median).
+        self.clock = clock or MonotonicClock(spin_s=0.0)
         self.logger = logger
         self._progress = progress or (lambda message: None)
         self.x_ref = np.asarray(x_ref, float)
@@ -459,8 +461,9 @@ class Flight:
             if joint_command is not None:
                 jd.send(joint_command)
         compute_s = self.clock.now() - t_compute
+        plan_age = decision.plan_age_s if decision.state is State.MISSION else float("nan")  # in use only there
         self.stats.record(tick.lateness_s, compute_s, tick.period_s, decision.odometry_age_s,
-                          decision.joint_age_s, decision.plan_age_s, overrun=tick.overrun)
+                          decision.joint_age_s, plan_age, overrun=tick.overrun)
         if self._summary.poll(now) is not None and not gc.isenabled():
             gc.collect(0)
         if decision.state is State.MISSION and x is not None:

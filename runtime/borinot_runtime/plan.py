@@ -75,12 +75,14 @@ class Tracker:
         from borinot_jax.dynamics import state as st
         from borinot_jax.mpc import tracking_control
 
-        self.dtype = dtype
+        self.dtype = np.dtype(dtype)
         self.u_lb, self.u_ub = np.asarray(u_lb, float), np.asarray(u_ub, float)
         lb, ub = jnp.asarray(u_lb, dtype), jnp.asarray(u_ub, dtype)
         self._fn = jax.jit(lambda xs, us, K, t0, x, t: tracking_control(xs, us, K, t0, dt, x, t, lb, ub, mode))
         self._hold = jax.jit(lambda u_h, K, x_h, x: jnp.clip(u_h + K @ st.difference(x_h, x), lb, ub))
         self._jnp = jnp
+        self._hold_gain_key = None
+        self._hold_gain = None
 
     def warm_up(self, plan: Plan, x, u_hover, K_hover) -> None:
         """Compile (or load) both programs before the loop starts."""
@@ -91,15 +93,30 @@ class Tracker:
         """The hover-hold LQR's control (nu,): clip(u_h + K (x (-) x_hold)); x_hold must be a
         hover state (:func:`hover_state`), K_hover (nu, ndx) from
         :func:`~borinot_jax.mpc.hover.hover_lqr_gain`."""
-        a = self._jnp.asarray
-        return np.asarray(self._hold(a(u_hover, self.dtype), a(K_hover, self.dtype), a(x_hold, self.dtype),
-                                     a(x, self.dtype)), float)
+        key = (id(u_hover), id(K_hover))
+        if self._hold_gain_key != key:  # on the device once, not every tick
+            self._hold_gain = (self._jnp.asarray(u_hover, self.dtype), self._jnp.asarray(K_hover, self.dtype))
+            self._hold_gain_key = key
+        c = self._cast
+        return np.asarray(self._hold(*self._hold_gain, c(x_hold), c(x)), float)
 
     def __call__(self, plan: Plan, x, t: float) -> np.ndarray:
-        """Control (nu,) at mission time t [s] from state x (nx,); numpy float64."""
-        a = self._jnp.asarray
-        return np.asarray(self._fn(a(plan.xs, self.dtype), a(plan.us, self.dtype), a(plan.K, self.dtype),
-                                   a(plan.t0, self.dtype), a(x, self.dtype), a(t, self.dtype)), float)
+        """Control (nu,) at mission time t [s] from state x (nx,); numpy float64.
+
+        Arrays go to the compiled program as they are (an MPC plan's are already on the
+        device; ``jnp.asarray`` per argument cost ~0.1 ms each, the tick's largest cost)."""
+        c = self._cast
+        return np.asarray(self._fn(c(plan.xs), c(plan.us), c(plan.K), self._scalar(plan.t0), c(x),
+                                   self._scalar(t)), float)
+
+    def _cast(self, a):
+        """numpy arrays to the program's dtype (cheap); device arrays untouched."""
+        if isinstance(a, np.ndarray):
+            return a if a.dtype == self.dtype else a.astype(self.dtype)
+        return a
+
+    def _scalar(self, t):
+        return np.asarray(t, self.dtype)
 
 
 def hover_state(x, nj: int) -> np.ndarray:

@@ -196,7 +196,8 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
     lat_ms = ({"p50": float(np.median(lat)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
                "n": int(lat.size)} if lat.size else None)
     return timing.summary() | {"command_latency_ms": lat_ms, "exit": exit_reason, "sim_time_s": vehicle.plant.t,
-                               "received": dict(vehicle.counts), "rejected": dict(rejected), "lost": sequence.lost, "sent": dict(sent)}
+                               "received": dict(vehicle.counts), "rejected": dict(rejected), "lost": sequence.lost,
+                               "sent": dict(sent)}
 
 
 # --- process entry point and spawning ----------------------------------------------------

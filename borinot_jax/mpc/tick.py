@@ -201,14 +201,17 @@ class MPC:
             raise ValueError(f"{type(self.params).__name__} is data of a {type(self.params).kind!r} controller, "
                              f"not of {self.config.kind!r}")
         self._step = jax.jit(lambda p, s, x, t: mpc_step(self.config, self.template, p, s, x, t))
+        # one program, not ~100 eager ops (65 ms a call, measured; the runtime's worker calls it
+        # at its first tick, beside a 400 Hz loop)
+        self._initial_plan = jax.jit(lambda p, t: resample(p.reference, node_times(self.config, t)))
         self._compiled = None
 
     def init(self, x, t: float = 0.0) -> MPCState:
         """Initial state: the plan is the reference over the first horizon."""
         cfg = self.config
-        xs, us = resample(self.params.reference, node_times(cfg, t))
-        nu, ndx = us.shape[-1], xs.shape[-1] - 1
         dtype = self.params.reference.xs.dtype
+        xs, us = self._initial_plan(self.params, jnp.asarray(t, dtype))
+        nu, ndx = us.shape[-1], xs.shape[-1] - 1
         return MPCState(xs, us[:-1], jnp.zeros((cfg.horizon, nu, ndx), dtype), jnp.asarray(t, dtype), jnp.asarray(0))
 
     def compile(self, x, t: float = 0.0):

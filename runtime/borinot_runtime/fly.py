@@ -98,7 +98,7 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     from borinot_jax.dynamics import hover_controls
 
     from .flight import Flight, FlightConfig, Vehicle
-    from .log import FlightLogger, install_signal_handlers
+    from .log import FlightLogger
     from .sim_vehicle import spawn_sim_vehicle
     from .sim_vehicle_model import SimVehicleOptions
     from .supervisor import WatchdogConfig
@@ -166,7 +166,6 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
             logger.close()
     summary["vehicle"] = vehicle_stats
     summary["log"] = str(log_path) if log_path is not None else None
-    _ = install_signal_handlers  # the logger's own handlers are for processes without a Flight
     return summary
 
 

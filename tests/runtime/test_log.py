@@ -55,6 +55,10 @@ def _records() -> dict[str, object]:
         "/inputs/raw": {"source": "px4", "data": bytes(range(256))},
         "/meta": {"mission": "hover", "platform": "borinot", "versions": {"borinot_jax": "0.1.0"},
                   "config": {"rate_hz": 400, "horizon": 50}},
+        "/loop": {"t": 1.25, "index": 7, "lateness_s": 1e-5, "period_s": 0.0025, "overrun": False, "skipped": 0,
+                  "stop": False},
+        "/mpc/input": {"tick": 3, "x": rng.normal(size=17), "tau_s": 0.5},
+        "/offline_plan": {"dt_s": 0.02, "states": rng.normal(size=(4, 17)), "controls": rng.normal(size=(3, 8))},
         "/custom": {"gain": 2.0, "name": "a registered channel"},
     }
 

@@ -4,9 +4,11 @@
 at 1 kHz in its own process) through real UDP sockets on 127.0.0.1; on the robot the same
 :class:`~.flight.Flight` gets the PX4 / ODRI transports instead (next issue).
 
-CPU layout on a small machine: this process (the 400 Hz loop, the MPC thread and JAX) is
-pinned to one core, the simulated vehicle to another (on Borinot's NUC: isolate a core for
-the loop, see the README).
+CPU layout on a small machine (measured in benchmarks/bench_runtime.py): this process (the
+400 Hz loop thread, SCHED_FIFO; the MPC worker, UDP receive and log threads; JAX) is pinned
+to one core, and the simulated vehicle (SCHED_FIFO 70) may run on every core
+(``pin_vehicle=True`` pins it and the log writer to the other core instead: it lost here).
+On Borinot's NUC: isolate a core for the loop (README, "Flying it").
 """
 
 from __future__ import annotations

@@ -6,12 +6,12 @@ here, lazily, on its Agg canvas (no display and no change of pyplot's backend).
 
 from __future__ import annotations
 
-import os
-import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from borinot_jax._atomic import atomic_file
 
 if TYPE_CHECKING:
     from ._log_read import FlightLog
@@ -248,14 +248,6 @@ def plot(log: FlightLog, path: Path) -> Path:
     axes[-1].set_xlabel("time since log start [s]")
     fig.suptitle(f"{log.path.name}{' (truncated)' if log.truncated else ''}", fontsize=10)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "xb") as f:
-            fig.savefig(f, format="png", dpi=100)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as f:
+        fig.savefig(f, format="png", dpi=100)
     return path

@@ -44,7 +44,7 @@ def hover_lqr_gain(model, x_hover, dt: float = 0.02, state_weights=None, control
       ValueError: the Riccati iteration did not converge (the hover is not stabilisable
         with these weights, e.g. a robot that cannot hover).
     """
-    x_h = np.asarray(hover_hold(np.asarray(x_hover, float), model.nj))
+    x_h = hover_hold(np.asarray(x_hover, float), model.nj, np)
     u_h = np.asarray(hover_controls(model, x_h))
     _, A, B = (np.asarray(a, float) for a in _step_jacobians(model, x_h, u_h, dt))
     Q = np.diag(rail_state_weights(model.nj) if state_weights is None else np.asarray(state_weights, float))
@@ -70,7 +70,7 @@ def hover_lqr_gain(model, x_hover, dt: float = 0.02, state_weights=None, control
 def hold_plan(x_hold, u_hover, K, horizon: int, nj: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A constant plan (xs (N+1, nx), us (N, nu), K (N, nu, ndx)) that holds the hover at
     x_hold's position and yaw: fed to the tracking controller it gives the LQR hold control."""
-    x_h = np.asarray(hover_hold(np.asarray(x_hold, float), nj))
+    x_h = hover_hold(np.asarray(x_hold, float), nj, np)
     return (np.tile(x_h, (horizon + 1, 1)), np.tile(np.asarray(u_hover, float), (horizon, 1)),
             np.tile(np.asarray(K, float), (horizon, 1, 1)))
 

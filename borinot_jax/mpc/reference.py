@@ -35,16 +35,19 @@ class Reference:
         return self.dt * self.us.shape[0]
 
 
-def quat_yaw(q):
+def quat_yaw(q, xp=jnp):
     """Yaw [rad] of a quaternion (x, y, z, w) (the Z of a ZYX decomposition)."""
-    return jnp.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
+    return xp.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
 
 
-def hover_hold(x, nj: int):
-    """x with roll and pitch removed (yaw kept) and zero velocities."""
-    yaw = quat_yaw(x[3:7])
-    qy = jnp.stack([jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(0.5 * yaw), jnp.cos(0.5 * yaw)])
-    return jnp.concatenate([x[:3], qy, x[7 : 7 + nj], jnp.zeros(6 + nj, x.dtype)])
+def hover_hold(x, nj: int, xp=jnp):
+    """x with roll and pitch removed (yaw kept) and zero velocities.
+
+    ``xp``: the array namespace (``numpy`` where a traced-free, per-call-cheap version is
+    wanted: the runtime's hold points, 400 times a second)."""
+    yaw = quat_yaw(x[3:7], xp)
+    qy = xp.stack([xp.zeros_like(yaw), xp.zeros_like(yaw), xp.sin(0.5 * yaw), xp.cos(0.5 * yaw)])
+    return xp.concatenate([x[:3], qy, x[7 : 7 + nj], xp.zeros(6 + nj, x.dtype)])
 
 
 def locate(M: int, t0, dt, t):

@@ -19,6 +19,8 @@ import enum
 
 import numpy as np
 
+from borinot_jax.mpc.reference import hover_hold
+
 
 class PlanSource(enum.StrEnum):
     MPC = "mpc"
@@ -120,13 +122,6 @@ class Tracker:
 
 
 def hover_state(x, nj: int) -> np.ndarray:
-    """x with roll and pitch removed (yaw kept) and zero velocities: a hover to hold (numpy
-    twin of :func:`borinot_jax.mpc.hover_hold`, cheap enough for every tick)."""
-    x = np.asarray(x, float)
-    qx, qy, qz, qw = x[3:7]
-    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    out = np.zeros_like(x)
-    out[:3] = x[:3]
-    out[3:7] = [0.0, 0.0, np.sin(0.5 * yaw), np.cos(0.5 * yaw)]
-    out[7 : 7 + nj] = x[7 : 7 + nj]
-    return out
+    """x with roll and pitch removed (yaw kept) and zero velocities: a hover to hold
+    (:func:`borinot_jax.mpc.hover_hold` in numpy, cheap enough for every tick)."""
+    return hover_hold(np.asarray(x, float), nj, np)

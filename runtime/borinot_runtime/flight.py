@@ -182,9 +182,9 @@ class Flight:
         self.nr, self.nj = int(model.nr), int(model.nj)
         self.u_lb, self.u_ub = np.asarray(model.u_lb, float), np.asarray(model.u_ub, float)
         self.horizon = mpc.config.horizon
-        self.tracker = Tracker(self.u_lb, self.u_ub, mpc.config.dt, config.tracking_mode,
-                               np.dtype(mpc.params.reference.xs.dtype))
         self.u_hover, self.K_hover = hover_lqr_gain(model, self.x_ref[0], mpc.config.dt)
+        self.tracker = Tracker(self.u_lb, self.u_ub, mpc.config.dt, config.tracking_mode, self.u_hover, self.K_hover,
+                               np.dtype(mpc.params.reference.xs.dtype))
         self.supervisor = Supervisor(self.clock, n_joints=self.nj, watchdogs=config.watchdogs)
         self.gate = OdometryGate()
         self.stats = TimingStats(capacity=int(config.tracking_rate_hz * 600))
@@ -315,9 +315,7 @@ class Flight:
 
         jd = self.vehicle.joints
         xs, us, K = hold_plan(self.x_ref[0], self.u_hover, self.K_hover, self.horizon, self.nj)
-        x_warm = self.x_ref[0]
-        self.tracker.warm_up(Plan(xs, us, K, 0.0, self.mpc.config.dt, PlanSource.HOLD, 0.0), x_warm, self.u_hover,
-                             self.K_hover)
+        self.tracker.warm_up(Plan(xs, us, K, 0.0, self.mpc.config.dt, PlanSource.HOLD, 0.0), self.x_ref[0])
         odom = self.vehicle.flight_controller.latest_odometry()
         if odom is not None:
             x = self._state_estimate(odom, jd.latest() if jd else None)
@@ -432,11 +430,11 @@ class Flight:
         if x is not None and src is ControlSource.MPC_PLAN and plan is not None:
             u = self.tracker(plan, x, tau)
         elif x is not None and src is ControlSource.HOLD:
-            u = self.tracker.hold(self.u_hover, self.K_hover, m.hold_point, x)
+            u = self.tracker.hold(m.hold_point, x)
         elif x is not None and src is ControlSource.LAND:
             target = m.hold_point.copy()
             target[2] = max(cfg.ground_z_m, m.hold_point[2] - cfg.landing_speed_mps * (now - m.phase_t))
-            u = self.tracker.hold(self.u_hover, self.K_hover, target, x)
+            u = self.tracker.hold(target, x)
         elif src is ControlSource.IDLE:
             u = np.zeros(self.nr + self.nj)
         if u is not None:

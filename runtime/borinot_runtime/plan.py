@@ -67,10 +67,12 @@ class Tracker:
     Args:
       u_lb, u_ub: (nu,) control bounds (the platform's); every output is clipped to them.
       dt: the plans' node duration [s]. mode: ``"riccati"`` | ``"pd"``.
+      u_hover, K_hover: the hover-hold LQR (:func:`~borinot_jax.mpc.hover.hover_lqr_gain`):
+        hover controls (nu,) and gain (nu, ndx), for :meth:`hold`.
       dtype: of the compiled program (the MPC's).
     """
 
-    def __init__(self, u_lb, u_ub, dt: float, mode: str = "riccati", dtype=np.float64):
+    def __init__(self, u_lb, u_ub, dt: float, mode: str, u_hover, K_hover, dtype=np.float64):
         import jax
         import jax.numpy as jnp
 
@@ -82,23 +84,16 @@ class Tracker:
         lb, ub = jnp.asarray(u_lb, dtype), jnp.asarray(u_ub, dtype)
         self._fn = jax.jit(lambda xs, us, K, t0, x, t: tracking_control(xs, us, K, t0, dt, x, t, lb, ub, mode))
         self._hold = jax.jit(lambda u_h, K, x_h, x: jnp.clip(u_h + K @ st.difference(x_h, x), lb, ub))
-        self._jnp = jnp
-        self._hold_gain_key = None
-        self._hold_gain = None
+        self._hold_gain = (jnp.asarray(u_hover, dtype), jnp.asarray(K_hover, dtype))  # on the device once
 
-    def warm_up(self, plan: Plan, x, u_hover, K_hover) -> None:
+    def warm_up(self, plan: Plan, x) -> None:
         """Compile (or load) both programs before the loop starts."""
         self(plan, x, plan.t0)
-        self.hold(u_hover, K_hover, x, x)
+        self.hold(x, x)
 
-    def hold(self, u_hover, K_hover, x_hold, x) -> np.ndarray:
+    def hold(self, x_hold, x) -> np.ndarray:
         """The hover-hold LQR's control (nu,): clip(u_h + K (x (-) x_hold)); x_hold must be a
-        hover state (:func:`hover_state`), K_hover (nu, ndx) from
-        :func:`~borinot_jax.mpc.hover.hover_lqr_gain`."""
-        key = (id(u_hover), id(K_hover))
-        if self._hold_gain_key != key:  # on the device once, not every tick
-            self._hold_gain = (self._jnp.asarray(u_hover, self.dtype), self._jnp.asarray(K_hover, self.dtype))
-            self._hold_gain_key = key
+        hover state (:func:`hover_state`)."""
         c = self._cast
         return np.asarray(self._hold(*self._hold_gain, c(x_hold), c(x)), float)
 

@@ -658,7 +658,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from borinot_runtime.cli import add_commands  # fly, log: the onboard runtime's commands
 
-    add_commands(sub, fmt, _wrap, _exit_codes, bundled, _add_cache_arguments)
+    add_commands(sub, fmt, bundled)
     return ap
 
 

@@ -12,8 +12,14 @@ import sys
 from pathlib import Path
 
 
-def add_commands(sub, fmt, wrap, exit_codes, mission_names: str, cache_arguments) -> None:
-    """Add ``fly`` and ``log`` to the ``borinot`` subparsers ``sub``."""
+def add_commands(sub, fmt, mission_names: str) -> None:
+    """Add ``fly``, ``replay`` and ``log`` to the ``borinot`` subparsers ``sub`` (the same
+    help layout, option types and cache options as the library's commands)."""
+    from borinot_jax.cli import _add_cache_arguments as cache_arguments
+    from borinot_jax.cli import _exit_codes as exit_codes
+    from borinot_jax.cli import _float_range, _int_range
+    from borinot_jax.cli import _wrap as wrap
+
     f = sub.add_parser("fly", help="fly a mission with the onboard runtime (--sim: the simulated vehicle)",
                        formatter_class=fmt,
                        description=wrap(
@@ -31,8 +37,10 @@ def add_commands(sub, fmt, wrap, exit_codes, mission_names: str, cache_arguments
     f.add_argument("--sim", action="store_true",
                    help="fly the simulated vehicle (required today: the PX4/ODRI drivers are the next step)")
     f.add_argument("--log", metavar="FILE.mcap", help="write the flight log (MCAP, opens in Foxglove)")
-    f.add_argument("--iters", type=int, default=1, metavar="N", help="MPC solver iterations per tick (default 1)")
-    f.add_argument("--horizon", type=int, default=35, metavar="N", help="MPC nodes of 20 ms (default 35)")
+    f.add_argument("--iters", type=_int_range(1, 100), default=1, metavar="N",
+                   help="MPC solver iterations per tick, 1 to 100 (default %(default)s)")
+    f.add_argument("--horizon", type=_int_range(2, 200), default=35, metavar="N",
+                   help="MPC nodes of 20 ms, 2 to 200 (default %(default)s)")
     f.add_argument("--tracking", choices=["riccati", "pd"], default="riccati", help="400 Hz tracking feedback")
     f.add_argument("--no-realtime", action="store_true",
                    help="keep the loop thread on the normal scheduler (default: SCHED_FIFO 80 where permitted)")
@@ -51,7 +59,7 @@ def add_commands(sub, fmt, wrap, exit_codes, mission_names: str, cache_arguments
                        epilog=exit_codes("the replay reproduces the log (within --tolerance)",
                                          "the replay differs from the log"))
     r.add_argument("file", help="an .mcap flight log")
-    r.add_argument("--tolerance", type=float, default=1e-9, metavar="TOL",
+    r.add_argument("--tolerance", type=_float_range(0.0), default=1e-9, metavar="TOL",
                    help="largest command/control deviation that counts as equal (default %(default)g)")
     r.add_argument("--tracking", choices=["riccati", "pd"], default=None,
                    help="replay with another tracking feedback than recorded (a what-if: it will differ)")
@@ -74,13 +82,6 @@ def add_commands(sub, fmt, wrap, exit_codes, mission_names: str, cache_arguments
     p.set_defaults(func=cmd_log_plot)
 
 
-def _check_int(option: str, value: int, lo: int, hi: int) -> None:
-    from borinot_jax.cli import _BadOption
-
-    if not lo <= value <= hi:
-        raise _BadOption(option, f"expected an integer from {lo} to {hi}, got {value}")
-
-
 def cmd_fly(args) -> int:
     from borinot_jax._validate import ConfigError
     from borinot_jax.cli import (
@@ -98,8 +99,6 @@ def cmd_fly(args) -> int:
         if not args.sim:
             raise _BadOption("--sim", "expected --sim: flying the real robot needs the PX4/ODRI drivers "
                                       "(not in this release)")
-        _check_int("--iters", args.iters, 1, 100)
-        _check_int("--horizon", args.horizon, 2, 200)
         log_path = None
         if args.log:
             log_path = Path(args.log)
@@ -159,14 +158,10 @@ def cmd_fly(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from borinot_jax.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, _BadOption, _fail, _log, _setup_jax
+    from borinot_jax.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, _fail, _log, _setup_jax
 
     try:
-        if not args.tolerance >= 0:
-            raise _BadOption("--tolerance", f"expected a number >= 0, got {args.tolerance}")
-        _read(args)  # readable before any JAX runs
-    except _BadOption as err:
-        return _fail(str(err), EXIT_BAD_INPUT)
+        flight_log = _read(args)  # readable before any JAX runs; read once
     except Exception as err:  # noqa: BLE001 - any unreadable file is a bad input, one line
         return _fail(f"{args.file}: cannot read the flight log: {err}", EXIT_BAD_INPUT)
     from borinot_jax._cpu import configure_cpu_process
@@ -177,18 +172,18 @@ def cmd_replay(args) -> int:
 
     log = _log(args)
     try:
-        report = replay_log(args.file, tolerance=args.tolerance, tracking=args.tracking, progress=log)
+        report = replay_log(flight_log, tolerance=args.tolerance, tracking=args.tracking, progress=log)
     except (ValueError, KeyError) as err:
         return _fail(f"{args.file}: cannot replay: {err}", EXIT_BAD_INPUT)
     d = report.as_dict()
     log(f"replayed {d['ticks']} ticks, {d['plans']} MPC plans: rotor commands {d['rotor_commands']} (max deviation "
         f"{d['max_thrust_deviation_n']:.3g} N), joint commands {d['joint_commands']} (max "
         f"{d['max_torque_deviation_nm']:.3g} N m), plan controls max {d['max_plan_control_deviation']:.3g}; "
-        f"supervisor events {'equal' if d['states_match'] else 'DIFFERENT'}; missing {d['commands_missing']}, "
+        f"supervisor events {'equal' if d['events_match'] else 'DIFFERENT'}; missing {d['commands_missing']}, "
         f"extra {d['commands_extra']}: {'reproduced' if report.ok else 'DIFFERS'}")
     if args.json:
-        d.pop("recorded_states")
-        d.pop("replayed_states")
+        d.pop("recorded_events")
+        d.pop("replayed_events")
         print(json.dumps(d))
     return EXIT_OK if report.ok else EXIT_NOT_CONVERGED
 

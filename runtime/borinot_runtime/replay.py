@@ -17,7 +17,7 @@ times, and re-solves the MPC ticks in order on their recorded inputs
 recorded publication time, and each tick runs :meth:`~.flight.Flight.tick` at its recorded
 time.
 
-It reports how far the recomputed commands, plans and supervisor states are from the
+It reports how far the recomputed commands, plans and supervisor events are from the
 recorded ones. On the same machine and versions they agree to round-off (the deterministic
 regression test of a real run). A change of controller, tracker or supervisor shows up as a
 deviation, which is the point of the check.
@@ -29,6 +29,8 @@ import dataclasses
 import heapq
 
 import numpy as np
+
+from .transports.sil_udp import SilLink
 
 
 @dataclasses.dataclass
@@ -44,35 +46,32 @@ class ReplayReport:
     commands_extra: int
     plans: int
     max_plan_control_deviation: float
-    states_match: bool  # the supervisor's events (transitions, watchdog trips, refusals) are the same
-    recorded_states: list
-    replayed_states: list
+    events_match: bool  # the supervisor's events (transitions, watchdog trips, refusals) are the same
+    recorded_events: list
+    replayed_events: list
     tolerance: float
 
     @property
     def ok(self) -> bool:
         worst = max(self.max_thrust_deviation_n, self.max_torque_deviation_nm, self.max_plan_control_deviation)
-        return bool(self.states_match and worst <= self.tolerance and not self.commands_missing
+        return bool(self.events_match and worst <= self.tolerance and not self.commands_missing
                     and not self.commands_extra)
 
     def as_dict(self) -> dict:
         return {**dataclasses.asdict(self), "ok": self.ok}
 
 
-class _CapturingLink:
-    """SilLink whose sends are captured (a replay talks to no vehicle)."""
+class _CapturingLink(SilLink):
+    """A SilLink whose sends are captured, not sent: a replay talks to no vehicle. Its
+    socket is bound but unused; datagrams enter through ``_handle`` as if received."""
 
-    def __new__(cls, nr: int, nj: int, clock):
-        from .transports.sil_udp import SilLink
+    def __init__(self, nr: int, nj: int, clock):
+        super().__init__(nr, nj, clock=clock, vehicle_port=1)
+        self.sent: list = []
 
-        class Link(SilLink):
-            def send(self, msg):  # noqa: D401 - same contract, no socket
-                self.sent.append((self.clock.now(), msg))
-                return True
-
-        link = Link(nr, nj, clock=clock, vehicle_port=1)
-        link.sent = []
-        return link
+    def send(self, msg) -> bool:
+        self.sent.append((self.clock.now(), msg))
+        return True
 
 
 def _events(records) -> list[str]:
@@ -84,6 +83,7 @@ def replay_log(path, *, tolerance: float = 1e-9, tracking: str | None = None, pr
     """Replay the flight log at ``path``; see the module docstring.
 
     Args:
+      path: the log file, or a :class:`~.log.FlightLog` already read.
       tolerance: largest deviation [N, N m, controls] that still counts as the same.
       tracking: override the recorded tracking mode (a deliberately different controller:
         the replay must then disagree).
@@ -93,12 +93,12 @@ def replay_log(path, *, tolerance: float = 1e-9, tracking: str | None = None, pr
 
     from .clock import FakeClock
     from .flight import Flight, FlightConfig, Vehicle
-    from .log import read_log
+    from .log import FlightLog, read_log
     from .mpc_worker import mpc_tick, plan_of
     from .scheduler import Tick
     from .supervisor import WatchdogConfig
 
-    log = read_log(path)
+    log = path if isinstance(path, FlightLog) else read_log(path)
     meta = log.topic("/meta")[-1][1]
     offline = log.topic("/offline_plan")
     if not offline or not log.count("/loop"):
@@ -189,7 +189,7 @@ def replay_log(path, *, tolerance: float = 1e-9, tracking: str | None = None, pr
 
     n_r, dev_r, miss_r, extra_r = compare(rec_rotors, rep_rotors)
     n_j, dev_j, miss_j, extra_j = compare(rec_joints, rep_joints)
-    recorded_states = _events(log.topic("/supervisor"))
-    replayed_states = list(flight.events)
+    recorded_events = _events(log.topic("/supervisor"))
+    replayed_events = list(flight.events)
     return ReplayReport(len(sent_by_tick), n_r, n_j, dev_r, dev_j, miss_r + miss_j, extra_r + extra_j, n_plans,
-                        plan_dev, recorded_states == replayed_states, recorded_states, replayed_states, tolerance)
+                        plan_dev, recorded_events == replayed_events, recorded_events, replayed_events, tolerance)

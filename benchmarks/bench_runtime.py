@@ -16,9 +16,9 @@ the simulated plant's step that applies it, measured in the vehicle process on t
 monotonic clock), and the CPU time of each thread (loop, MPC worker, UDP receive, log
 writer) and of the vehicle process during the mission, as a share of one core.
 
-Configuration (as on the onboard NUC: the loop on its own core): this process (loop, MPC,
-JAX) pinned to the last allowed CPU, the simulated vehicle (SCHED_FIFO 70) and this
-process's receive and log-writer threads on the first. Results: a table on stdout and
+Configuration (as ``borinot fly --sim``; on the NUC the loop would have an isolated core):
+this process (loop, MPC worker, receive and log-writer threads, JAX) pinned to the last
+allowed CPU, the simulated vehicle (SCHED_FIFO 70) free on every CPU. Results: a table on stdout and
 ``benchmarks/results/bench_runtime.json``; timing never decides a pass or fail.
 
     python benchmarks/bench_runtime.py [--repeats 3] [--mission sagittal_2.0]
@@ -27,6 +27,7 @@ process's receive and log-writer threads on the first. Results: a table on stdou
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import statistics
@@ -85,13 +86,12 @@ class CpuProbe:
 
 
 def fly_once(plan, ctrl, config_name: str, log_dir: Path) -> dict:
-    from borinot_runtime.flight import FlightConfig
-    from borinot_runtime.fly import fly_sim
+    from borinot_runtime.fly import fly_sim, sim_flight_config
     from borinot_runtime.log import read_log
-    from borinot_runtime.supervisor import WatchdogConfig
 
-    config = FlightConfig(watchdogs=WatchdogConfig(overrun_limit=8), mpc_enabled=config_name != "hold_only",
-                          realtime_priority=None if config_name == "mpc_normal_scheduler" else 80)
+    config = dataclasses.replace(
+        sim_flight_config(realtime_priority=None if config_name == "mpc_normal_scheduler" else 80),
+        mpc_enabled=config_name != "hold_only")
     probe = CpuProbe()
     log_path = log_dir / f"{config_name}.mcap"
     s = fly_sim(plan, log_path=log_path, mpc=ctrl, flight_config=config, fault=probe, progress=lambda m: None)
@@ -122,9 +122,9 @@ def main() -> None:
     ap.add_argument("--mission", default="sagittal_2.0")
     ap.add_argument("--configs", default="mpc,hold_only,mpc_normal_scheduler")
     args = ap.parse_args()
-    from borinot_runtime.fly import runtime_cpus
+    from borinot_runtime.fly import runtime_cpu
 
-    cpu, _ = runtime_cpus()
+    cpu = runtime_cpu()
     _common.configure_cpu_process(cpu)
     import jax
 
@@ -185,7 +185,7 @@ def main() -> None:
             f"{k} {100 * statistics.median([sh[k] for sh in shares if k in sh]):.0f} %" for k in keys))
     out = _common.RESULTS_DIR / "bench_runtime.json"
     out.write_text(json.dumps({"machine": _common.machine_info(), "mission": args.mission, "repeats": args.repeats,
-                               "configuration": {"runtime_cpu": cpu, "vehicle_cpu": runtime_cpus()[1]},
+                               "configuration": {"runtime_cpu": cpu, "vehicle_cpus": "all"},
                                "results": results}, indent=1, default=str))
     print(f"\nwrote {out}")
 

@@ -120,12 +120,11 @@ def cmd_fly(args) -> int:
             spec = load_mission(args.mission)
     except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
-    from .fly import fly_sim, plan_from_file, plan_from_mission, runtime_cpus
-
-    cpu, _ = runtime_cpus()
     from borinot_jax._cpu import configure_cpu_process
 
-    configure_cpu_process(cpu)  # the loop, the MPC and JAX on one core; the vehicle on another
+    from .fly import fly_sim, plan_from_file, plan_from_mission, runtime_cpu, sim_flight_config
+
+    configure_cpu_process(runtime_cpu())  # the loop, the MPC and JAX on one core; the vehicle on another
     store = _setup_jax(args)
     log = _log(args)
     try:
@@ -134,11 +133,7 @@ def cmd_fly(args) -> int:
         return _fail(str(err), EXIT_BAD_INPUT)
     if isinstance(plan, int):
         return plan
-    from .flight import FlightConfig
-    from .supervisor import WatchdogConfig
-
-    config = FlightConfig(tracking_mode=args.tracking, watchdogs=WatchdogConfig(overrun_limit=8),
-                          realtime_priority=None if args.no_realtime else 80)
+    config = sim_flight_config(args.tracking, None if args.no_realtime else 80)
     summary = fly_sim(plan, log_path=log_path, iterations=args.iters, horizon=args.horizon, tracking=args.tracking,
                       flight_config=config, progress=log)
     p, m = summary["loop_period_ms"], summary["mpc_solve_ms"]

@@ -6,8 +6,8 @@ at 1 kHz in its own process) through real UDP sockets on 127.0.0.1; on the robot
 
 CPU layout on a small machine (measured in benchmarks/bench_runtime.py): this process (the
 400 Hz loop thread, SCHED_FIFO; the MPC worker, UDP receive and log threads; JAX) is pinned
-to one core, and the simulated vehicle (SCHED_FIFO 70) may run on every core
-(``pin_vehicle=True`` pins it and the log writer to the other core instead: it lost here).
+to one core (:func:`runtime_cpu`), and the simulated vehicle (SCHED_FIFO 70) may run on
+every core (pinning it, and the log writer, to the other core lost: RESULTS.md, "Runtime").
 On Borinot's NUC: isolate a core for the loop (README, "Flying it").
 """
 
@@ -36,19 +36,20 @@ class OfflinePlan:
     dt: float
 
 
-_ALLOWED_CPUS: list[int] | None = None
+def runtime_cpu() -> int | None:
+    """The CPU to pin this process to: the last one it may run on (None where unsupported)."""
+    return max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
 
 
-def runtime_cpus() -> tuple[int | None, int | None]:
-    """(CPU for this process, CPU for the simulated vehicle): the last and the first CPU this
-    process was allowed at its first call (call it before pinning the process)."""
-    global _ALLOWED_CPUS
-    if not hasattr(os, "sched_getaffinity"):
-        return None, None
-    if _ALLOWED_CPUS is None:
-        _ALLOWED_CPUS = sorted(os.sched_getaffinity(0))
-    cpus = _ALLOWED_CPUS
-    return cpus[-1], (cpus[0] if len(cpus) > 1 else None)
+def sim_flight_config(tracking: str = "riccati", realtime_priority: int | None = 80):
+    """The :class:`~.flight.FlightConfig` of ``fly --sim``. On a shared machine without an RT
+    kernel a solve can delay the loop a few periods: 8 consecutive overruns (20 ms, under the
+    odometry timeout) before falling back, instead of the supervisor's default 3."""
+    from .flight import FlightConfig
+    from .supervisor import WatchdogConfig
+
+    return FlightConfig(tracking_mode=tracking, watchdogs=WatchdogConfig(overrun_limit=8),
+                        realtime_priority=realtime_priority)
 
 
 def plan_from_mission(spec, store, log) -> OfflinePlan | int:
@@ -84,43 +85,39 @@ def plan_from_file(path: Path) -> OfflinePlan:
 
 def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail", iterations: int = 1,
             horizon: int = 35, tracking: str = "riccati", vehicle_options=None, flight_config=None,
-            fault=None, mpc=None, vehicle_priority: int = 70, pin_vehicle: bool = False,
-            progress=print) -> dict:
+            fault=None, mpc=None, vehicle_priority: int = 70, progress=print) -> dict:
     """Fly ``plan`` on the simulated vehicle; returns the JSON summary (FlightReport + log path).
 
     ``fault`` (tests, benchmarks): a callable ``fault(flight, vehicle_handle)`` started in a
     thread once the flight runs, to inject failures (kill the MPC worker, the vehicle, ...).
     ``mpc``: a compiled Rail MPC of this plan to reuse (default: built and compiled here).
+    ``flight_config``: default :func:`sim_flight_config` with ``tracking``.
     ``vehicle_priority``: SCHED_FIFO priority of the simulated vehicle (a plant runs in real
     time whatever else the machine does; 0: normal scheduler; a warning where not permitted).
     """
     import threading
 
-    from borinot_jax import mpc as bm
-    from borinot_jax.dynamics import hover_controls
-
-    from .flight import Flight, FlightConfig, Vehicle
+    from .flight import Flight, Vehicle
     from .log import FlightLogger
     from .sim_vehicle import spawn_sim_vehicle
     from .sim_vehicle_model import SimVehicleOptions
-    from .supervisor import WatchdogConfig
     from .transports.sil_udp import SilLink
 
     model = plan.model
-    u_hover = np.asarray(hover_controls(model, plan.xs[0]))
     if controller != "rail":
         raise ValueError(f"controller {controller!r}: only 'rail' flies from a trajectory")
-    t0 = time.perf_counter()
     ctrl = mpc
     if ctrl is None:
+        from borinot_jax import mpc as bm
+        from borinot_jax.dynamics import hover_controls
+
+        t0 = time.perf_counter()
+        u_hover = np.asarray(hover_controls(model, plan.xs[0]))
         ctrl = bm.rail_mpc(model, plan.xs, plan.us, plan.dt, u_hover, horizon=horizon, iterations=iterations)
         ctrl.compile(plan.xs[0])
-    # On a shared machine without an RT kernel a solve can delay the loop a few periods:
-    # 8 consecutive overruns (20 ms, under the odometry timeout) before falling back.
-    config = flight_config or FlightConfig(tracking_mode=tracking, watchdogs=WatchdogConfig(overrun_limit=8))
-    progress(f"MPC (rail, {horizon} x {ctrl.config.dt * 1e3:g} ms, {iterations} iteration(s)) compiled in "
-             f"{time.perf_counter() - t0:.1f} s")
-    _, vehicle_cpu = runtime_cpus()
+        progress(f"MPC (rail, {horizon} x {ctrl.config.dt * 1e3:g} ms, {iterations} iteration(s)) compiled in "
+                 f"{time.perf_counter() - t0:.1f} s")
+    config = flight_config or sim_flight_config(tracking)
     options = vehicle_options or SimVehicleOptions(ground_z_m=config.ground_z_m)
     logger = FlightLogger(log_path, overwrite=True) if log_path is not None else None
     if logger is not None:
@@ -133,18 +130,9 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
         def on_packet(packet, data, t):
             logger.log("/inputs/raw", t, {"source": "sil", "data": data, "t_received": t})
     link = SilLink(model.nr, model.nj, on_packet=on_packet)
-    # The log writer (no JAX; JSON encoding is its work) runs beside the simulated vehicle. The
-    # receive thread stays on the loop's core: it holds the input lock, and pre-empted there by
-    # the vehicle's real-time thread it would stall the loop (measured: 179 overruns a flight).
-    if vehicle_cpu is not None and logger is not None and pin_vehicle:
-        try:
-            os.sched_setaffinity(logger.thread_id, {vehicle_cpu})
-        except OSError:
-            pass
     handle = None
     try:
-        handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port,
-                                   cpus=str(vehicle_cpu) if (vehicle_cpu is not None and pin_vehicle) else "all",
+        handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port, cpus="all",
                                    realtime_priority=vehicle_priority)
         link.set_vehicle_port(handle.vehicle_port)
         vehicle = Vehicle(link.flight_controller(), link.joint_driver() if model.nj else None, link.input_lock)

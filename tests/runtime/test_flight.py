@@ -107,8 +107,7 @@ def test_killed_mpc_worker_falls_back_to_hover_and_keeps_flying(hover_flight, tm
     assert ev["plan_stale"] >= 1 and s["supervisor"]["fallbacks"].get("mission->hover") == 1, s["last_events"]
     assert "injected MPC worker failure" in (s["error"] or "")
     assert s["final_state"] in ("disarmed", "safe")
-    # the plan's age at the fallback: at most the limit plus one tracking period (2.5 ms) and the MPC tick
-    assert s["vehicle"] is not None and s["vehicle"]["exit"] == "stopped"
+    assert s["vehicle"] is not None and s["vehicle"]["exit"] == "stopped"  # the vehicle flew on to the end
 
 
 def test_odometry_silence_of_100_ms_takes_the_safe_action(hover_flight, tmp_path):

@@ -305,7 +305,8 @@ class Flight:
         return self.finish()
 
     def finish(self) -> FlightReport:
-        status = "ok" if self.supervisor.state is State.DISARMED and not self.errors else "fallback"
+        fell_back = any(self.supervisor.counters()["fallbacks"].values())
+        status = "ok" if self.supervisor.state is State.DISARMED and not self.errors and not fell_back else "fallback"
         return self._report(status, self.errors[-1] if self.errors else None)
 
     def start(self) -> None:

@@ -185,7 +185,7 @@ def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130, "".join(lines) + err
     summary = json.loads(out.strip().splitlines()[-1])
-    assert summary["final_state"] == "disarmed" and summary["stopped"]
+    assert summary["final_state"] == "disarmed" and summary["stopped"], (summary["last_events"], summary["error"])
     flight_log = read_log(log)
     assert not flight_log.truncated
     states = [r["state"] for _, r in flight_log.topic("/supervisor")]

@@ -42,13 +42,20 @@ def runtime_cpu() -> int | None:
 
 
 def sim_flight_config(tracking: str = "riccati", realtime_priority: int | None = 80):
-    """The :class:`~.flight.FlightConfig` of ``fly --sim``. On a shared machine without an RT
-    kernel a solve can delay the loop a few periods: 8 consecutive overruns (20 ms, under the
-    odometry timeout) before falling back, instead of the supervisor's default 3."""
+    """The :class:`~.flight.FlightConfig` of ``fly --sim``, for a shared machine without an RT
+    kernel (the supervisor's defaults are for the robot):
+
+    - 8 consecutive overruns (20 ms, under the odometry timeout) before falling back, not 3:
+      a solve can delay the loop a few periods;
+    - joint state older than 25 ms (the odometry limit), not 10 ms: the SIL vehicle's 1 kHz
+      stream arrives 11-12 ms late in some flights here, and a joint fault latches the joints
+      in damping for the flight (before take-off: no take-off at all; measured in CI, the
+      flight was aborted on the ground by the arming timeout).
+    """
     from .flight import FlightConfig
     from .supervisor import WatchdogConfig
 
-    return FlightConfig(tracking_mode=tracking, watchdogs=WatchdogConfig(overrun_limit=8),
+    return FlightConfig(tracking_mode=tracking, watchdogs=WatchdogConfig(overrun_limit=8, joint_max_age_s=0.025),
                         realtime_priority=realtime_priority)
 
 

@@ -189,7 +189,10 @@ def _read(args):
     path = Path(args.file)
     if not path.is_file():
         raise FileNotFoundError(f"{args.file}: expected an .mcap flight log, no such file")
-    return read_log(path)
+    flight_log = read_log(path)
+    if flight_log.error and not flight_log.topics:  # a cut log still has its messages; this has none
+        raise ValueError(f"not an MCAP flight log ({flight_log.error})")
+    return flight_log
 
 
 def cmd_log_summary(args) -> int:

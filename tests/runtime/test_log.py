@@ -479,3 +479,15 @@ def test_plot_writes_a_png_atomically(tmp_path):
         log.log("/commands/rotors", 1.0, {"thrust_n": np.ones(6)})
     read_log(sparse).plot(tmp_path / "sparse.png")  # missing panels say "no ...", no error
     assert sorted(p.name for p in tmp_path.iterdir()) == ["flight.mcap", "flight.png", "sparse.mcap", "sparse.png"]
+
+
+def test_log_commands_refuse_a_file_that_is_not_a_flight_log(tmp_path, capsys):
+    """`borinot log summary|plot` and `borinot replay` on another kind of file: one error line, exit 2."""
+    from borinot_jax.cli import main
+
+    other = tmp_path / "mission.yaml"
+    other.write_text("# Borinot mission\nname: x\n")
+    for argv in (["log", "summary", str(other)], ["log", "plot", str(other)], ["replay", str(other)]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "not an MCAP flight log" in err and err.count("\n") == 1, err

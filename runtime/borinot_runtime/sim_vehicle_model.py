@@ -38,6 +38,10 @@ class SimVehicleOptions:
         that stream. nan_odometry_at_s: the first odometry sample at or after each time is
         NaN. wild_odometry_at_s: ``(t_s, dx, dy, dz)``: the first sample at or after t_s
         has its position offset by (dx, dy, dz) [m].
+      fault_time_origin: what the fault times above count from: ``"start"`` (the vehicle's
+        first tick) or ``"armed"`` (its first arming; no fault before it). A test of the
+        runtime's reaction in flight uses ``"armed"``: how long the runtime takes to start
+        (seconds on a loaded machine) must not move the fault before the take-off.
       max_catchup_s: further behind than this, the loop skips ticks (counted) instead of
         running them back to back; the simulation then lags the wall clock.
       spin_s: busy-wait before each deadline (:class:`MonotonicClock`).
@@ -61,11 +65,15 @@ class SimVehicleOptions:
     joint_state_dropouts: tuple[tuple[float, float], ...] = ()
     nan_odometry_at_s: tuple[float, ...] = ()
     wild_odometry_at_s: tuple[tuple[float, float, float, float], ...] = ()
+    fault_time_origin: str = "start"
     max_catchup_s: float = 0.02
     spin_s: float = 3e-4
 
     def __post_init__(self):
         FlightMode(self.initial_mode)
+        if self.fault_time_origin not in ("start", "armed"):
+            raise ValueError(f"SimVehicleOptions.fault_time_origin: expected 'start' or 'armed', "
+                             f"got {self.fault_time_origin!r}")
         for name in ("odometry_rate_hz", "joint_state_rate_hz", "status_rate_hz", "battery_rate_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"SimVehicleOptions.{name}: expected a rate > 0, got {getattr(self, name)!r}")
@@ -140,6 +148,7 @@ class SimVehicle:
         self._nan_at = sorted(o.nan_odometry_at_s)
         self._wild_at = sorted(o.wild_odometry_at_s)
         self._k = 0
+        self.t_first_armed: float | None = None
         self._x = self.state()
         self._history.append(self._x)
 
@@ -168,6 +177,8 @@ class SimVehicle:
         elif isinstance(msg, sp.ProofOfLifeMsg):
             self.t_proof_of_life = t
         elif isinstance(msg, sp.ArmMsg):
+            if msg.armed and self.t_first_armed is None:
+                self.t_first_armed = t
             if msg.armed != self.armed:
                 self.armed, self._setpoint, self._status_due = msg.armed, None, True
                 self.held = self.held and not msg.armed
@@ -236,8 +247,14 @@ class SimVehicle:
             qpos[2] = ground
             qvel[:6] = 0.0
 
-    def tick(self, t: float, t_rel: float) -> list[sp.Message]:
-        """Step the plant once with the current commands; return the messages due."""
+    def tick(self, t: float, t_since_start: float) -> list[sp.Message]:
+        """Step the plant once with the current commands; return the messages due.
+        ``t_since_start``: seconds since the vehicle's first tick (the fault clock of
+        ``fault_time_origin="start"``)."""
+        if self.options.fault_time_origin == "start":
+            t_rel = t_since_start
+        else:
+            t_rel = -math.inf if self.t_first_armed is None else t - self.t_first_armed
         x = self._x
         u = np.concatenate([self._rotor_thrusts(x, t), self._joint_torques(x, t)])
         self.u = self.plant.step(u)

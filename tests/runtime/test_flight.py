@@ -111,9 +111,11 @@ def test_killed_mpc_worker_falls_back_to_hover_and_keeps_flying(hover_flight, tm
 
 
 def test_odometry_silence_of_100_ms_takes_the_safe_action(hover_flight, tmp_path):
+    """The fault times count from the arming (the take-off hold is 1 s, then the mission)."""
     from borinot_runtime.sim_vehicle_model import SimVehicleOptions
 
-    s = fly(hover_flight, tmp_path, vehicle_options=SimVehicleOptions(ground_z_m=-0.5, odometry_dropouts=((2.0, 0.1),)))
+    options = SimVehicleOptions(ground_z_m=-0.5, odometry_dropouts=((2.0, 0.1),), fault_time_origin="armed")
+    s = fly(hover_flight, tmp_path, vehicle_options=options)
     assert events(s)["odometry_stale"] >= 1
     assert s["final_state"] == "safe"
 
@@ -121,7 +123,8 @@ def test_odometry_silence_of_100_ms_takes_the_safe_action(hover_flight, tmp_path
 def test_nan_and_wild_odometry_samples_are_rejected_and_counted(hover_flight, tmp_path):
     from borinot_runtime.sim_vehicle_model import SimVehicleOptions
 
-    options = SimVehicleOptions(ground_z_m=-0.5, nan_odometry_at_s=(1.5,), wild_odometry_at_s=((2.0, 3.0, 0.0, 0.0),))
+    options = SimVehicleOptions(ground_z_m=-0.5, nan_odometry_at_s=(1.5,), wild_odometry_at_s=((2.0, 3.0, 0.0, 0.0),),
+                                fault_time_origin="armed")
     s = fly(hover_flight, tmp_path, relaxed=True, vehicle_options=options)
     assert s["link"]["rejected"].get("non_finite", 0) >= 1 or s["odometry"]["non_finite"] >= 1, s["link"]
     assert s["odometry"]["position_jump"] >= 1, s["odometry"]

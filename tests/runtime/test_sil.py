@@ -280,6 +280,21 @@ def test_vehicle_faults_in_the_published_odometry(desc):
     assert np.sum(xs == 5.0) == 1 and times[xs == 5.0][0] == pytest.approx(0.3)
 
 
+def test_fault_times_can_count_from_the_first_arming(desc):
+    """``fault_time_origin="armed"``: no fault before the arming, then at arming + t."""
+    opts = SimVehicleOptions(nan_odometry_at_s=(0.1,), fault_time_origin="armed")
+    v = SimVehicle(desc, default_x0(desc), opts)
+    nan_times = []
+    for k in range(600):
+        t = k * v.dt
+        if k == 300:
+            v.handle(sp.ArmMsg(True), t)
+        nan_times += [t for m in v.tick(t, t) if isinstance(m, sp.OdometryMsg) and not m.is_finite()]
+    assert nan_times == [pytest.approx(0.4)]
+    with pytest.raises(ValueError, match="fault_time_origin"):
+        SimVehicleOptions(fault_time_origin="takeoff")
+
+
 def test_sim_vehicle_imports_no_jax():
     code = ("import sys; import borinot_runtime.sim_vehicle, borinot_runtime.transports.sil_udp; "
             "from borinot_jax.dynamics.description import load_description; load_description('borinot'); "

@@ -31,109 +31,177 @@ and for a row i (tau_i = S_i^T F_i):
 The free-flyer's *configuration* columns are closed form instead: with body-frame base
 velocities, ID depends on the base pose only through gravity in the base frame,
 g_b = R^T g, so dtau/d(base position) = 0 and dtau/d(base rotation) = -M[:, :3] [g_b]x.
+
+Implementation: in the world frame the per-body recursions are sums over ancestors
+(velocities, accelerations: one product with a constant 0/1 table) or over a subtree
+(composites, forces), and the row/column cases above are constant masks, so the derivatives
+are a handful of (nv, 6) x (6, nv) products instead of O(nb^2) small blocks; only the
+placements are composed body by body. For Borinot this halves the compiled program of the
+Euler step with its Jacobians (7.4k -> 5.2k XLA ops, compile 5.0 -> 2.4 s vmapped over 256
+nodes; benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._struct import struct
-
 from . import spatial as sp
 from .model import RobotModel
-from .rigid_body import _inertia_matrix, _inertia_origin, _inertia_to_parent, forward_kinematics, joint_subspace
+from .rigid_body import forward_kinematics
 
 
 def _motion_cross_matrix(m):
-    """6x6 [m x] with [m x] n = m x n for twists (linear, angular)."""
-    L, W = sp.skew(m[:3]), sp.skew(m[3:])
+    """(..., 6, 6) [m x] with [m x] n = m x n for twists (linear, angular); m (..., 6)."""
+    L, W = sp.skew(m[..., :3]), sp.skew(m[..., 3:])
     Z = jnp.zeros_like(L)
     return jnp.concatenate([jnp.concatenate([W, L], -1), jnp.concatenate([Z, W], -1)], -2)
 
 
 def _force_cross_matrix(m):
-    """6x6 [m x*] with [m x*] f = m x* f (= -[m x]^T)."""
-    L, W = sp.skew(m[:3]), sp.skew(m[3:])
+    """(..., 6, 6) [m x*] with [m x*] f = m x* f (= -[m x]^T)."""
+    L, W = sp.skew(m[..., :3]), sp.skew(m[..., 3:])
     Z = jnp.zeros_like(L)
     return jnp.concatenate([jnp.concatenate([W, Z], -1), jnp.concatenate([L, W], -1)], -2)
 
 
 def _wrench_cross_matrix(h):
-    """6x6 X(h) with X(h) u = u x* h."""
-    L, W = sp.skew(h[:3]), sp.skew(h[3:])
+    """(..., 6, 6) X(h) with X(h) u = u x* h."""
+    L, W = sp.skew(h[..., :3]), sp.skew(h[..., 3:])
     Z = jnp.zeros_like(L)
     return jnp.concatenate([jnp.concatenate([Z, -L], -1), jnp.concatenate([-L, -W], -1)], -2)
 
 
 def _mcross(m, n):
-    """m x n for twists, on 6-vectors or on the columns of n (6, k)."""
-    if n.ndim == 1:
-        return jnp.concatenate(sp.motion_cross_motion(m[:3], m[3:], n[:3], n[3:]))
-    return _motion_cross_matrix(m) @ n
+    """m x n for twists (..., 6), row-wise."""
+    return jnp.concatenate(sp.motion_cross_motion(m[..., :3], m[..., 3:], n[..., :3], n[..., 3:]), axis=-1)
 
 
-def _world_inertia(R, p, m, h, Io):
-    """6x6 world-frame spatial inertia of a body at placement (R, p)."""
-    return _inertia_matrix(*_inertia_to_parent(R, p, m, h, Io))
+def _fcross(m, f):
+    """m x* f for a twist and a wrench (..., 6), row-wise."""
+    return jnp.concatenate(sp.motion_cross_force(m[..., :3], m[..., 3:], f[..., :3], f[..., 3:]), axis=-1)
 
 
-def _ancestors(model: RobotModel, b: int) -> set[int]:
-    out = set()
-    while b >= 0:
-        out.add(b)
-        b = model.parents[b]
-    return out
+def _mv6(A, x):
+    """A @ x over leading dimensions: A (..., 6, 6), x (..., 6)."""
+    return jnp.einsum("...ab,...b->...a", A, x)
 
 
-def _deeper(model: RobotModel, i: int, j: int):
-    """The deeper of bodies i and j if one is an ancestor of (or equal to) the other, else None."""
-    if i in _ancestors(model, j):
-        return j
-    if j in _ancestors(model, i):
-        return i
-    return None
+@struct
+class _Tree:
+    """Constant tables of a topology (numpy, so static under jit); 0/1 tables in the dtype.
+
+    col_parent (nv,): the parent of the body each tangent column moves, ``nb`` for the base
+      columns (an appended row: zero velocity, gravity-offset acceleration).
+    anc_col (nb, nv): column c moves body b or one of its ancestors.
+    in_subtree (nv, nv): row r's body is in the subtree of column c's body (or is it).
+    strict_ancestor (nv, nv): row r's body is a strict ancestor of column c's body.
+    """
+
+    col_parent: np.ndarray
+    anc_col: np.ndarray
+    in_subtree: np.ndarray
+    strict_ancestor: np.ndarray
+
+
+def _tree(model: RobotModel, dtype) -> _Tree:
+    """The tables of ``model``'s topology."""
+    return _tree_tables(model.parents, np.dtype(dtype).name)
+
+
+@functools.cache
+def _tree_tables(parents: tuple[int, ...], dtype: str) -> _Tree:
+    nb = len(parents)
+    anc = np.zeros((nb, nb), bool)  # anc[b, k]: k is an ancestor of b or b itself
+    for b in range(nb):
+        k = b
+        while k >= 0:
+            anc[b, k] = True
+            k = parents[k]
+    rb = np.array([0] * 6 + list(range(1, nb)))  # the body of each tangent column
+    col_parent = np.array([nb if parents[b] < 0 else parents[b] for b in rb], dtype=np.int32)
+    in_subtree = anc[rb[:, None], rb[None, :]]
+    strict = anc[rb[None, :], rb[:, None]] & (rb[:, None] != rb[None, :])
+    return _Tree(col_parent, anc[:, rb].astype(dtype), in_subtree.astype(dtype), strict.astype(dtype))
+
+
+def _subtree_sum(parents: tuple[int, ...], X):
+    """Subtree sums over the leading (body) axis: out[i] = sum of X[k], k in subtree(i)."""
+    rows = [X[b] for b in range(len(parents))]
+    for b in range(len(parents) - 1, 0, -1):
+        rows[parents[b]] = rows[parents[b]] + rows[b]
+    return jnp.stack(rows)
+
+
+def _by_column(X):
+    """Rows of a per-body array (nb, ...) for every tangent column (nv, ...): the base's
+    row six times, then one row per joint (slices, not a gather)."""
+    base = jnp.broadcast_to(X[:1], (6,) + X.shape[1:])
+    return jnp.concatenate([base, X[1:]], axis=0)
+
+
+def _world_inertias(model: RobotModel, R, p):
+    """(nb, 6, 6) world-frame spatial inertias at the world origin of bodies placed at (R, p)."""
+    m, c, Ic = model.body_mass, model.body_com, model.body_inertia
+    C = sp.skew(c)
+    Io = Ic - m[:, None, None] * sp.mm(C, C)  # about each body's origin, body axes
+    Rh = sp.mv(R, m[:, None] * c)
+    P, RH = sp.skew(p), sp.skew(Rh)
+    Io_w = sp.mm(sp.mm(R, Io), jnp.swapaxes(R, -1, -2)) - sp.mm(RH, P) - sp.mm(P, RH) - m[:, None, None] * sp.mm(P, P)
+    H = sp.skew(Rh + m[:, None] * p)
+    mI = m[:, None, None] * jnp.eye(3, dtype=R.dtype)
+    return jnp.concatenate([jnp.concatenate([mI, -H], -1), jnp.concatenate([H, Io_w], -1)], -2)
+
+
+def _world_subspace(model: RobotModel, R, p):
+    """(nv, 6) world-frame motion axis of every tangent column (rows: columns)."""
+    base = sp.adjoint(R[0], p[0]).T  # local base twist -> world twist, as rows
+    if model.nb == 1:
+        return base
+    revolute = np.array([k == "R" for k in model.joint_kinds], dtype=R.dtype)[:, None]
+    axis = model.joint_axis[1:]
+    ang = sp.mv(R[1:], axis * revolute)
+    lin = sp.mv(R[1:], axis * (1.0 - revolute)) + sp.cross(p[1:], ang)
+    return jnp.concatenate([base, jnp.concatenate([lin, ang], -1)], axis=0)
 
 
 @struct
 class WorldKinematics:
-    """World-frame quantities of one (q, v): placements, motion subspaces, velocities,
-    inertias, composite inertias and the mass matrix. Lists are indexed by body."""
+    """World-frame quantities of one (q, v), stacked by body (b) or tangent column (c).
 
-    world: list
-    S: list  # (6, n_b) world-frame motion subspace of each body's joint
-    vel: list  # (6,) world-frame spatial velocity
-    inertia: list  # (6, 6) world-frame spatial inertia
-    composite: list  # (6, 6) subtree sums of inertia
-    M: jax.Array  # (nv, nv)
+    base_rotation: (3, 3) world rotation of the base. S: (nv, 6) motion axis of each column.
+    vel: (nb, 6) spatial velocity of each body. inertia, composite: (nb, 6, 6) spatial inertia
+    and its subtree sum. YS: (nv, 6) composite of each column's body times its axis, Y_j S_c.
+    M: (nv, nv) mass matrix.
+    """
+
+    base_rotation: jax.Array
+    S: jax.Array
+    YS: jax.Array
+    vel: jax.Array
+    inertia: jax.Array
+    composite: jax.Array
+    M: jax.Array
 
 
 def world_kinematics(model: RobotModel, q, v) -> WorldKinematics:
     """Forward kinematics, velocities, inertias, composites and M at (q, v)."""
+    t = _tree(model, q.dtype)
     world = forward_kinematics(model, q)
-    nb = model.nb
-    R0, p0 = world[0]
-    S = [sp.adjoint(R0, p0)]  # local base twist -> world twist
-    for b in range(1, nb):
-        S_l, S_a = joint_subspace(model, b)
-        R, p = world[b]
-        S_w_a = sp.mv(R, S_a)
-        S.append(jnp.concatenate([sp.mv(R, S_l) + sp.cross(p, S_w_a), S_w_a])[:, None])
-    vel = [S[0] @ v[:6]]
-    for b in range(1, nb):
-        vel.append(vel[model.parents[b]] + S[b][:, 0] * v[5 + b])
-    inertia = [_world_inertia(*world[b], *_inertia_origin(model, b)) for b in range(nb)]
-    Y = list(inertia)
-    for b in range(nb - 1, 0, -1):
-        Y[model.parents[b]] = Y[model.parents[b]] + Y[b]
-    rows = []
-    for i in range(nb):
-        row = []
-        for j in range(nb):
-            d = _deeper(model, i, j)
-            row.append(S[i].T @ Y[d] @ S[j] if d is not None else jnp.zeros((S[i].shape[1], S[j].shape[1]), q.dtype))
-        rows.append(jnp.concatenate(row, axis=1))
-    return WorldKinematics(world, S, vel, inertia, Y, jnp.concatenate(rows, axis=0))
+    R = jnp.stack([w[0] for w in world])
+    p = jnp.stack([w[1] for w in world])
+    S = _world_subspace(model, R, p)
+    vel = (t.anc_col * v) @ S  # sum of the ancestors' S_c v_c
+    inertia = _world_inertias(model, R, p)
+    Y = _subtree_sum(model.parents, inertia)
+    YS = _mv6(_by_column(Y), S)  # (nv, 6): Y of column c's body times S_c
+    T = S @ YS.T  # T[r, c] = S_r . Y_{body c} S_c
+    M = t.in_subtree.T * T + t.strict_ancestor.T * T.T
+    return WorldKinematics(R[0], S, YS, vel, inertia, Y, M)
 
 
 def _gravity_offset(model: RobotModel):
@@ -141,86 +209,62 @@ def _gravity_offset(model: RobotModel):
 
 
 def _accelerations(model: RobotModel, wk: WorldKinematics, v, a):
-    """World-frame spatial accelerations (with the -g offset) of every body."""
-    acc = [_gravity_offset(model) + wk.S[0] @ a[:6]]  # base: d/dt(S v) = S a (v x v = 0)
-    for b in range(1, model.nb):
-        Sb = wk.S[b][:, 0]
-        acc.append(acc[model.parents[b]] + Sb * a[5 + b] + _mcross(wk.vel[b], Sb) * v[5 + b])
-    return acc
+    """(nb, 6) world-frame spatial accelerations (with the -g offset) of every body:
+    the sum over ancestor columns of S_c a_c + (v_body(c) x S_c) v_c."""
+    t = _tree(model, v.dtype)
+    Z = wk.S * a[:, None] + _mcross(_by_column(wk.vel), wk.S) * v[:, None]
+    return _gravity_offset(model) + t.anc_col @ Z
 
 
 def _body_forces(model: RobotModel, wk: WorldKinematics, acc):
-    """f_k = I_k a_k + v_k x* I_k v_k and subtree sums F_i (world frame)."""
-    f = []
-    for b in range(model.nb):
-        h = wk.inertia[b] @ wk.vel[b]
-        vb = wk.vel[b]
-        f.append(wk.inertia[b] @ acc[b] + jnp.concatenate(sp.motion_cross_force(vb[:3], vb[3:], h[:3], h[3:])))
-    F = list(f)
-    for b in range(model.nb - 1, 0, -1):
-        F[model.parents[b]] = F[model.parents[b]] + F[b]
-    return F
+    """(nb, 6) subtree sums F_i of f_k = I_k a_k + v_k x* I_k v_k (world frame)."""
+    f = _mv6(wk.inertia, acc) + _fcross(wk.vel, _mv6(wk.inertia, wk.vel))
+    return _subtree_sum(model.parents, f)
 
 
 def inverse_dynamics(model: RobotModel, wk: WorldKinematics, v, a):
     """tau = M a + b at the (q, v) of ``wk`` (world-frame RNEA)."""
     F = _body_forces(model, wk, _accelerations(model, wk, v, a))
-    return jnp.concatenate([wk.S[b].T @ F[b] for b in range(model.nb)])
+    return jnp.sum(wk.S * _by_column(F), axis=-1)
 
 
 def rnea_derivatives(model: RobotModel, wk: WorldKinematics, v, a):
     """(tau, dtau/dq, dtau/dv) at the (q, v) of ``wk`` and acceleration a."""
-    nb, nv = model.nb, model.nv
-    S, vel, Y = wk.S, wk.vel, wk.composite
-    dtype = v.dtype
+    t = _tree(model, v.dtype)
+    nv, dtype = model.nv, v.dtype
+    S, vel, Y, inertia = wk.S, wk.vel, wk.composite, wk.inertia
     acc = _accelerations(model, wk, v, a)
     F = _body_forces(model, wk, acc)
-    D = []
-    for b in range(nb):
-        I = wk.inertia[b]
-        D.append(_force_cross_matrix(vel[b]) @ I - I @ _motion_cross_matrix(vel[b]) + _wrench_cross_matrix(I @ vel[b]))
-    for b in range(nb - 1, 0, -1):
-        D[model.parents[b]] = D[model.parents[b]] + D[b]
-    tau = jnp.concatenate([S[b].T @ F[b] for b in range(nb)])
+    inertia = wk.inertia
+    D = (_force_cross_matrix(vel) @ inertia - inertia @ _motion_cross_matrix(vel)
+         + _wrench_cross_matrix(_mv6(inertia, vel)))
+    D = _subtree_sum(model.parents, D)
+    Fc = _by_column(F)
+    tau = jnp.sum(S * Fc, axis=-1)
 
-    zero6 = jnp.zeros(6, dtype)
-    dq_blocks = [[None] * nb for _ in range(nb)]  # [row body i][column body j]
-    dv_blocks = [[None] * nb for _ in range(nb)]
-    for j in range(nb):
-        par = model.parents[j]
-        Sj = S[j]
-        v_par = vel[par] if par >= 0 else zero6
-        a_par = acc[par] if par >= 0 else _gravity_offset(model)
-        u = _mcross(v_par, Sj)
-        dAdq = _mcross(a_par, Sj) + _mcross(v_par, u)
-        dAdv = _mcross(vel[j], Sj) + u
-        for i in range(nb):
-            if j in _ancestors(model, i):  # row i in the subtree of column j
-                if j > 0:
-                    dq_blocks[i][j] = S[i].T @ (Y[i] @ dAdq + D[i] @ u)
-                dv_blocks[i][j] = S[i].T @ (Y[i] @ dAdv + D[i] @ Sj)
-            elif i in _ancestors(model, j):  # row i a strict ancestor of column j
-                rot = _force_cross_matrix(Sj[:, 0]) @ F[j] if Sj.shape[1] == 1 else None
-                if j > 0:
-                    dq_blocks[i][j] = S[i].T @ (Y[j] @ dAdq + D[j] @ u + rot[:, None])
-                dv_blocks[i][j] = S[i].T @ (Y[j] @ dAdv + D[j] @ Sj)
-            else:
-                shape = (S[i].shape[1], Sj.shape[1])
-                if j > 0:
-                    dq_blocks[i][j] = jnp.zeros(shape, dtype)
-                dv_blocks[i][j] = jnp.zeros(shape, dtype)
+    # per column c (joint body j, parent p): u_c, dA/dq_c, dA/dv_c (rows of (nv, 6))
+    v_par = jnp.concatenate([vel, jnp.zeros((1, 6), dtype)])[t.col_parent]
+    a_par = jnp.concatenate([acc, _gravity_offset(model)[None]])[t.col_parent]
+    u = _mcross(v_par, S)
+    dAdq = _mcross(a_par, S) + _mcross(v_par, u)
+    dAdv = _mcross(_by_column(vel), S) + u
+    # rows r in the subtree of the column's body: S_r^T (Y_i dA_c + D_i x_c), i the row's
+    # body, = (Y_i S_r) . dA_c + (D_i^T S_r) . x_c (Y symmetric)
+    Dr = _by_column(D)  # (nv, 6, 6): D of the body of each index
+    DtS = jnp.einsum("rba,rb->ra", Dr, S)
+    # rows at strict ancestors: S_r^T (Y_j dA_c + D_j x_c [+ S_c x* F_j]), j the column's body
+    Yc = _by_column(Y)
+    Qq = _mv6(Yc, dAdq) + _mv6(Dr, u) + _fcross(S, Fc)
+    Qv = _mv6(Yc, dAdv) + _mv6(Dr, S)
+    YS = wk.YS
+    dq = t.in_subtree * (YS @ dAdq.T + DtS @ u.T) + t.strict_ancestor * (S @ Qq.T)
+    dtau_dv = t.in_subtree * (YS @ dAdv.T + DtS @ S.T) + t.strict_ancestor * (S @ Qv.T)
     # Free-flyer configuration columns, closed form: with body-frame velocities ID depends on
     # the base pose only through g_b = R^T g, so d/d(position) = 0 and
     # d/d(rotation) = -M[:, :3] [g_b]x.
-    g_b = sp.mtv(wk.world[0][0], model.gravity)
+    g_b = sp.mtv(wk.base_rotation, model.gravity)
     base_q = jnp.concatenate([jnp.zeros((nv, 3), dtype), -wk.M[:, :3] @ sp.skew(g_b)], axis=1)
-    dtau_dq = base_q
-    if nb > 1:
-        joint_q = jnp.concatenate(
-            [jnp.concatenate([dq_blocks[i][j] for j in range(1, nb)], axis=1) for i in range(nb)], axis=0
-        )
-        dtau_dq = jnp.concatenate([base_q, joint_q], axis=1)
-    dtau_dv = jnp.concatenate([jnp.concatenate([dv_blocks[i][j] for j in range(nb)], axis=1) for i in range(nb)], axis=0)
+    dtau_dq = jnp.concatenate([base_q, dq[:, 6:]], axis=1)
     return tau, dtau_dq, dtau_dv
 
 

@@ -334,19 +334,19 @@ def cmd_solve(args) -> int:
 
     from . import solvers, trajectory
     from .analysis import analyse
-    from .missions import compile_mission
-    from .missions.compile import make_solver
+    from .dynamics.model import build_model
+    from .missions.compile import compile_for_store, make_solver, program_max_iter
 
     log = _log(args)
     desc = spec.robot.description
     log(f"mission {spec.name}: {spec.n_nodes} nodes x {spec.dt * 1e3:g} ms ({spec.duration_s:.2f} s), "
         f"robot {desc.name}, {spec.integrator}, solver {spec.solver_kind}")
-    mission = compile_mission(spec)
-    if args.float32:
-        mission = compile_mission(spec, mission.model.astype(jnp.float32))
-    # The compiled program depends on the mission only; --max-iter stops the host loop.
+    # The compiled program depends on the mission's structure only (its iteration limit
+    # rounded up to a bucket); --max-iter and the mission's limit stop the host loop.
     max_iter = args.max_iter if args.max_iter is not None else spec.max_iter
-    solver = make_solver(spec, max(spec.max_iter, max_iter))
+    solver = make_solver(spec, program_max_iter(max(spec.max_iter, max_iter)))
+    model = build_model(desc).astype(jnp.float32) if args.float32 else None
+    mission = compile_for_store(spec, solver, store, model)
 
     def compiled(seconds):
         log(f"compiled in {seconds:.1f} s")
@@ -450,14 +450,13 @@ def solve_offline(spec, store, log):
     ``(mission, xs, us)`` trimmed to the mission's nodes with controls inside their bounds, or
     the exit code after a logged reason (interrupted, not converged, bounds left)."""
     from . import solvers
-    from .missions import compile_mission
-    from .missions.compile import make_solver
+    from .missions.compile import compile_for_store, make_solver, program_max_iter
 
-    mission = compile_mission(spec)
-    solver = make_solver(spec)
+    solver = make_solver(spec, program_max_iter(spec.max_iter))
+    mission = compile_for_store(spec, solver, store)
     log(f"offline: solving {spec.name} ({spec.n_nodes} nodes, {spec.solver_kind}) ...")
     sol, compile_s, solve_s = solvers.solve_with_progress(mission.problem, solver, mission.xs_init, mission.us_init,
-                                                          store=store)
+                                                          max_iter=spec.max_iter, store=store)
     off_status = solvers.Status(int(sol.status))
     if off_status == solvers.Status.INTERRUPTED:
         log(f"interrupted during the offline solve (after {int(sol.iterations)} iterations): nothing saved")

@@ -35,10 +35,12 @@ def load_mission(mission: str | Path) -> MissionSpec:
 
 __all__ = [
     "DEFAULT_BUCKET", "CompiledMission", "MissionSpec", "StageSpec", "TermSpec", "bundled_missions",
-    "compile_mission", "load_mission", "load_mission_file", "make_solver", "mission_slots", "union_slots",
+    "compile_for_store", "compile_mission", "load_mission", "load_mission_file", "make_solver", "mission_slots",
+    "program_max_iter", "union_slots",
 ]
 
 
 # The compiler (JAX) is imported on first use: listing and validating missions need no JAX.
 __getattr__, __dir__ = lazy_exports(__name__, {name: "compile" for name in (
-    "DEFAULT_BUCKET", "CompiledMission", "compile_mission", "make_solver", "mission_slots", "union_slots")})
+    "DEFAULT_BUCKET", "CompiledMission", "compile_for_store", "compile_mission", "make_solver", "mission_slots",
+    "program_max_iter", "union_slots")})

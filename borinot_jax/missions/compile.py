@@ -217,6 +217,32 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
     return CompiledMission(spec, problem, model, n, xs_init, us_init, u_hover, slots)
 
 
+def compile_for_store(spec: MissionSpec, solver, store, model: RobotModel | None = None, *,
+                      bucket: int = DEFAULT_BUCKET) -> CompiledMission:
+    """:func:`compile_mission` that shares the compiled solver of a related mission.
+
+    When ``store`` (a :class:`~borinot_jax.solvers.programs.ProgramStore`) holds programs of
+    this mission's family (same robot topology, integrator, horizon bucket, dtype and
+    ``solver`` settings) for a superset of its cost slots, the mission is compiled with the
+    missing slots at zero weight: the same optimisation problem (a zero-weight term adds
+    exact zeros to the cost and its derivatives), and the stored program is loaded instead
+    of compiling a new one. The slot set used is remembered in the store. Without a store
+    this is ``compile_mission``.
+    """
+    mission = compile_mission(spec, model, bucket=bucket)
+    if store is None:
+        return mission
+    from ..solvers.programs import family_key
+
+    family = family_key(mission.problem, solver, mission.xs_init, mission.us_init)
+    own = tuple(frozenset(s) for s in mission_slots(spec))
+    chosen = store.smallest_superset(family, *own) or own
+    if chosen != own:
+        mission = compile_mission(spec, mission.model, bucket=bucket, extra_slots=chosen)
+    store.add_family_member(family, *chosen)
+    return mission
+
+
 def union_slots(specs) -> tuple[set[str], set[str]]:
     """The union of the slots of several missions (for :func:`compile_mission`'s extra_slots)."""
     run, term = set(), set()
@@ -247,6 +273,17 @@ def warm_start(spec: MissionSpec, model: RobotModel, u_hover: np.ndarray, n_pad:
         us[:n] = guess.controls
     us = np.clip(us, np.asarray(model.u_lb, float), np.asarray(model.u_ub, float))
     return jnp.asarray(xs, model.dtype), jnp.asarray(us, model.dtype)
+
+
+#: The iteration limits a compiled solver program is built for (:func:`program_max_iter`).
+MAX_ITER_BUCKETS = (100, 300, 1000, 3000, 10_000)
+
+
+def program_max_iter(max_iter: int) -> int:
+    """The static ``max_iter`` to compile a host-driven solve for: the smallest bucket
+    >= ``max_iter``, so that missions with limits of 200 and 300 share one program (the
+    host loop stops at the mission's own limit; the log arrays are sized to the bucket)."""
+    return next((b for b in MAX_ITER_BUCKETS if b >= max_iter), max_iter)
 
 
 def make_solver(spec: MissionSpec, max_iter: int | None = None):

@@ -18,15 +18,20 @@ that cannot be read is rebuilt.
 
 Programs take and return flat tuples of arrays; the argument and result structures are stored
 beside them (pickled treedefs), so nothing is traced to call a loaded program.
+
+**Families.** A store also remembers, per *family* (everything a program depends on except
+the cost's residual slots: :func:`family_key`), the slot sets it has programs for. A mission
+whose slots are a subset of a remembered set can be compiled with the missing slots at zero
+weight (``compile_mission(..., extra_slots=...)``, exactly the same optimisation problem) and
+load that program instead of compiling its own: :func:`borinot_jax.missions.compile_for_store`.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
-import os
+import json
 import pickle
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -34,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._atomic import atomic_file
 from . import fddp
 
 _FORMAT = 1
@@ -81,6 +87,12 @@ def _key(name: str, args) -> str:
     return h.hexdigest()[:32]
 
 
+def family_key(problem, solver, xs_init, us_init) -> str:
+    """The key of everything the solver programs depend on except the cost's residual slots
+    (robot topology, integrator, horizon, dtype, solver settings, versions, source)."""
+    return _key("family", (problem.replace(cost=None), solver, xs_init, us_init))
+
+
 class ProgramStore:
     """A folder of exported solver programs (see the module docstring)."""
 
@@ -112,6 +124,39 @@ class ProgramStore:
             self.loaded.append(name)
         return Program(exported, out_tree)
 
+    # -- families: the slot sets stored per family key ---------------------------------------
+
+    def _family_path(self, family: str) -> Path:
+        return self.directory / "families" / f"{family}.json"
+
+    def family_members(self, family: str) -> list[tuple[frozenset[str], frozenset[str]]]:
+        """The (running, terminal) slot sets this store has programs for, in this family
+        (an unreadable index reads as empty: it only costs a compile)."""
+        try:
+            entries = json.loads(self._family_path(family).read_text())
+            return [(frozenset(e["running"]), frozenset(e["terminal"])) for e in entries]
+        except Exception:
+            return []
+
+    def smallest_superset(self, family: str, running, terminal) -> tuple[frozenset[str], frozenset[str]] | None:
+        """The remembered slot sets of ``family`` with the fewest slots that contain
+        ``running`` and ``terminal``; None when there is none."""
+        running, terminal = frozenset(running), frozenset(terminal)
+        cands = [m for m in self.family_members(family) if running <= m[0] and terminal <= m[1]]
+        return min(cands, key=lambda m: (len(m[0]) + len(m[1]), sorted(m[0]), sorted(m[1])), default=None)
+
+    def add_family_member(self, family: str, running, terminal) -> None:
+        """Remember that this store holds programs for these slot sets (atomic rewrite)."""
+        member = (frozenset(running), frozenset(terminal))
+        members = self.family_members(family)
+        if member in members:
+            return
+        members.append(member)
+        text = json.dumps([{"running": sorted(r), "terminal": sorted(t)} for r, t in members], indent=1)
+        self._atomic_write(self._family_path(family), text.encode())
+
+    # -- files ---------------------------------------------------------------------------------
+
     def _read(self, path: Path):
         try:
             blob = path.read_bytes()
@@ -123,16 +168,13 @@ class ProgramStore:
             return None
 
     def _write(self, path: Path, program: bytearray, out_tree) -> None:
-        self.directory.mkdir(parents=True, exist_ok=True)
-        blob = pickle.dumps({"format": _FORMAT, "program": bytes(program), "out_tree": out_tree})
-        fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=f".{path.name}.")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(blob)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        self._atomic_write(path, pickle.dumps({"format": _FORMAT, "program": bytes(program), "out_tree": out_tree}))
+
+    @staticmethod
+    def _atomic_write(path: Path, blob: bytes) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_file(path) as f:
+            f.write(blob)
 
 
 class Program:

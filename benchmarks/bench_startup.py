@@ -7,7 +7,9 @@ fresh cache folder per route:
 - ``solve sagittal_2.0`` with an empty cache (cold), then again (warm);
 - ``solve sagittal_1.8`` (a new mission of an already compiled structure: same cost terms,
   other numbers);
-- ``solve bench_sagittal`` (a new combination of cost terms on the same horizon bucket);
+- ``solve bench_sagittal`` (other cost terms on the same horizon bucket: sagittal_2.0's without
+  its ``tail_down`` joint term, and another iteration limit; with the program store it
+  loads sagittal_2.0's program with that slot at zero weight, ``missions.compile_for_store``);
 
 each through two routes: the XLA persistent cache alone (``BORINOT_PROGRAM_STORE=0``) and with
 the solver program store (``borinot_jax/solvers/programs.py``, the CLI's default). Crocoddyl's
@@ -104,7 +106,7 @@ def main() -> None:
             row("solve sagittal_2.0, empty cache", route, solve("sagittal_2.0", cache, store))
             row("solve sagittal_2.0, warm", route, solve("sagittal_2.0", cache, store, args.repeats))
             row("solve sagittal_1.8 (same structure)", route, solve("sagittal_1.8", cache, store, args.repeats))
-            row("solve bench_sagittal (other cost terms)", route, solve("bench_sagittal", cache, store))
+            row("solve bench_sagittal (a subset of the terms)", route, solve("bench_sagittal", cache, store))
 
     if not args.no_crocoddyl:
         walls, inner = [], []

@@ -1,4 +1,5 @@
-"""The runtime's subcommands of ``borinot``: ``fly`` and ``log summary|plot``.
+"""The runtime's subcommands of ``borinot``: ``fly``, ``replay``, ``log summary|plot`` and
+``thrust-map fit|show``.
 
 Registered by :func:`borinot_jax.cli.build_parser` through :func:`add_commands`; this module
 imports nothing heavy at import time (``--help`` and bad options stay instant), and every
@@ -80,6 +81,36 @@ def add_commands(sub, fmt, mission_names: str) -> None:
     p.add_argument("file", help="an .mcap flight log")
     p.add_argument("--out", metavar="FILE.png", help="figure file (default: the log's name with .png)")
     p.set_defaults(func=cmd_log_plot)
+
+    tm = sub.add_parser("thrust-map", help="fit or show the thrust map (newtons + battery volts -> ESC command)",
+                        formatter_class=fmt,
+                        description=wrap("The map between a rotor's thrust [N] at a battery voltage and the ESC "
+                                         "command (PX4's normalised 0-1, PWM, the Borinot fork's -1..1): a "
+                                         "third-degree (voltage, command) surface and its explicit inverse. 'fit' "
+                                         "reads thrust-stand samples; 'show' prints a map (default: the datasheet "
+                                         "default, which a stand fit should replace)."),
+                        epilog=exit_codes("done", "the fitted map fails its checks (nothing written)"))
+    tsub = tm.add_subparsers(dest="thrust_map_command", required=True, metavar="{fit,show}")
+    fit = tsub.add_parser("fit", help="fit a map to thrust-stand samples (CSV)", formatter_class=fmt,
+                          description=wrap("Least squares on normalised variables; reports the RMSE, the RMSE on a "
+                                           "held-out voltage level, that thrust rises with the command over the "
+                                           "whole envelope, and the forward-of-inverse error (at most 1 % of the "
+                                           "largest thrust). The CSV has a header row and columns voltage_v, "
+                                           "thrust_n and command (0-1) or pwm_us."),
+                          epilog=exit_codes("fitted and written", "the map fails its checks (nothing written)"))
+    fit.add_argument("csv", help="stand samples (.csv), or 'synthetic' for the shipped synthetic stand file "
+                                 "(a known surface plus noise)")
+    fit.add_argument("--out", metavar="MAP.yaml", required=True, help="the map file to write")
+    fit.add_argument("--plot", metavar="FILE.png", help="also draw the samples, the fitted curves and the residuals")
+    fit.add_argument("--holdout-voltage", type=_float_range(0.0), metavar="V",
+                     help="the voltage level left out for the held-out RMSE (default: the middle level)")
+    fit.add_argument("--pwm-range", type=float, nargs=2, metavar=("MIN_US", "MAX_US"), default=None,
+                     help="PWM at commands 0 and 1 for a pwm_us column (default 1075 1949, Borinot's ESCs)")
+    fit.set_defaults(func=cmd_thrust_map_fit)
+    show = tsub.add_parser("show", help="print a map's ranges and a few commands", formatter_class=fmt)
+    show.add_argument("map", nargs="?", default=None, help="a map .yaml (default: the datasheet default)")
+    show.add_argument("--json", action="store_true", help="print the map as one JSON object")
+    show.set_defaults(func=cmd_thrust_map_show)
 
 
 def cmd_fly(args) -> int:
@@ -224,4 +255,73 @@ def cmd_log_plot(args) -> int:
     except OSError as err:
         return _fail(f"--out: cannot write {out}: {err.strerror or err}", EXIT_BAD_INPUT)
     print(written, file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_thrust_map_fit(args) -> int:
+    from borinot_jax._validate import ConfigError
+    from borinot_jax.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, _BadOption, _check_folder, _fail
+
+    from . import thrust_map as tm
+
+    try:
+        out = Path(args.out)
+        if out.suffix not in (".yaml", ".yml"):
+            raise _BadOption("--out", f"expected a file name ending in .yaml, got {args.out!r}")
+        _check_folder("--out", out.parent)
+        if args.plot:
+            if Path(args.plot).suffix != ".png":
+                raise _BadOption("--plot", f"expected a file name ending in .png, got {args.plot!r}")
+            _check_folder("--plot", Path(args.plot).parent)
+        pwm = tuple(args.pwm_range) if args.pwm_range else tm.PWM_RANGE_US
+        if not (0 < pwm[0] < pwm[1] < 5000):
+            raise _BadOption("--pwm-range", f"expected 0 < MIN_US < MAX_US < 5000, got {pwm[0]:g} {pwm[1]:g}")
+        csv = tm.SYNTHETIC_STAND if args.csv == "synthetic" else Path(args.csv)
+        V, u, T = tm.read_stand_csv(csv, pwm)
+    except (ConfigError, _BadOption) as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    m, report = tm.fit_thrust_map(V, u, T, holdout_voltage_v=args.holdout_voltage, pwm_range_us=pwm,
+                                  source=f"fitted to {csv.name}")
+    held = (f", held-out {report.holdout_voltage_v:.2f} V: RMSE {report.holdout_rmse_n:.4f} N"
+            if report.holdout_rmse_n is not None else "")
+    print(f"{report.samples} samples at {report.voltage_levels} voltages ({m.voltage_range_v[0]:.2f}-"
+          f"{m.voltage_range_v[1]:.2f} V): RMSE {report.rmse_n:.4f} N{held}; min dT/du "
+          f"{report.min_dthrust_dcommand:.3g} N; inverse round trip <= {report.max_roundtrip_error_n:.4f} N "
+          f"({100 * report.roundtrip_error_fraction:.2f} % of the largest thrust)")
+    if report.problems:
+        return _fail("the fitted map is unusable: " + "; ".join(report.problems), EXIT_NOT_CONVERGED)
+    try:
+        tm.save_thrust_map(m, out, report)
+        if args.plot:
+            tm.plot_fit(m, V, u, T, args.plot)
+    except OSError as err:
+        return _fail(f"cannot write {err.filename}: {err.strerror or err}", EXIT_BAD_INPUT)
+    print(f"wrote {out}" + (f" and {args.plot}" if args.plot else ""))
+    return EXIT_OK
+
+
+def cmd_thrust_map_show(args) -> int:
+    import numpy as np
+
+    from borinot_jax._validate import ConfigError
+    from borinot_jax.cli import EXIT_BAD_INPUT, EXIT_OK, _fail
+
+    from . import thrust_map as tm
+
+    try:
+        m = tm.load_thrust_map(args.map) if args.map else tm.default_thrust_map()
+    except ConfigError as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    if args.json:
+        print(json.dumps(tm.thrust_map_dict(m)))
+        return EXIT_OK
+    lo, hi = m.voltage_range_v
+    print(f"thrust map: {m.source}")
+    print(f"valid for {lo:.2f}-{hi:.2f} V, commands {m.command_range[0]:g}-{m.command_range[1]:g} "
+          f"(PWM {m.pwm_range_us[0]:g}-{m.pwm_range_us[1]:g} us)")
+    print(f"{'voltage [V]':>11s} {'max thrust [N]':>14s} {'u at 4.81 N':>11s} {'PWM [us]':>8s} {'fork':>7s}")
+    for v in np.linspace(lo, hi, 5):
+        u, _ = m.command_for(4.81, v)  # Borinot's hover thrust per rotor
+        print(f"{v:11.2f} {float(m.thrust_range(v)[1]):14.2f} {float(u):11.3f} {float(m.pwm_us(u)):8.0f} "
+              f"{float(m.fork_output(u)):7.3f}")
     return EXIT_OK

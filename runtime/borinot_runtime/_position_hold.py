@@ -15,6 +15,8 @@ import dataclasses
 
 import numpy as np
 
+from .frames import quat_xyzw_to_rot as quat_to_rot
+
 
 @dataclasses.dataclass(frozen=True)
 class PositionHoldGains:
@@ -26,16 +28,6 @@ class PositionHoldGains:
     attitude_omega_radps: float = 12.0
     attitude_damping: float = 0.8
     max_tilt_rad: float = 0.5
-
-
-def quat_to_rot(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def cross(a, b) -> np.ndarray:

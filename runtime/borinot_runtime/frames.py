@@ -46,6 +46,12 @@ def _frame(frame) -> WorldFrame:
 def quat_wxyz_to_rot(q) -> np.ndarray:
     """Rotation matrix of a Hamilton quaternion (w, x, y, z) (normalised first)."""
     w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    return quat_xyzw_to_rot((x, y, z, w))
+
+
+def quat_xyzw_to_rot(q) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (x, y, z, w) (ours; not normalised here)."""
+    x, y, z, w = q
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],

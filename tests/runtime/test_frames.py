@@ -9,11 +9,6 @@ from borinot_runtime import frames as fr
 FRAMES = list(fr.WorldFrame)
 
 
-def quat_xyzw_to_rot(q):
-    x, y, z, w = q
-    return fr.quat_wxyz_to_rot([w, x, y, z])
-
-
 def yaw_wxyz(angle):
     return np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
 
@@ -29,7 +24,7 @@ def test_known_positions():
 def test_known_attitudes():
     # level, nose north: in ENU the nose (body x) points along +y, i.e. yaw +90 deg; in NWU: identity
     level_north = [1.0, 0.0, 0.0, 0.0]
-    R = quat_xyzw_to_rot(fr.attitude_from_ned_frd(level_north, "enu"))
+    R = fr.quat_xyzw_to_rot(fr.attitude_from_ned_frd(level_north, "enu"))
     np.testing.assert_allclose(R @ [1, 0, 0], [0, 1, 0], atol=1e-15)  # forward = north
     np.testing.assert_allclose(R @ [0, 1, 0], [-1, 0, 0], atol=1e-15)  # left = west
     np.testing.assert_allclose(R @ [0, 0, 1], [0, 0, 1], atol=1e-15)  # up = up
@@ -39,12 +34,12 @@ def test_known_attitudes():
     # nose north, pitched up 30 deg (FRD pitch positive = nose up): the nose points north and up
     th = np.radians(30)
     pitch_up = [np.cos(th / 2), 0.0, np.sin(th / 2), 0.0]
-    R = quat_xyzw_to_rot(fr.attitude_from_ned_frd(pitch_up, "nwu"))
+    R = fr.quat_xyzw_to_rot(fr.attitude_from_ned_frd(pitch_up, "nwu"))
     np.testing.assert_allclose(R @ [1, 0, 0], [np.cos(th), 0, np.sin(th)], atol=1e-15)
     # rolled right 20 deg (right wing down): the body's left axis (FLU y) points up
     ph = np.radians(20)
     roll_right = [np.cos(ph / 2), np.sin(ph / 2), 0.0, 0.0]
-    R = quat_xyzw_to_rot(fr.attitude_from_ned_frd(roll_right, "nwu"))
+    R = fr.quat_xyzw_to_rot(fr.attitude_from_ned_frd(roll_right, "nwu"))
     assert (R @ [0, 1, 0])[2] == pytest.approx(np.sin(ph))
 
 
@@ -68,7 +63,7 @@ def test_a_body_point_is_the_same_physical_point_in_both_conventions(frame):
         q_ours = fr.attitude_from_ned_frd(q, frame)
         p_ours = fr.position_from_ned(p_ned, frame)
         b_flu = fr.body_vector_from_frd(b_frd)
-        R_ours = quat_xyzw_to_rot(q_ours)
+        R_ours = fr.quat_xyzw_to_rot(q_ours)
         np.testing.assert_allclose(p_ours + R_ours @ b_flu, fr.position_from_ned(world_point_ned, frame), atol=1e-12)
         # the world velocity, through our body-frame velocity, is the same vector
         v_flu = fr.body_velocity_from_ned(v_ned, q)

@@ -115,6 +115,22 @@ class ThrustMap:
         lo, hi = self.voltage_range_v
         return bool(np.isfinite(voltage_v) and lo <= voltage_v <= hi)
 
+    def _at_voltage(self, voltage_v: float) -> tuple[float, float, np.ndarray]:
+        """(least thrust, largest thrust, the inverse as a cubic in t) at one voltage, cached
+        for the last voltage (the battery voltage changes slowly: the 400 Hz path then does
+        one clip and one Horner evaluation)."""
+        cached = self.__dict__.get("_voltage_cache")
+        if cached is not None and cached[0] == voltage_v:
+            return cached[1]
+        x = float(self._x(voltage_v))
+        cubic = np.zeros(4)
+        for b, (i, j) in zip(self.inverse, EXPONENTS, strict=True):
+            cubic[j] += b * x**i
+        t_lo, t_hi = (float(t) for t in self.thrust_range(voltage_v))
+        value = (t_lo, t_hi, cubic)
+        object.__setattr__(self, "_voltage_cache", (voltage_v, value))
+        return value
+
     def command_for(self, thrust_n, voltage_v) -> tuple[np.ndarray, np.ndarray]:
         """Commands for thrusts [N] at ``voltage_v``: (u (...,), saturated (...,) bool).
 
@@ -124,14 +140,15 @@ class ThrustMap:
         a non-finite thrust gives the least command, flagged.
         """
         v = float(np.clip(voltage_v, *self.voltage_range_v)) if np.isfinite(voltage_v) else self.voltage_range_v[0]
-        t_lo, t_hi = self.thrust_range(v)
+        t_lo, t_hi, cubic = self._at_voltage(v)
         thrust = np.asarray(thrust_n, float)
         finite = np.isfinite(thrust)
         safe = np.where(finite, thrust, t_lo)
         clamped = np.clip(safe, t_lo, t_hi)
         saturated = ~finite | (np.abs(clamped - safe) > 1e-9 * (1.0 + np.abs(safe)))
         c, s = self.thrust_n
-        u = _poly(self.inverse, self._x(v), (clamped - c) / s)
+        t = (clamped - c) / s
+        u = cubic[0] + t * (cubic[1] + t * (cubic[2] + t * cubic[3]))
         lo, hi = self.command_range
         return np.clip(u, lo, hi), saturated
 

@@ -169,23 +169,44 @@ def test_dead_vehicle_is_noticed_within_the_odometry_timeout(hover_flight, tmp_p
 
 
 def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):
-    """Ctrl-C on `borinot fly`: the vehicle lands and disarms, exit 130, the log is complete."""
+    """Ctrl-C on `borinot fly`: the vehicle lands and disarms, exit 130, the log is complete.
+
+    The signal is sent once the mission has started. This runs the real command line with
+    the robot's watchdogs on a VM shared with another test worker, so a flight can end in
+    the safe action before the mission starts (a scheduling stall of the runtime there; seen
+    once in CI). Such an attempt tests nothing about Ctrl-C: it is reported and the flight is
+    flown once more. A second attempt that ends early fails the test.
+    """
     from borinot_runtime.log import read_log
 
     log = tmp_path / "run.mcap"
     env = dict(os.environ, BORINOT_CACHE_DIR=str(tmp_path.parent / "cache"))
     command = [sys.executable, "-m", "borinot_jax.cli", "fly", "hover", "--sim", "--log", str(log), "--json"]
-    p = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.monotonic() + 240
-    lines = []
-    while time.monotonic() < deadline:
-        line = p.stderr.readline()
-        lines.append(line)
-        if line.startswith("mission") or not line:
-            break
-    time.sleep(0.5)
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=60)
+    voided = []
+    for _attempt in range(2):
+        p = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        deadline = time.monotonic() + 240
+        lines, in_mission = [], False
+        while time.monotonic() < deadline:
+            line = p.stderr.readline()
+            lines.append(line)
+            if not line:
+                break
+            if line.startswith("mission"):
+                in_mission = True
+                break
+        if not in_mission:  # the flight ended (or never reached the mission) before the signal
+            out, err = p.communicate(timeout=60)
+            voided.append("".join(lines) + err)
+            continue
+        time.sleep(0.5)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+        break
+    else:
+        pytest.fail("both flights ended before the mission started:\n" + "\n---\n".join(voided))
+    if voided:
+        print("a first flight ended before the mission (not a Ctrl-C result):\n" + voided[0])
     assert p.returncode == 130, "".join(lines) + err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["final_state"] == "disarmed" and summary["stopped"], (summary["last_events"], summary["error"])

@@ -99,3 +99,12 @@ def test_families_pick_the_smallest_superset_and_survive_a_damaged_index(tmp_pat
 def test_program_max_iter_buckets():
     limits = (1, 100, 101, 200, 300, 301, 10_000)
     assert [program_max_iter(n) for n in limits] == [100, 100, 300, 300, 300, 1000, 10_000]
+
+
+def test_an_index_that_cannot_be_written_costs_nothing_but_a_compile(tmp_path):
+    blocked = tmp_path / "store"
+    blocked.mkdir()
+    (blocked / "families").write_text("a file where the index folder should be")
+    store = ProgramStore(blocked)
+    store.add_family_member("f", {"state#0"}, set())  # no exception
+    assert store.family_members("f") == [] and store.smallest_superset("f", {"state#0"}, set()) is None

@@ -146,14 +146,18 @@ class ProgramStore:
         return min(cands, key=lambda m: (len(m[0]) + len(m[1]), sorted(m[0]), sorted(m[1])), default=None)
 
     def add_family_member(self, family: str, running, terminal) -> None:
-        """Remember that this store holds programs for these slot sets (atomic rewrite)."""
+        """Remember that this store holds programs for these slot sets (an atomic rewrite;
+        best effort: an index that cannot be written only costs later missions a compile)."""
         member = (frozenset(running), frozenset(terminal))
         members = self.family_members(family)
         if member in members:
             return
         members.append(member)
         text = json.dumps([{"running": sorted(r), "terminal": sorted(t)} for r, t in members], indent=1)
-        self._atomic_write(self._family_path(family), text.encode())
+        try:
+            self._atomic_write(self._family_path(family), text.encode())
+        except OSError:
+            pass
 
     # -- files ---------------------------------------------------------------------------------
 

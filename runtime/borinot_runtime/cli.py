@@ -35,8 +35,10 @@ def add_commands(sub, fmt, mission_names: str) -> None:
                                          "converge (the log is still written)",
                                          ": the vehicle lands first, the log is complete"))
     f.add_argument("mission", help="a bundled mission name, a mission .yaml file, or a trajectory .npz")
-    f.add_argument("--sim", action="store_true",
-                   help="fly the simulated vehicle (required today: the PX4/ODRI drivers are the next step)")
+    f.add_argument("--sim", nargs="?", const="sil", default=None, choices=["sil", "px4-dds"], metavar="LINK",
+                   help="fly the simulated vehicle; LINK: how its flight controller is reached: 'sil' (default, "
+                        "the SIL UDP protocol) or 'px4-dds' (the PX4 uXRCE-DDS transport against a fake PX4 on "
+                        "127.0.0.1: PX4's topics, types, QoS and rates, the thrust map to ESC commands)")
     f.add_argument("--log", metavar="FILE.mcap", help="write the flight log (MCAP, opens in Foxglove)")
     f.add_argument("--iters", type=_int_range(1, 100), default=1, metavar="N",
                    help="MPC solver iterations per tick, 1 to 100 (default %(default)s)")
@@ -127,8 +129,8 @@ def cmd_fly(args) -> int:
     )
 
     try:
-        if not args.sim:
-            raise _BadOption("--sim", "expected --sim: flying the real robot needs the PX4/ODRI drivers "
+        if args.sim is None:
+            raise _BadOption("--sim", "expected --sim [LINK]: flying the real robot needs the ODRI driver "
                                       "(not in this release)")
         log_path = None
         if args.log:
@@ -166,7 +168,7 @@ def cmd_fly(args) -> int:
         return plan
     config = sim_flight_config(args.tracking, None if args.no_realtime else 80)
     summary = fly_sim(plan, log_path=log_path, iterations=args.iters, horizon=args.horizon, tracking=args.tracking,
-                      flight_config=config, progress=log)
+                      flight_config=config, sim_link=args.sim, progress=log)
     p, m = summary["loop_period_ms"], summary["mpc_solve_ms"]
     log(f"{summary['status']}: final state {summary['final_state']}; base position error during the mission: RMS "
         f"{summary['pos_rms_m'] * 100:.2f} cm, max {summary['pos_max_m'] * 100:.2f} cm")

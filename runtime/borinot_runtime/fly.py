@@ -92,7 +92,8 @@ def plan_from_file(path: Path) -> OfflinePlan:
 
 def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail", iterations: int = 1,
             horizon: int = 35, tracking: str = "riccati", vehicle_options=None, flight_config=None,
-            fault=None, mpc=None, vehicle_priority: int = 70, progress=print) -> dict:
+            fault=None, mpc=None, vehicle_priority: int = 70, sim_link: str = "sil", thrust_map=None,
+            progress=print) -> dict:
     """Fly ``plan`` on the simulated vehicle; returns the JSON summary (FlightReport + log path).
 
     ``fault`` (tests, benchmarks): a callable ``fault(flight, vehicle_handle)`` started in a
@@ -101,6 +102,10 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     ``flight_config``: default :func:`sim_flight_config` with ``tracking``.
     ``vehicle_priority``: SCHED_FIFO priority of the simulated vehicle (a plant runs in real
     time whatever else the machine does; 0: normal scheduler; a warning where not permitted).
+    ``sim_link``: how the flight controller is reached: ``"sil"`` (the SIL protocol) or
+    ``"px4-dds"`` (the PX4 uXRCE-DDS transport against the vehicle's fake PX4, on a DDS domain
+    of its own on 127.0.0.1; the joints stay on the SIL link); ``thrust_map``: the runtime's
+    thrust -> ESC command map for PX4 links (default :func:`~.thrust_map.default_thrust_map`).
     """
     import threading
 
@@ -136,13 +141,22 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     if logger is not None:  # every datagram as received: the replay's input (borinot replay)
         def on_packet(packet, data, t):
             logger.log("/inputs/raw", t, {"source": "sil", "data": data, "t_received": t})
+    if sim_link not in SIM_LINKS:
+        raise ValueError(f"sim_link {sim_link!r}: one of {SIM_LINKS}")
     link = SilLink(model.nr, model.nj, on_packet=on_packet)
-    handle = None
+    handle = fc = None
     try:
+        domain = 0
+        if sim_link == "px4-dds":
+            fc, domain = _px4_dds_flight_controller(model.nr, link, logger, thrust_map)
         handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port, cpus="all",
-                                   realtime_priority=vehicle_priority)
+                                   realtime_priority=vehicle_priority, fc=sim_link, dds_domain=domain)
         link.set_vehicle_port(handle.vehicle_port)
-        vehicle = Vehicle(link.flight_controller(), link.joint_driver() if model.nj else None, link.input_lock)
+        if fc is None:
+            fc = link.flight_controller()
+        elif not fc.wait_for_px4(10.0):
+            raise RuntimeError(f"the fake PX4 did not appear on DDS domain {domain}: matched {fc.matched()}")
+        vehicle = Vehicle(fc, link.joint_driver() if model.nj else None, link.input_lock)
         flight = Flight(vehicle, ctrl, model, plan.xs, plan.dt, logger=logger, config=config, progress=progress)
         restore = None
         if threading.current_thread() is threading.main_thread():
@@ -156,14 +170,38 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
         summary = report.as_dict()
         summary["flight_s"] = time.perf_counter() - t_fly
         summary["link"] = link.stats()
+        if sim_link != "sil":
+            summary["px4"] = fc.stats()
     finally:
         vehicle_stats = handle.stop() if handle is not None else None
+        if fc is not None:
+            fc.close()
         link.close()
         if logger is not None:
             logger.close()
     summary["vehicle"] = vehicle_stats
     summary["log"] = str(log_path) if log_path is not None else None
     return summary
+
+
+SIM_LINKS = ("sil", "px4-dds")
+
+
+def _px4_dds_flight_controller(nr: int, link, logger, thrust_map):
+    """The PX4 DDS transport on a loopback DDS domain of this flight's own (parallel flights on
+    one machine must not see each other), sharing the SIL link's input lock."""
+    from .thrust_map import default_thrust_map
+    from .transports.px4_dds import LOOPBACK_CONFIG, Px4DdsFlightController, Px4DdsOptions
+
+    domain = 1 + os.getpid() % 200
+    on_sample = None
+    if logger is not None:
+        def on_sample(topic, data, t):
+            logger.log("/inputs/raw", t, {"source": "px4-dds", "topic": topic, "data": data, "t_received": t})
+    fc = Px4DdsFlightController(thrust_map or default_thrust_map(), nr,
+                                Px4DdsOptions(domain_id=domain, config=LOOPBACK_CONFIG),
+                                clock=link.clock, input_lock=link.input_lock, on_sample=on_sample)
+    return fc, domain
 
 
 def _stop_on_signals(flight):

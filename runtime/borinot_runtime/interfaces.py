@@ -30,6 +30,7 @@ class FlightMode(enum.StrEnum):
     MANUAL = "manual"
     POSITION = "position"  # the flight controller's own position hold: the safe action
     OFFBOARD = "offboard"  # rotor commands come from the runtime
+    OTHER = "other"  # reported only: any other mode (PX4's altitude, land, return, a failsafe, ...)
 
 
 @dataclasses.dataclass(frozen=True)

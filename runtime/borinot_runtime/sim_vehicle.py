@@ -83,6 +83,12 @@ __all__ = ["SimVehicle", "SimVehicleHandle", "SimVehicleOptions", "default_x0", 
 
 # --- the real-time loop ------------------------------------------------------------------
 
+_JOINT_COMMANDS = (sp.JointCommandMsg, sp.JointEnableMsg)
+
+#: the flight-controller links a SIL vehicle can offer (``--fc``): its own UDP protocol, or a fake
+#: PX4 on a real one (:mod:`.fakes`)
+FC_LINKS = ("sil", "px4-dds")
+
 
 class _Timing:
     """Per-tick wake lateness and compute time, in a ring of the last ``capacity`` ticks."""
@@ -119,12 +125,18 @@ class _Timing:
 def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runtime_port: int,
                     vehicle_port: int = 0, host: str = "127.0.0.1", stop: threading.Event | None = None,
                     on_ready: Callable[[dict], None] | None = None, parent_pid: int | None = None,
-                    duration_s: float | None = None) -> dict:
+                    duration_s: float | None = None, flight_controller_peer=None) -> dict:
     """Run the vehicle in real time until ``stop`` is set, the parent dies, or ``duration_s``.
 
     Binds ``host:vehicle_port`` (0: ephemeral), sends to ``host:runtime_port`` and accepts
     commands only from there. Calls ``on_ready({"vehicle_port", "nr", "nj", "pid"})`` once
     listening. Returns the loop's statistics (lateness, compute time, overruns, counters).
+
+    ``flight_controller_peer``: a fake flight controller on a real protocol (e.g.
+    :class:`~.fakes.px4_dds_peer.FakePx4Dds`) with ``poll(t) -> [messages]``,
+    ``publish(msg, t) -> handled`` and ``stats()``: the flight-controller messages go through it
+    and only the joint messages through the SIL socket (flight-controller commands arriving
+    there are refused as ``link``).
     """
     options = options if options is not None else SimVehicleOptions()
     stop = stop if stop is not None else threading.Event()
@@ -160,6 +172,8 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
                     continue
                 if addr != peer:
                     rejected["peer"] += 1
+                elif flight_controller_peer is not None and not isinstance(packet.msg, _JOINT_COMMANDS):
+                    rejected["link"] += 1
                 elif not sequence.accept(packet.type, packet.seq):
                     rejected["stale"] += 1
                 else:
@@ -167,7 +181,14 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
                     if isinstance(packet.msg, sp.RotorThrustsMsg) and len(latency) < 1_000_000:
                         # end to end: the sample the command was computed from -> the plant step using it
                         latency.append(t - packet.msg.t_sample)
+            if flight_controller_peer is not None:
+                for msg in flight_controller_peer.poll(t):
+                    vehicle.handle(msg, t)
+                    if isinstance(msg, sp.RotorThrustsMsg) and len(latency) < 1_000_000:
+                        latency.append(t - msg.t_sample)
             for msg in vehicle.tick(t, t - t0):
+                if flight_controller_peer is not None and flight_controller_peer.publish(msg, t):
+                    continue
                 try:
                     sock.sendto(encoder.encode(msg, clock.now()), peer)
                     sent[type(msg).__name__] += 1
@@ -192,12 +213,15 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
                     break
     finally:
         sock.close()
+        peer_stats = flight_controller_peer.stats() if flight_controller_peer is not None else None
+        if flight_controller_peer is not None:
+            flight_controller_peer.close()
     lat = np.asarray(latency) * 1e3
     lat_ms = ({"p50": float(np.median(lat)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
                "n": int(lat.size)} if lat.size else None)
     return timing.summary() | {"command_latency_ms": lat_ms, "exit": exit_reason, "sim_time_s": vehicle.plant.t,
                                "received": dict(vehicle.counts), "rejected": dict(rejected), "lost": sequence.lost,
-                               "sent": dict(sent)}
+                               "sent": dict(sent), "flight_controller_peer": peer_stats}
 
 
 # --- process entry point and spawning ----------------------------------------------------
@@ -227,6 +251,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpus", default=None, help="CPU affinity: 'all' or a comma-separated list")
     ap.add_argument("--realtime-priority", type=int, default=0,
                     help="SCHED_FIFO priority (1-99; needs CAP_SYS_NICE; 0: the normal scheduler)")
+    ap.add_argument("--fc", choices=FC_LINKS, default="sil",
+                    help="the flight controller's link: the SIL protocol, or a fake PX4 on uXRCE-DDS")
+    ap.add_argument("--dds-domain", type=int, default=0, help="--fc px4-dds: the DDS domain id")
+    ap.add_argument("--dds-loopback", action="store_true",
+                    help="--fc px4-dds: keep DDS on 127.0.0.1 (else CYCLONEDDS_URI decides)")
     args = ap.parse_args(argv)
     options = SimVehicleOptions.from_json(args.options_json) if args.options_json else SimVehicleOptions()
     if args.offboard_loss_timeout_s is not None:
@@ -252,15 +281,26 @@ def main(argv: list[str] | None = None) -> int:
     desc = load_description(args.platform)
     x0 = _parse_x0(args.x0, desc)
 
+    peer = None
+    if args.fc == "px4-dds":
+        from .fakes.px4_dds_peer import FakePx4Dds
+        from .transports.px4_dds import LOOPBACK_CONFIG, Px4DdsOptions
+
+        pm = getattr(desc, "power_model", None)
+        dds = Px4DdsOptions(domain_id=args.dds_domain, config=LOOPBACK_CONFIG if args.dds_loopback else None)
+        peer = FakePx4Dds(len(desc.rotors), dds,
+                          voltage_v=getattr(pm, "battery_voltage_v", 22.2))
+
     def ready(info):
-        print("READY " + json.dumps(info), flush=True)
+        print("READY " + json.dumps(info | {"fc": args.fc}), flush=True)
 
     import gc
 
     gc.collect()
     gc.freeze()
     stats = run_sim_vehicle(desc, x0, options, runtime_port=args.runtime_port, vehicle_port=args.port, host=args.host,
-                            stop=stop, on_ready=ready, parent_pid=args.parent_pid, duration_s=args.duration_s)
+                            stop=stop, on_ready=ready, parent_pid=args.parent_pid, duration_s=args.duration_s,
+                            flight_controller_peer=peer)
     print("STATS " + json.dumps(stats), flush=True)
     return 0
 
@@ -333,14 +373,18 @@ class SimVehicleHandle:
 def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVehicleOptions | None = None, *,
                       runtime_port: int, vehicle_port: int = 0, host: str = "127.0.0.1", ready_timeout_s: float = 30.0,
                       cpus: str | None = "all", duration_s: float | None = None, realtime_priority: int = 0,
-                      python: str = sys.executable) -> SimVehicleHandle:
+                      python: str = sys.executable, fc: str = "sil", dds_domain: int = 0,
+                      dds_loopback: bool = True) -> SimVehicleHandle:
     """Start ``python -m borinot_runtime.sim_vehicle`` and wait for its READY line.
 
     The child inherits stderr, exits when this process dies, and by default may run on all
     CPUs (``cpus="all"``: a parent pinned to one core does not pin it). ``realtime_priority``
     > 0 asks for SCHED_FIFO (a warning on stderr where not permitted). Raises TimeoutError or
-    RuntimeError if it does not become ready.
+    RuntimeError if it does not become ready. ``fc``: the flight controller's link
+    (:data:`FC_LINKS`); ``"px4-dds"`` on DDS domain ``dds_domain``, loopback only by default.
     """
+    if fc not in FC_LINKS:
+        raise ValueError(f"fc {fc!r}: one of {FC_LINKS}")
     here = Path(__file__).resolve().parent.parent  # runtime/
     import importlib.util
 
@@ -362,6 +406,8 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
         cmd += ["--duration-s", str(duration_s)]
     if realtime_priority:
         cmd += ["--realtime-priority", str(int(realtime_priority))]
+    if fc != "sil":
+        cmd += ["--fc", fc, "--dds-domain", str(int(dds_domain))] + (["--dds-loopback"] if dds_loopback else [])
     process = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
     lines: queue.Queue = queue.Queue()
 

@@ -214,3 +214,25 @@ def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):
     assert not flight_log.truncated
     states = [r["state"] for _, r in flight_log.topic("/supervisor")]
     assert "landing" in states and states[-1] == "disarmed"
+
+
+def test_hover_flies_through_the_px4_dds_transport_and_the_fake_px4(hover_flight, tmp_path):
+    """The same flight with the flight controller behind PX4's real encodings: CDR on Cyclone
+    DDS, NED/FRD frames, 100 Hz odometry, the thrust map to normalised ESC commands and the fake
+    PX4's rotor curve back to newtons."""
+    pytest.importorskip("cyclonedds")
+    from borinot_runtime.log import read_log
+
+    s = fly(hover_flight, tmp_path, relaxed=True, sim_link="px4-dds")
+    assert s["final_state"] == "disarmed", (s["last_events"], s["error"])
+    assert s["pos_rms_m"] < 0.05, s["pos_rms_m"]
+    px4, peer = s["px4"], s["vehicle"]["flight_controller_peer"]
+    assert not {k: v for k, v in px4["rejected"].items() if not k.endswith(":no_data")}, px4["rejected"]
+    assert peer["arm"] >= 2 and peer["mode"] >= 1  # arm, offboard, ..., disarm
+    assert peer["actuator_motors"] > 0.9 * px4["sent"]["actuator_motors"]  # best effort, latest value
+    assert s["link"]["rejected"] == {} and s["vehicle"]["rejected"] == {}  # nothing flight-controller on SIL
+    raw = [r for _, r in read_log(s["log"]).topic("/inputs/raw")]
+    assert {r["source"] for r in raw} == {"sil", "px4-dds"}
+    t = np.array([r["t_received"] for r in raw if r.get("topic") == "odometry"])
+    rate = (t.size - 1) / (t[-1] - t[0])
+    assert 80 < rate < 105, rate  # PX4's stock 100 Hz, not the SIL vehicle's 250 Hz

@@ -35,10 +35,13 @@ def add_commands(sub, fmt, mission_names: str) -> None:
                                          "converge (the log is still written)",
                                          ": the vehicle lands first, the log is complete"))
     f.add_argument("mission", help="a bundled mission name, a mission .yaml file, or a trajectory .npz")
-    f.add_argument("--sim", nargs="?", const="sil", default=None, choices=["sil", "px4-dds"], metavar="LINK",
+    f.add_argument("--sim", nargs="?", const="sil", default=None, choices=["sil", "px4-dds", "px4-mavlink"],
+                   metavar="LINK",
                    help="fly the simulated vehicle; LINK: how its flight controller is reached: 'sil' (default, "
-                        "the SIL UDP protocol) or 'px4-dds' (the PX4 uXRCE-DDS transport against a fake PX4 on "
-                        "127.0.0.1: PX4's topics, types, QoS and rates, the thrust map to ESC commands)")
+                        "the SIL UDP protocol), 'px4-dds' (the PX4 uXRCE-DDS transport against a fake PX4 on "
+                        "127.0.0.1: PX4's topics, types, QoS and rates, the thrust map to ESC commands) or "
+                        "'px4-mavlink' (MAVLink 2 against a fake PX4 1.13: heartbeats, acknowledged commands, "
+                        "ODOMETRY, SET_ACTUATOR_CONTROL_TARGET)")
     f.add_argument("--log", metavar="FILE.mcap", help="write the flight log (MCAP, opens in Foxglove)")
     f.add_argument("--iters", type=_int_range(1, 100), default=1, metavar="N",
                    help="MPC solver iterations per tick, 1 to 100 (default %(default)s)")

@@ -87,7 +87,7 @@ _JOINT_COMMANDS = (sp.JointCommandMsg, sp.JointEnableMsg)
 
 #: the flight-controller links a SIL vehicle can offer (``--fc``): its own UDP protocol, or a fake
 #: PX4 on a real one (:mod:`.fakes`)
-FC_LINKS = ("sil", "px4-dds")
+FC_LINKS = ("sil", "px4-dds", "px4-mavlink")
 
 
 class _Timing:
@@ -256,6 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dds-domain", type=int, default=0, help="--fc px4-dds: the DDS domain id")
     ap.add_argument("--dds-loopback", action="store_true",
                     help="--fc px4-dds: keep DDS on 127.0.0.1 (else CYCLONEDDS_URI decides)")
+    ap.add_argument("--mavlink-port", type=int, default=14540,
+                    help="--fc px4-mavlink: the runtime's MAVLink UDP port on --host (PX4's onboard default 14540)")
+    ap.add_argument("--px4-version", default="1.13.3",
+                    help="--fc px4-mavlink: the firmware version the fake PX4 reports (>= 1.14: no per-motor path)")
     args = ap.parse_args(argv)
     options = SimVehicleOptions.from_json(args.options_json) if args.options_json else SimVehicleOptions()
     if args.offboard_loss_timeout_s is not None:
@@ -291,8 +295,17 @@ def main(argv: list[str] | None = None) -> int:
         peer = FakePx4Dds(len(desc.rotors), dds,
                           voltage_v=getattr(pm, "battery_voltage_v", 22.2))
 
+    elif args.fc == "px4-mavlink":
+        from .fakes.px4_mavlink_peer import FakePx4Mavlink
+
+        pm = getattr(desc, "power_model", None)
+        version = tuple(int(v) for v in args.px4_version.split("."))
+        peer = FakePx4Mavlink(len(desc.rotors), (args.host, args.mavlink_port), bind=(args.host, 0), version=version,
+                              voltage_v=getattr(pm, "battery_voltage_v", 22.2))
+
     def ready(info):
-        print("READY " + json.dumps(info | {"fc": args.fc}), flush=True)
+        extra = {"fc": args.fc} | ({"mavlink_port": peer.port} if args.fc == "px4-mavlink" else {})
+        print("READY " + json.dumps(info | extra), flush=True)
 
     import gc
 
@@ -374,14 +387,16 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
                       runtime_port: int, vehicle_port: int = 0, host: str = "127.0.0.1", ready_timeout_s: float = 30.0,
                       cpus: str | None = "all", duration_s: float | None = None, realtime_priority: int = 0,
                       python: str = sys.executable, fc: str = "sil", dds_domain: int = 0,
-                      dds_loopback: bool = True) -> SimVehicleHandle:
+                      dds_loopback: bool = True, mavlink_port: int | None = None,
+                      px4_version: str = "1.13.3") -> SimVehicleHandle:
     """Start ``python -m borinot_runtime.sim_vehicle`` and wait for its READY line.
 
     The child inherits stderr, exits when this process dies, and by default may run on all
     CPUs (``cpus="all"``: a parent pinned to one core does not pin it). ``realtime_priority``
     > 0 asks for SCHED_FIFO (a warning on stderr where not permitted). Raises TimeoutError or
     RuntimeError if it does not become ready. ``fc``: the flight controller's link
-    (:data:`FC_LINKS`); ``"px4-dds"`` on DDS domain ``dds_domain``, loopback only by default.
+    (:data:`FC_LINKS`); ``"px4-dds"`` on DDS domain ``dds_domain``, loopback only by default;
+    ``"px4-mavlink"`` sending to the runtime's UDP ``mavlink_port``, reporting ``px4_version``.
     """
     if fc not in FC_LINKS:
         raise ValueError(f"fc {fc!r}: one of {FC_LINKS}")
@@ -406,8 +421,12 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
         cmd += ["--duration-s", str(duration_s)]
     if realtime_priority:
         cmd += ["--realtime-priority", str(int(realtime_priority))]
-    if fc != "sil":
+    if fc == "px4-dds":
         cmd += ["--fc", fc, "--dds-domain", str(int(dds_domain))] + (["--dds-loopback"] if dds_loopback else [])
+    elif fc == "px4-mavlink":
+        if mavlink_port is None:
+            raise ValueError("fc='px4-mavlink' needs the runtime's mavlink_port")
+        cmd += ["--fc", fc, "--mavlink-port", str(int(mavlink_port)), "--px4-version", px4_version]
     process = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
     lines: queue.Queue = queue.Queue()
 

@@ -236,3 +236,25 @@ def test_hover_flies_through_the_px4_dds_transport_and_the_fake_px4(hover_flight
     t = np.array([r["t_received"] for r in raw if r.get("topic") == "odometry"])
     rate = (t.size - 1) / (t[-1] - t[0])
     assert 80 < rate < 105, rate  # PX4's stock 100 Hz, not the SIL vehicle's 250 Hz
+
+
+def test_hover_flies_through_the_px4_mavlink_transport_and_the_fake_px4(hover_flight, tmp_path):
+    """The flight over MAVLink 2: heartbeats, acknowledged arm and mode commands (the first
+    offboard request refused until the setpoint stream runs, as PX4 does), ODOMETRY at the
+    250 Hz the transport asks for, SET_ACTUATOR_CONTROL_TARGET through the thrust map."""
+    from borinot_runtime.log import read_log
+
+    s = fly(hover_flight, tmp_path, relaxed=True, sim_link="px4-mavlink")
+    assert s["final_state"] == "disarmed", (s["last_events"], s["error"])
+    assert s["pos_rms_m"] < 0.05, s["pos_rms_m"]
+    px4, peer = s["px4"], s["vehicle"]["flight_controller_peer"]
+    assert px4["rejected"] == {}, px4["rejected"]
+    assert px4["autopilot"]["version"] == "1.13.3"
+    assert px4["acks"]["400:accepted"] >= 2 and px4["acks"]["176:accepted"] >= 1  # arm, disarm; offboard
+    assert not any(k.endswith("no_ack") for k in px4["acks"]), px4["acks"]
+    assert peer["in:SET_ACTUATOR_CONTROL_TARGET"] > 0.9 * px4["sent"]["SET_ACTUATOR_CONTROL_TARGET"]
+    assert s["link"]["rejected"] == {} and s["vehicle"]["rejected"] == {}
+    raw = [r for _, r in read_log(s["log"]).topic("/inputs/raw")]
+    t = np.array([r["t_received"] for r in raw if r.get("topic") == "ODOMETRY"])
+    rate = (t.size - 1) / (t[-1] - t[0])
+    assert 200 < rate < 260, rate

@@ -56,7 +56,7 @@ def test_px4_odometry_rolled_right_converts_to_ours():
     np.testing.assert_allclose(odo.position_m, [0.0, 0.0, 1.0])
     R = pd.frames.quat_xyzw_to_rot(odo.quaternion_xyzw)
     np.testing.assert_allclose(R[:, 0], [0.0, 1.0, 0.0], atol=1e-6)  # body forward = north = ENU +y
-    np.testing.assert_allclose(R[:, 1], [-np.cos(a), 0.0, np.sin(a)], atol=1e-6)  # right wing down: left points west, up
+    np.testing.assert_allclose(R[:, 1], [-np.cos(a), 0.0, np.sin(a)], atol=1e-6)  # right wing down: left is west, up
     np.testing.assert_allclose(R @ odo.velocity_mps, [0.0, 0.0, 1.0], atol=1e-6)  # climbing in the world
     np.testing.assert_allclose(odo.angular_velocity_radps, [0.1, 0.0, 0.0])  # roll right: +x in both
     assert odo.t_sample == 2.0 and odo.t_received == 5.0
@@ -100,7 +100,8 @@ def test_status_battery_and_motor_slots():
 
 @pytest.fixture
 def link():
-    options = pd.Px4DdsOptions(domain_id=205 + os.getpid() % 20, config=pd.LOOPBACK_CONFIG, motor_index=(1, 0, 2, 3, 4, 5))
+    options = pd.Px4DdsOptions(domain_id=205 + os.getpid() % 20, config=pd.LOOPBACK_CONFIG,
+                               motor_index=(1, 0, 2, 3, 4, 5))
     fc = pd.Px4DdsFlightController(default_thrust_map(), 6, options)
     fake = FakePx4Dds(6, options)
     try:

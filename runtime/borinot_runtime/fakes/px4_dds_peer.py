@@ -37,13 +37,11 @@ import math
 import numpy as np
 from cyclonedds.sub import InvalidSample
 
-from ..interfaces import FlightMode
 from ..thrust_map import ThrustMap, default_thrust_map
 from ..transports import px4_dds as pd
 from ..transports import px4_types as px
 from ..transports import sil_protocol as sp
-
-_MAIN_MODE = {code: mode for mode, code in pd.MODE_REQUEST.items()}
+from ..transports.px4_modes import MAIN_MODE_FLIGHT_MODE
 
 
 class FakePx4Dds:
@@ -105,7 +103,7 @@ class FakePx4Dds:
             self.counts["arm"] += 1
             return sp.ArmMsg(m.param1 > 0.5)
         if m.command == px.VehicleCommand.VEHICLE_CMD_DO_SET_MODE and round(m.param1) == 1:
-            mode = _MAIN_MODE.get(int(round(m.param2)))
+            mode = MAIN_MODE_FLIGHT_MODE.get(int(round(m.param2)))
             if mode is not None:
                 self.counts["mode"] += 1
                 return sp.ModeMsg(mode)

@@ -46,6 +46,7 @@ from ..clock import Clock, MonotonicClock
 from ..interfaces import Battery, FlightMode, FlightStatus, Latest, Odometry
 from ..thrust_map import ThrustMap
 from . import px4_types as px
+from .px4_modes import requested_main_mode
 
 #: Cyclone DDS on the loopback interface only, unicast discovery on 127.0.0.1 (no multicast):
 #: what the tests and the fake PX4 use, so that nothing leaves the machine.
@@ -54,10 +55,6 @@ LOOPBACK_CONFIG = """<CycloneDDS><Domain id="any"><General>
 </General><Discovery><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>60</MaxAutoParticipantIndex>
 <Peers><Peer address="127.0.0.1"/></Peers></Discovery></Domain></CycloneDDS>"""
 
-#: our mode requests as PX4 custom main modes (DO_SET_MODE param2, with param1 = 1)
-MODE_REQUEST = {FlightMode.MANUAL: px.PX4_CUSTOM_MAIN_MODE["manual"],
-                FlightMode.POSITION: px.PX4_CUSTOM_MAIN_MODE["position"],
-                FlightMode.OFFBOARD: px.PX4_CUSTOM_MAIN_MODE["offboard"]}
 #: PX4 navigation states as our modes (any other: FlightMode.OTHER)
 NAV_STATE_MODE = {px.VehicleStatus.NAVIGATION_STATE_MANUAL: FlightMode.MANUAL,
                   px.VehicleStatus.NAVIGATION_STATE_POSCTL: FlightMode.POSITION,
@@ -211,7 +208,8 @@ def odometry_to_px4(position_m, quaternion_xyzw, velocity_mps, angular_velocity_
     stamp = int(round(t_sample * 1e6))
     return px.VehicleOdometry(
         timestamp=stamp if timestamp_us is None else int(timestamp_us), timestamp_sample=stamp,
-        pose_frame=px.VehicleOdometry.POSE_FRAME_NED, position=[float(v) for v in frames.position_to_ned(position_m, world)],
+        pose_frame=px.VehicleOdometry.POSE_FRAME_NED,
+        position=[float(v) for v in frames.position_to_ned(position_m, world)],
         q=[float(v) for v in q_wxyz], velocity_frame=px.VehicleOdometry.VELOCITY_FRAME_NED,
         velocity=[float(v) for v in v_ned],
         angular_velocity=[float(v) for v in frames.body_vector_to_frd(angular_velocity_radps)],
@@ -274,7 +272,7 @@ class Px4DdsFlightController:
     def __init__(self, thrust_map: ThrustMap, nr: int, options: Px4DdsOptions | None = None, *,
                  clock: Clock | None = None, input_lock: threading.Lock | None = None,
                  on_sample: Callable[[str, bytes, float], None] | None = None):
-        from cyclonedds.core import GuardCondition, ReadCondition, SampleState, ViewState, InstanceState, WaitSet
+        from cyclonedds.core import GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet
 
         self.options = options if options is not None else Px4DdsOptions()
         if self.options.motor_index is not None and sorted(self.options.motor_index) != sorted(set(
@@ -421,10 +419,9 @@ class Px4DdsFlightController:
                                                        self.options, self._now_us(), 1.0 if armed else 0.0))
 
     def request_mode(self, mode: FlightMode) -> None:
-        if mode not in MODE_REQUEST:
-            raise ValueError(f"mode {mode!r} cannot be requested")
+        main_mode = requested_main_mode(mode)
         self._write("vehicle_command", vehicle_command(px.VehicleCommand.VEHICLE_CMD_DO_SET_MODE, self.options,
-                                                       self._now_us(), 1.0, float(MODE_REQUEST[mode])))
+                                                       self._now_us(), 1.0, float(main_mode)))
 
     # -- bookkeeping -------------------------------------------------------------------------
 

@@ -210,10 +210,6 @@ class VehicleCommand(IdlStruct, typename=_type_name("VehicleCommand")):
     VEHICLE_CMD_COMPONENT_ARM_DISARM = 400
 
 
-#: PX4 custom main modes (``px4_custom_mode.h``), DO_SET_MODE's param2 with param1 = 1
-PX4_CUSTOM_MAIN_MODE = {"manual": 1, "altctl": 2, "position": 3, "auto": 4, "acro": 5, "offboard": 6,
-                        "stabilized": 7}
-
 #: the topics the runtime uses: (PX4 topic, type, direction seen from PX4)
 TOPICS = {
     "odometry": ("/fmu/out/vehicle_odometry", VehicleOdometry),

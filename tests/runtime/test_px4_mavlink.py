@@ -12,7 +12,6 @@ import time
 
 import numpy as np
 import pytest
-
 from borinot_runtime.fakes.px4_mavlink_peer import FakePx4Mavlink
 from borinot_runtime.interfaces import FlightMode
 from borinot_runtime.thrust_map import default_thrust_map

@@ -42,6 +42,24 @@ def add_commands(sub, fmt, mission_names: str) -> None:
                         "127.0.0.1: PX4's topics, types, QoS and rates, the thrust map to ESC commands) or "
                         "'px4-mavlink' (MAVLink 2 against a fake PX4 1.13: heartbeats, acknowledged commands, "
                         "ODOMETRY, SET_ACTUATOR_CONTROL_TARGET)")
+    f.add_argument("--px4", metavar="LINK", default=None,
+                   help="the robot's PX4: 'dds' (uXRCE-DDS through the agent; CYCLONEDDS_URI picks the interface) "
+                        "or 'udp://HOST:PORT' (MAVLink: the local address PX4 sends to, e.g. udp://0.0.0.0:14540); "
+                        "today only with --dry-run")
+    f.add_argument("--odri", metavar="IFACE", default=None,
+                   help="the Ethernet interface of the ODRI master board (root or CAP_NET_RAW); only with --dry-run")
+    f.add_argument("--odri-version", type=int, choices=[3, 4], default=3,
+                   help="the master board's protocol: 3 (PyPI SDK, Borinot's fork) or 4 (master-board >= 1.0.6)")
+    f.add_argument("--thrust-map", metavar="MAP.yaml", default=None,
+                   help="the thrust map (borinot thrust-map fit); default: the datasheet map")
+    f.add_argument("--dry-run", action="store_true",
+                   help="with --px4/--odri: connect, check versions, modes, rates, battery and joints, stream idle "
+                        "commands for --duration seconds, print what is seen; never arms")
+    f.add_argument("--duration", type=_float_range(0.5, 600.0), default=5.0, metavar="S",
+                   help="--dry-run: how long to watch the links (default %(default)s s)")
+    f.add_argument("--dds-domain", type=_int_range(0, 232), default=0, metavar="ID",
+                   help="--px4 dds: the DDS domain (PX4's UXRCE_DDS_DOM_ID, default 0)")
+    f.add_argument("--dds-loopback", action="store_true", help="--px4 dds: DDS on 127.0.0.1 only (a local fake PX4)")
     f.add_argument("--log", metavar="FILE.mcap", help="write the flight log (MCAP, opens in Foxglove)")
     f.add_argument("--iters", type=_int_range(1, 100), default=1, metavar="N",
                    help="MPC solver iterations per tick, 1 to 100 (default %(default)s)")
@@ -131,10 +149,13 @@ def cmd_fly(args) -> int:
         _setup_jax,
     )
 
+    if args.px4 is not None or args.odri is not None or args.dry_run:
+        return _cmd_dry_run(args)
     try:
         if args.sim is None:
-            raise _BadOption("--sim", "expected --sim [LINK]: flying the real robot needs the ODRI driver "
-                                      "(not in this release)")
+            raise _BadOption("--sim", "expected --sim [LINK] (the simulated vehicle), or --px4/--odri with "
+                                      "--dry-run (flying the real robot from the command line is not in this "
+                                      "release)")
         log_path = None
         if args.log:
             log_path = Path(args.log)
@@ -186,6 +207,62 @@ def cmd_fly(args) -> int:
     if summary.get("stopped"):
         return EXIT_INTERRUPTED
     return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
+
+
+def _cmd_dry_run(args) -> int:
+    """``fly MISSION --px4 … --odri … --dry-run``: everything validated before any link opens."""
+    from borinot_jax._validate import ConfigError
+    from borinot_jax.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, _BadOption, _fail, _log
+
+    try:
+        if not args.dry_run:
+            raise _BadOption("--px4/--odri", "only with --dry-run in this release (it checks the links and never "
+                                             "arms); flying the real robot from the command line is the next step")
+        if args.px4 is None and args.odri is None:
+            raise _BadOption("--dry-run", "expected --px4 LINK and/or --odri IFACE: the links to check")
+        if args.sim is not None:
+            raise _BadOption("--sim", "--sim flies the simulated vehicle; --dry-run checks the robot's links")
+        from .dry_run import parse_px4_url
+
+        if args.px4 is not None:
+            try:
+                parse_px4_url(args.px4)
+            except ValueError as e:
+                raise _BadOption("--px4", str(e)) from None
+        if args.odri is not None:
+            import socket
+
+            try:
+                socket.if_nametoindex(args.odri)  # this network namespace's interfaces (not /sys's)
+            except OSError:
+                raise _BadOption("--odri", f"no network interface {args.odri!r} (see 'ip link')") from None
+        from .thrust_map import default_thrust_map, load_thrust_map
+
+        tmap = default_thrust_map() if args.thrust_map is None else load_thrust_map(args.thrust_map)
+        from borinot_jax.missions import load_mission
+
+        spec = None if args.mission.endswith(".npz") else load_mission(args.mission)
+    except (ConfigError, _BadOption, OSError, ValueError) as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    from .dry_run import dry_run
+    from .transports.odri_ethernet import LimbConfig
+
+    log = _log(args)
+    nr = len(spec.robot.description.rotors) if spec is not None else 6
+    nj = spec.robot.description.pin_model.nv - 6 if spec is not None else 2
+    limb = LimbConfig()
+    if args.odri is not None and nj != limb.nj:
+        return _fail(f"--odri: the mission's robot has {nj} joints, the limb configuration {limb.nj}", EXIT_BAD_INPUT)
+    report = dry_run(px4=args.px4, odri=args.odri, odri_version=args.odri_version, thrust_map=tmap, nr=nr,
+                     limb=limb, duration_s=args.duration, dds_domain=args.dds_domain, dds_loopback=args.dds_loopback,
+                     progress=log)
+    for c in report["checks"]:
+        log(f"  {'ok  ' if c['ok'] else 'FAIL'}  {c['name']}: {c['detail']}")
+    log("dry run: every check passed (nothing was armed)" if report["ok"] else "dry run: some checks FAILED "
+        "(nothing was armed)")
+    if args.json:
+        print(json.dumps(report, default=str))
+    return EXIT_OK if report["ok"] else EXIT_NOT_CONVERGED
 
 
 def cmd_replay(args) -> int:

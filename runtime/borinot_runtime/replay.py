@@ -104,6 +104,10 @@ def replay_log(path, *, tolerance: float = 1e-9, tracking: str | None = None, pr
     if not offline or not log.count("/loop"):
         raise ValueError(f"{path}: not a replayable flight log (no /offline_plan or /loop: written by an older "
                          "runtime, or cut before the flight started)")
+    sources = {r.get("source", "sil") for _, r in log.topic("/inputs/raw")} - {"sil"}
+    if sources:  # their samples are logged (CDR, MAVLink bytes), but only the SIL link decodes in a replay yet
+        raise ValueError(f"{path}: the flight controller was reached over {', '.join(sorted(sources))}; a replay "
+                         "re-decodes only logs of 'borinot fly --sim' (the SIL link) today")
     cfg = meta.get("config") or {}
     flight_cfg = dict(cfg.get("flight") or {})
     flight_cfg["watchdogs"] = WatchdogConfig(**flight_cfg.get("watchdogs", {}))

@@ -105,7 +105,7 @@ print(json.dumps({"acked": acked, "session": robot.GetSessionId(), "protocol": r
 """
 
 SDK_REFS = [dict(position_rad=1.234, velocity_radps=-2.5, current_a=0.25, kp=0.5, kd=0.01, i_sat=3.0),
-            dict(position_rad=-3.0, velocity_radps=10.0, current_a=-1.5, kp=4.0, kd=0.8, i_sat=20.0)]  # beyond v4's signed range
+            dict(position_rad=-3.0, velocity_radps=10.0, current_a=-1.5, kp=4.0, kd=0.8, i_sat=20.0)]  # > v4's range
 SENSOR_VALUES = [(2.5, -12.0, 0.75), (-1.25, 30.0, -2.0)] + [(0.0, 0.0, 0.0)] * 10
 
 
@@ -134,14 +134,32 @@ def sdk_scenario(version, sdk_python):
             "mode0": decoded.modes[0] if decoded else None, "board": board.stats()}
 
 
+def dry_run_scenario(version):
+    """``borinot fly hover --odri eodri0 --dry-run`` (a child process: it inherits the namespace)."""
+    board, thread = start_board(version)
+    run = subprocess.run([sys.executable, "-m", "borinot_jax.cli", "fly", "hover", "--odri", PC, "--odri-version",
+                          str(version), "--dry-run", "--duration", "1", "--json"], capture_output=True, text=True,
+                         timeout=60)
+    board.stop()
+    thread.join(2)
+    last = run.stdout.strip().splitlines()[-1] if run.stdout.strip() else "null"
+    return {"returncode": run.returncode, "stderr": run.stderr[-2000:], "report": json.loads(last),
+            "board": board.stats()}
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("scenario", choices=["driver", "sdk"])
+    ap.add_argument("scenario", choices=["driver", "sdk", "dry-run"])
     ap.add_argument("--version", type=int, default=3)
     ap.add_argument("--sdk-python", default=None)
     args = ap.parse_args()
     setup()
-    out = driver_scenario(args.version) if args.scenario == "driver" else sdk_scenario(args.version, args.sdk_python)
+    if args.scenario == "driver":
+        out = driver_scenario(args.version)
+    elif args.scenario == "sdk":
+        out = sdk_scenario(args.version, args.sdk_python)
+    else:
+        out = dry_run_scenario(args.version)
     print(json.dumps(out, default=str))
 
 

@@ -258,3 +258,18 @@ def test_hover_flies_through_the_px4_mavlink_transport_and_the_fake_px4(hover_fl
     t = np.array([r["t_received"] for r in raw if r.get("topic") == "ODOMETRY"])
     rate = (t.size - 1) / (t[-1] - t[0])
     assert 200 < rate < 260, rate
+
+
+def test_a_log_of_a_px4_link_flight_is_refused_by_replay_with_the_reason(tmp_path):
+    """Its inputs are logged (CDR / MAVLink bytes) but only SIL datagrams are re-decoded today."""
+    from borinot_runtime.log import FlightLogger, read_log
+    from borinot_runtime.replay import replay_log
+
+    path = tmp_path / "f.mcap"
+    with FlightLogger(path) as logger:
+        logger.log_meta("hover", "borinot", config={})
+        logger.log("/offline_plan", 0.0, {"states": [[0.0]], "controls": [[0.0]], "dt_s": 0.02})
+        logger.log("/loop", 0.0, {"t": 0.0})
+        logger.log("/inputs/raw", 0.0, {"source": "px4-dds", "topic": "odometry", "data": b"\x00", "t_received": 0.0})
+    with pytest.raises(ValueError, match="over px4-dds"):
+        replay_log(read_log(path))

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from borinot_runtime.interfaces import JointCommand
 from borinot_runtime.transports import odri_protocol as op
 from borinot_runtime.transports.odri_ethernet import LimbConfig
@@ -216,3 +215,15 @@ def test_the_real_odri_sdk_drives_the_fake_board_byte_for_byte():
         assert (pos, vel, cur) == pytest.approx((m.position_rad, m.velocity_radps, m.current_a), rel=1e-6, abs=1e-6)
         assert enabled and ready
     assert sdk["sensors_lost"] <= 5
+
+
+@needs_netns
+@pytest.mark.parametrize("version", op.VERSIONS)
+def test_odri_dry_run_finds_the_board_and_its_joints_and_leaves_the_motors_disabled(version):
+    r = in_netns("dry-run", "--version", str(version))
+    assert r["returncode"] == 0, r["stderr"]
+    c = {k["name"]: k for k in r["report"]["checks"]}
+    assert c["master board found"]["ok"] and f"protocol v{version}" in c["master board found"]["detail"]
+    assert c["joints' µDrivers connected"]["ok"] and c["joints inside their limits"]["ok"]
+    assert c["no driver error"]["ok"] and c["packet loss"]["ok"]
+    assert r["board"]["commands"] >= 300 and r["board"]["state"] in ("active_control", "wifi_eth_error")

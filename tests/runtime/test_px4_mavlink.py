@@ -7,7 +7,6 @@ the thrust map and the fake's rotor curve to 1 %.
 """
 
 import math
-import threading
 import time
 
 import numpy as np
@@ -18,6 +17,8 @@ from borinot_runtime.thrust_map import default_thrust_map
 from borinot_runtime.transports import px4_mavlink as pm
 from borinot_runtime.transports import sil_protocol as sp
 from pymavlink.dialects.v20 import common as mavlink
+
+from .peers import MiniVehicle
 
 pytestmark = pytest.mark.timeout(120)
 YAW_90 = np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])
@@ -94,36 +95,6 @@ def test_battery_and_actuator_slots():
 
 
 # --- the link, end to end ---------------------------------------------------------------------
-
-
-class MiniVehicle:
-    """The fake PX4 served at 1 kHz by a thread, with a vehicle that obeys arm and mode
-    messages and reports a fixed pose (enough for the link; flights use the SIL vehicle)."""
-
-    def __init__(self, fake: FakePx4Mavlink):
-        self.fake, self.armed, self.mode, self.got = fake, False, FlightMode.POSITION, []
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self.run, daemon=True)
-        self.thread.start()
-
-    def run(self):
-        while not self.stop.is_set():
-            t = time.monotonic()
-            for msg in self.fake.poll(t):
-                self.got.append(msg)
-                if isinstance(msg, sp.ArmMsg):
-                    self.armed = msg.armed
-                elif isinstance(msg, sp.ModeMsg):
-                    self.mode = msg.mode
-            self.fake.publish(sp.StatusMsg(self.armed, self.mode), t)
-            self.fake.publish(sp.OdometryMsg(t, np.array([1.0, 2.0, 3.0]), YAW_90, np.zeros(3), np.zeros(3)), t)
-            self.fake.publish(sp.BatteryMsg(23.0, 10.0, math.nan), t)
-            time.sleep(0.001)
-
-    def close(self):
-        self.stop.set()
-        self.thread.join(2.0)
-        self.fake.close()
 
 
 def make_link(version=(1, 13, 3), drop_first_commands=0, **options):

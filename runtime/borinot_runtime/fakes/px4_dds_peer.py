@@ -49,13 +49,15 @@ class FakePx4Dds:
 
     ``poll(t)`` takes what the runtime wrote and returns it as vehicle messages;
     ``publish(msg, t)`` turns a vehicle message into PX4's (returns False for messages that
-    are not the flight controller's, e.g. joint states).
+    are not the flight controller's, e.g. joint states). ``history_depth``: reader depths per
+    topic (default: 1, the newest sample wins, as PX4's uORB queue of one; vehicle commands 8).
     """
 
     FC_MESSAGES = (sp.OdometryMsg, sp.StatusMsg, sp.BatteryMsg)
 
     def __init__(self, nr: int, options: pd.Px4DdsOptions | None = None, *, thrust_map: ThrustMap | None = None,
-                 odometry_rate_hz: float = 100.0, battery_rate_hz: float = 1.0, voltage_v: float = 22.2):
+                 odometry_rate_hz: float = 100.0, battery_rate_hz: float = 1.0, voltage_v: float = 22.2,
+                 history_depth: dict[str, int] | None = None):
         self.options = options if options is not None else pd.Px4DdsOptions()
         self.nr = int(nr)
         self.thrust_map = thrust_map if thrust_map is not None else default_thrust_map()
@@ -67,7 +69,7 @@ class FakePx4Dds:
         self._t_odometry = -math.inf
         self._t_battery = -math.inf
         self._dds = pd.DdsEndpoints(self.options, read=["offboard_control_mode", "actuator_motors", "vehicle_command"],
-                                    write=["odometry", "status", "battery"])
+                                    write=["odometry", "status", "battery"], history_depth=history_depth)
         slots = self.options.motor_index
         self._slots = list(range(self.nr)) if slots is None else list(slots)
 

@@ -293,7 +293,7 @@ class OdriMasterBoard:
         return self.state.get()
 
     def _packet(self, command: JointCommand | None) -> bytes:
-        drivers = [op.DriverCommand() for _ in range(self._n_drivers)]
+        drivers = [op.DISABLED] * self._n_drivers
         motors = {d: [op.MotorCommand(), op.MotorCommand()] for d in range(self._n_drivers)}
         enabled_motors = {d: [False, False] for d in range(self._n_drivers)}
         if command is not None and self._enabled:

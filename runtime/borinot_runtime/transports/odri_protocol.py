@@ -174,6 +174,9 @@ def _pack_driver_command(version: int, d: DriverCommand) -> bytes:
     return DRIVER_COMMAND[version].pack(d.mode, *encode_motor_fields(version, d.motors))
 
 
+_DISABLED_BYTES = {v: _pack_driver_command(v, DISABLED) for v in VERSIONS}
+
+
 def encode_init(version: int, session_id: int) -> bytes:
     return INIT.pack(_check_version(version), session_id & 0xFFFF)
 
@@ -183,7 +186,8 @@ def encode_command(version: int, session_id: int, drivers: list[DriverCommand], 
     _check_version(version)
     if len(drivers) > N_DRIVERS:
         raise ValueError(f"{len(drivers)} drivers: the board has {N_DRIVERS}")
-    body = b"".join(_pack_driver_command(version, d) for d in list(drivers) + [DISABLED] * (N_DRIVERS - len(drivers)))
+    body = b"".join(_DISABLED_BYTES[version] if d is DISABLED else _pack_driver_command(version, d)
+                    for d in list(drivers) + [DISABLED] * (N_DRIVERS - len(drivers)))
     return struct.pack("<H", session_id & 0xFFFF) + body + struct.pack("<H", command_index & 0xFFFF)
 
 

@@ -140,7 +140,8 @@ class DdsEndpoints:
     """One participant with readers and writers of PX4 topics (both sides use it: the runtime
     reads ``/fmu/out`` and writes ``/fmu/in``; the fake PX4 the reverse)."""
 
-    def __init__(self, options: Px4DdsOptions, read: list[str], write: list[str]):
+    def __init__(self, options: Px4DdsOptions, read: list[str], write: list[str],
+                 history_depth: dict[str, int] | None = None):
         from cyclonedds.domain import DomainParticipant
         from cyclonedds.pub import DataWriter
         from cyclonedds.sub import DataReader
@@ -151,14 +152,15 @@ class DdsEndpoints:
         _acquire_domain(options.domain_id, options.config)
         self.participant = DomainParticipant(options.domain_id)
         self.readers, self.writers = {}, {}
+        depth = _DEPTH | (history_depth or {})
         for key in read + write:
             name, typ = px.TOPICS[key]
             out_of_px4 = name.startswith("/fmu/out/")
             topic = Topic(self.participant, px.dds_topic(name, options.namespace), typ)
             if key in read:
-                self.readers[key] = DataReader(self.participant, topic, qos=_qos(False, _DEPTH.get(key, 1)))
+                self.readers[key] = DataReader(self.participant, topic, qos=_qos(False, depth.get(key, 1)))
             else:
-                self.writers[key] = DataWriter(self.participant, topic, qos=_qos(out_of_px4, _DEPTH.get(key, 1)))
+                self.writers[key] = DataWriter(self.participant, topic, qos=_qos(out_of_px4, depth.get(key, 1)))
 
     def matched(self) -> dict[str, int]:
         """Matched peers per endpoint (discovery has completed when every count is >= 1)."""

@@ -6,6 +6,7 @@ Links (each against its fake peer, :mod:`borinot_runtime.fakes`):
 - ``sil``: the SIL UDP protocol (the reference);
 - ``px4-dds``: PX4 uXRCE-DDS types on Cyclone DDS, 127.0.0.1 only;
 - ``px4-mavlink``: MAVLink 2 (pymavlink) on UDP 127.0.0.1;
+- ``px4-fork``: the Borinot PX4 fork's microRTPS frames on UDP 127.0.0.1 (codec and flights);
 - ``odri``: the master board's raw Ethernet on a veth pair in a private network namespace
   (root; skipped with the reason elsewhere).
 
@@ -105,6 +106,15 @@ def codec_costs() -> dict:
     out["mavlink SET_ACTUATOR_CONTROL_TARGET: thrust map + pack"] = per_call_us(
         lambda: mav.set_actuator_control_target_encode(1, 0, 1, 1, pm.actuator_controls(
             tmap.command_for(np.full(6, 5.0), 22.2)[0], None)).pack(mav))
+
+    from borinot_runtime.transports import px4_fork as pf
+
+    out["fork actuator_direct_control: ucdr + frame"] = per_call_us(lambda: pf.encode_frame(
+        9, 2, 1, pf.ucdr_encode("actuator_direct_control", {"timestamp": 1, "noutputs": 16, "output": [0.1] * 16})))
+    lpos = pf.encode_frame(3, 1, 1, pf.ucdr_encode("vehicle_local_position", {"xy_valid": True}))
+    parser = pf.FrameParser(2)
+    out["fork vehicle_local_position: parse frame + ucdr"] = per_call_us(
+        lambda: [pf.ucdr_decode("vehicle_local_position", p) for *_, p in parser.feed(lpos)])
 
     d = op.DriverCommand(True, (True, True), 5, motors=(op.MotorCommand(1.0, 2.0, 0.5, 0.3, 0.01, 4.0),) * 2)
     out["odri command encode (1 driver)"] = per_call_us(lambda: op.frame(op.encode_command(3, 1, [d], 1)))
@@ -293,7 +303,8 @@ def flight(mission: str, link: str) -> dict:
     lat = (s.get("vehicle") or {}).get("command_latency_ms") or {}
     return {"status": s["status"], "pos_rms_cm": 100 * s["pos_rms_m"], "pos_max_cm": 100 * s["pos_max_m"],
             "overruns": s["overruns"], "mpc_deadline_misses": s["mpc_deadline_misses"], "mpc_ticks": s["mpc_ticks"],
-            "command_latency_p50_ms": lat.get("p50"), "command_latency_p99_ms": lat.get("p99")}
+            "command_latency_p50_ms": lat.get("p50"), "command_latency_p99_ms": lat.get("p99"),
+            "loop_period_max_ms": s["loop_period_ms"]["max"], "last_events": s.get("last_events", [])[-3:]}
 
 
 def main() -> None:
@@ -329,7 +340,7 @@ def main() -> None:
     if args.flights:
         result["flights"] = {}
         print(f"\nflights of {args.mission}")
-        for link in ("sil", "px4-dds", "px4-mavlink"):
+        for link in ("sil", "px4-dds", "px4-mavlink", "px4-fork"):
             r = result["flights"][link] = flight(args.mission, link)
             print(f"  {link:<12s} {json.dumps(r)}", flush=True)
     RESULTS.parent.mkdir(exist_ok=True)

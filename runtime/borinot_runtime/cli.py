@@ -35,17 +35,20 @@ def add_commands(sub, fmt, mission_names: str) -> None:
                                          "converge (the log is still written)",
                                          ": the vehicle lands first, the log is complete"))
     f.add_argument("mission", help="a bundled mission name, a mission .yaml file, or a trajectory .npz")
-    f.add_argument("--sim", nargs="?", const="sil", default=None, choices=["sil", "px4-dds", "px4-mavlink"],
+    f.add_argument("--sim", nargs="?", const="sil", default=None,
+                   choices=["sil", "px4-dds", "px4-mavlink", "px4-fork"],
                    metavar="LINK",
                    help="fly the simulated vehicle; LINK: how its flight controller is reached: 'sil' (default, "
                         "the SIL UDP protocol), 'px4-dds' (the PX4 uXRCE-DDS transport against a fake PX4 on "
                         "127.0.0.1: PX4's topics, types, QoS and rates, the thrust map to ESC commands) or "
                         "'px4-mavlink' (MAVLink 2 against a fake PX4 1.13: heartbeats, acknowledged commands, "
-                        "ODOMETRY, SET_ACTUATOR_CONTROL_TARGET)")
+                        "ODOMETRY, SET_ACTUATOR_CONTROL_TARGET) or 'px4-fork' (the Borinot PX4 fork's microRTPS "
+                        "link: MOTORCTL, actuator_direct_control)")
     f.add_argument("--px4", metavar="LINK", default=None,
                    help="the robot's PX4: 'dds' (uXRCE-DDS through the agent; CYCLONEDDS_URI picks the interface) "
-                        "or 'udp://HOST:PORT' (MAVLink: the local address PX4 sends to, e.g. udp://0.0.0.0:14540); "
-                        "today only with --dry-run")
+                        "or 'udp://HOST:PORT' (MAVLink: the local address PX4 sends to, e.g. udp://0.0.0.0:14540) "
+                        "or 'fork[://HOST:PORT]' (the Borinot PX4 fork's microRTPS, default 0.0.0.0:2020); today "
+                        "only with --dry-run")
     f.add_argument("--odri", metavar="IFACE", default=None,
                    help="the Ethernet interface of the ODRI master board (root or CAP_NET_RAW); only with --dry-run")
     f.add_argument("--odri-version", type=int, choices=[3, 4], default=3,

@@ -40,14 +40,18 @@ class Check:
 
 
 def parse_px4_url(text: str) -> tuple[str, tuple[str, int] | None]:
-    """``dds`` -> ("dds", None); ``udp://HOST:PORT`` -> ("mavlink", (HOST, PORT)); ValueError else."""
+    """``dds`` -> ("dds", None); ``udp://HOST:PORT`` -> ("mavlink", (HOST, PORT)); ``fork`` or
+    ``fork://HOST:PORT`` -> ("fork", our microRTPS address, default 0.0.0.0:2020); ValueError else."""
     if text == "dds":
         return "dds", None
+    if text == "fork":
+        return "fork", ("0.0.0.0", 2020)
     u = urlparse(text)
-    if u.scheme == "udp" and u.hostname and u.port:
-        return "mavlink", (u.hostname, u.port)
-    raise ValueError(f"expected 'dds' or 'udp://HOST:PORT' (the local address PX4's MAVLink sends to, e.g. "
-                     f"udp://0.0.0.0:14540), got {text!r}")
+    if u.scheme in ("udp", "fork") and u.hostname and u.port:
+        return ("mavlink" if u.scheme == "udp" else "fork"), (u.hostname, u.port)
+    raise ValueError(f"expected 'dds', 'udp://HOST:PORT' (the local address PX4's MAVLink sends to, e.g. "
+                     f"udp://0.0.0.0:14540) or 'fork[://HOST:PORT]' (the Borinot fork's microRTPS agent address, "
+                     f"default 0.0.0.0:2020), got {text!r}")
 
 
 def _odometry_checks(rate_hz: float, last, rejected: int) -> list[Check]:
@@ -68,6 +72,10 @@ def _px4(kind: str, address, thrust_map, nr: int, duration_s: float, dds_domain:
 
         fc = Px4DdsFlightController(thrust_map, nr, Px4DdsOptions(domain_id=dds_domain,
                                                                    config=LOOPBACK_CONFIG if dds_loopback else None))
+    elif kind == "fork":
+        from .transports.px4_fork import Px4ForkFlightController, Px4ForkOptions
+
+        fc = Px4ForkFlightController(thrust_map, nr, Px4ForkOptions(bind=address))
     else:
         from .transports.px4_mavlink import Px4MavlinkFlightController, Px4MavlinkOptions
 
@@ -79,6 +87,13 @@ def _px4(kind: str, address, thrust_map, nr: int, duration_s: float, dds_domain:
             found = fc.wait_for_px4(min(5.0, duration_s + 2.0))
             checks.append(Check("PX4 found", found, f"DDS domain {dds_domain}: matched endpoints {fc.matched()}"))
             checks.append(Check("per-motor commands", found, "uXRCE-DDS ActuatorMotors (needs PX4 >= 1.15)"))
+        elif kind == "fork":
+            found = fc.wait_for_px4(min(5.0, duration_s + 2.0))
+            checks.append(Check("PX4 found", found, f"microRTPS on UDP port {fc.port}: "
+                                                    + ("vehicle_control_mode received" if found else
+                                                       "no vehicle_control_mode (is micrortps_client started "
+                                                       "with -i <this machine>?)")))
+            checks.append(Check("per-motor commands", found, "the fork's MOTORCTL: actuator_direct_control"))
         else:
             from .transports.px4_mavlink import UnsupportedAutopilot
 

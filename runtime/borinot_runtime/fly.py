@@ -105,7 +105,8 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     ``sim_link``: how the flight controller is reached: ``"sil"`` (the SIL protocol) or
     ``"px4-dds"`` (the PX4 uXRCE-DDS transport against the vehicle's fake PX4, on a DDS domain
     of its own on 127.0.0.1; the joints stay on the SIL link) or ``"px4-mavlink"`` (the MAVLink
-    transport against a fake PX4 1.13 on UDP 127.0.0.1); ``thrust_map``: the runtime's
+    transport against a fake PX4 1.13 on UDP 127.0.0.1) or ``"px4-fork"`` (the Borinot fork's
+    microRTPS link against a fake of it, UDP 127.0.0.1); ``thrust_map``: the runtime's
     thrust -> ESC command map for PX4 links (default :func:`~.thrust_map.default_thrust_map`).
     """
     import threading
@@ -147,20 +148,27 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     link = SilLink(model.nr, model.nj, on_packet=on_packet)
     handle = fc = None
     try:
-        domain, mavlink_port = 0, None
-        if sim_link == "px4-dds":
+        domain, mavlink_port, fork_port = 0, None, None
+        if sim_link == "px4-fork":
+            fc = _px4_fork_flight_controller(model.nr, link, logger, thrust_map)
+            fork_port = fc.port
+        elif sim_link == "px4-dds":
             fc, domain = _px4_dds_flight_controller(model.nr, link, logger, thrust_map)
         elif sim_link == "px4-mavlink":
             fc = _px4_mavlink_flight_controller(model.nr, link, logger, thrust_map)
             mavlink_port = fc.port
         handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port, cpus="all",
                                    realtime_priority=vehicle_priority, fc=sim_link, dds_domain=domain,
-                                   mavlink_port=mavlink_port)
+                                   mavlink_port=mavlink_port, fork_port=fork_port)
         link.set_vehicle_port(handle.vehicle_port)
         if fc is None:
             fc = link.flight_controller()
         elif sim_link == "px4-dds" and not fc.wait_for_px4(10.0):
             raise RuntimeError(f"the fake PX4 did not appear on DDS domain {domain}: matched {fc.matched()}")
+        elif sim_link == "px4-fork":
+            fc.set_pixhawk(("127.0.0.1", handle.info["fc_port"]))
+            if not fc.wait_for_px4(10.0):
+                raise RuntimeError("the fake PX4 fork sent no vehicle_control_mode within 10 s")
         elif sim_link == "px4-mavlink":
             info = fc.connect(10.0)
             progress(f"PX4 {info.version_text} over MAVLink at {info.address[0]}:{info.address[1]}")
@@ -192,7 +200,20 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     return summary
 
 
-SIM_LINKS = ("sil", "px4-dds", "px4-mavlink")
+SIM_LINKS = ("sil", "px4-dds", "px4-mavlink", "px4-fork")
+
+
+def _px4_fork_flight_controller(nr: int, link, logger, thrust_map):
+    """The Borinot fork's microRTPS link on an ephemeral UDP port of 127.0.0.1."""
+    from .thrust_map import default_thrust_map
+    from .transports.px4_fork import Px4ForkFlightController, Px4ForkOptions
+
+    on_sample = None
+    if logger is not None:
+        def on_sample(name, data, t):
+            logger.log("/inputs/raw", t, {"source": "px4-fork", "topic": name, "data": data, "t_received": t})
+    return Px4ForkFlightController(thrust_map or default_thrust_map(), nr, Px4ForkOptions(bind=("127.0.0.1", 0)),
+                                   clock=link.clock, input_lock=link.input_lock, on_sample=on_sample)
 
 
 def _px4_mavlink_flight_controller(nr: int, link, logger, thrust_map):

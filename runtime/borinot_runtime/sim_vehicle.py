@@ -87,7 +87,7 @@ _JOINT_COMMANDS = (sp.JointCommandMsg, sp.JointEnableMsg)
 
 #: the flight-controller links a SIL vehicle can offer (``--fc``): its own UDP protocol, or a fake
 #: PX4 on a real one (:mod:`.fakes`)
-FC_LINKS = ("sil", "px4-dds", "px4-mavlink")
+FC_LINKS = ("sil", "px4-dds", "px4-mavlink", "px4-fork")
 
 
 class _Timing:
@@ -258,6 +258,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="--fc px4-dds: keep DDS on 127.0.0.1 (else CYCLONEDDS_URI decides)")
     ap.add_argument("--mavlink-port", type=int, default=14540,
                     help="--fc px4-mavlink: the runtime's MAVLink UDP port on --host (PX4's onboard default 14540)")
+    ap.add_argument("--fork-port", type=int, default=2020,
+                    help="--fc px4-fork: the runtime's microRTPS UDP port on --host (the agent's 2020)")
     ap.add_argument("--px4-version", default="1.13.3",
                     help="--fc px4-mavlink: the firmware version the fake PX4 reports (>= 1.14: no per-motor path)")
     args = ap.parse_args(argv)
@@ -303,8 +305,15 @@ def main(argv: list[str] | None = None) -> int:
         peer = FakePx4Mavlink(len(desc.rotors), (args.host, args.mavlink_port), bind=(args.host, 0), version=version,
                               voltage_v=getattr(pm, "battery_voltage_v", 22.2))
 
+    elif args.fc == "px4-fork":
+        from .fakes.px4_fork_peer import FakePx4Fork
+
+        pm = getattr(desc, "power_model", None)
+        peer = FakePx4Fork(len(desc.rotors), (args.host, args.fork_port), bind=(args.host, 0),
+                           voltage_v=getattr(pm, "battery_voltage_v", 22.2))
+
     def ready(info):
-        extra = {"fc": args.fc} | ({"mavlink_port": peer.port} if args.fc == "px4-mavlink" else {})
+        extra = {"fc": args.fc} | ({"fc_port": peer.port} if args.fc in ("px4-mavlink", "px4-fork") else {})
         print("READY " + json.dumps(info | extra), flush=True)
 
     import gc
@@ -388,7 +397,7 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
                       cpus: str | None = "all", duration_s: float | None = None, realtime_priority: int = 0,
                       python: str = sys.executable, fc: str = "sil", dds_domain: int = 0,
                       dds_loopback: bool = True, mavlink_port: int | None = None,
-                      px4_version: str = "1.13.3") -> SimVehicleHandle:
+                      px4_version: str = "1.13.3", fork_port: int | None = None) -> SimVehicleHandle:
     """Start ``python -m borinot_runtime.sim_vehicle`` and wait for its READY line.
 
     The child inherits stderr, exits when this process dies, and by default may run on all
@@ -396,7 +405,8 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
     > 0 asks for SCHED_FIFO (a warning on stderr where not permitted). Raises TimeoutError or
     RuntimeError if it does not become ready. ``fc``: the flight controller's link
     (:data:`FC_LINKS`); ``"px4-dds"`` on DDS domain ``dds_domain``, loopback only by default;
-    ``"px4-mavlink"`` sending to the runtime's UDP ``mavlink_port``, reporting ``px4_version``.
+    ``"px4-mavlink"`` sending to the runtime's UDP ``mavlink_port``, reporting ``px4_version``;
+    ``"px4-fork"`` sending to the runtime's UDP ``fork_port`` (READY's ``fc_port``: the fake's).
     """
     if fc not in FC_LINKS:
         raise ValueError(f"fc {fc!r}: one of {FC_LINKS}")
@@ -427,6 +437,10 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
         if mavlink_port is None:
             raise ValueError("fc='px4-mavlink' needs the runtime's mavlink_port")
         cmd += ["--fc", fc, "--mavlink-port", str(int(mavlink_port)), "--px4-version", px4_version]
+    elif fc == "px4-fork":
+        if fork_port is None:
+            raise ValueError("fc='px4-fork' needs the runtime's fork_port")
+        cmd += ["--fc", fc, "--fork-port", str(int(fork_port))]
     process = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
     lines: queue.Queue = queue.Queue()
 

@@ -94,7 +94,7 @@ def test_no_px4_is_a_failed_check_not_a_traceback():
 @pytest.mark.parametrize("args, message", [
     (["--px4", "dds"], "only with --dry-run"),
     (["--dry-run"], "expected --px4 LINK and/or --odri IFACE"),
-    (["--px4", "ftp://x", "--dry-run"], "expected 'dds' or 'udp://HOST:PORT'"),
+    (["--px4", "ftp://x", "--dry-run"], "expected 'dds', 'udp://HOST:PORT'"),
     (["--px4", "dds", "--sim", "--dry-run"], "--sim flies the simulated vehicle"),
     (["--odri", "enosuch9", "--dry-run"], "no network interface 'enosuch9'"),
     (["--px4", "dds", "--dry-run", "--thrust-map", "/nonexistent/map.yaml"], "map.yaml"),
@@ -103,3 +103,20 @@ def test_bad_options_exit_2_before_any_link(args, message):
     run = borinot("fly", "hover", *args, timeout=30)
     assert run.returncode == 2, (run.returncode, run.stderr[-1000:])
     assert message in run.stderr and "Traceback" not in run.stderr
+
+
+def test_fork_dry_run_against_the_fake_fork():
+    from borinot_runtime.fakes.px4_fork_peer import FakePx4Fork
+
+    port = free_udp_port()
+    fake = FakePx4Fork(6, ("127.0.0.1", port))
+    vehicle = MiniVehicle(fake)
+    try:
+        run = borinot("fly", "hover", "--px4", f"fork://127.0.0.1:{port}", "--dry-run", "--duration", "1", "--json")
+    finally:
+        vehicle.close()
+    assert run.returncode == 0, run.stderr[-2000:]
+    c = checks(run)
+    assert c["PX4 found"]["ok"] and c["odometry rate"]["ok"] and c["PX4 disarmed"]["ok"], c
+    assert not any(isinstance(m, (sp.ArmMsg, sp.ModeMsg)) for m in vehicle.got)
+    assert fake.stats().get("in:actuator_direct_control", 0) == 0  # the fork gets nothing to apply

@@ -273,3 +273,17 @@ def test_a_log_of_a_px4_link_flight_is_refused_by_replay_with_the_reason(tmp_pat
         logger.log("/inputs/raw", 0.0, {"source": "px4-dds", "topic": "odometry", "data": b"\x00", "t_received": 0.0})
     with pytest.raises(ValueError, match="over px4-dds"):
         replay_log(read_log(path))
+
+
+def test_hover_flies_through_the_borinot_fork_link(hover_flight, tmp_path):
+    """The flight over the Borinot PX4 fork's microRTPS link: MOTORCTL by DO_SET_MODE(1, 10),
+    actuator_direct_control in [-1, 1], state from local position + attitude + rates."""
+    s = fly(hover_flight, tmp_path, relaxed=True, sim_link="px4-fork")
+    assert s["final_state"] == "disarmed", (s["last_events"], s["error"])
+    assert s["pos_rms_m"] < 0.05, s["pos_rms_m"]
+    px4, peer = s["px4"], s["vehicle"]["flight_controller_peer"]
+    assert not {k: v for k, v in px4["rejected"].items() if v}, px4["rejected"]
+    assert peer["in:vehicle_command"] >= 4  # arm, MOTORCTL, ..., POSCTL or disarm
+    assert peer["in:actuator_direct_control"] > 0.9 * px4["sent"]["actuator_direct_control"]
+    assert px4["received"]["vehicle_local_position"] > 100 * s["mission_s"]
+    assert s["link"]["rejected"] == {} and s["vehicle"]["rejected"] == {}

@@ -93,7 +93,7 @@ def codec_costs() -> dict:
         lambda: pd.odometry_from_px4(px.VehicleOdometry.deserialize(cdr), 0.0))
     tmap = default_thrust_map()
     out["dds ActuatorMotors: thrust map + serialize"] = per_call_us(lambda: px.ActuatorMotors(
-        timestamp=1, control=pd.motor_controls(tmap.command_for(np.full(6, 5.0), 22.2)[0], None)).serialize())
+        timestamp=1, control=list(tmap.command_for(np.full(6, 5.0), 22.2)[0]) + [float("nan")] * 6).serialize())
 
     mav = mavlink.MAVLink(None, 1, 1)
     nan21 = [float("nan")] * 21
@@ -104,8 +104,8 @@ def codec_costs() -> dict:
     out["mavlink ODOMETRY parse + -> ENU"] = per_call_us(
         lambda: pm.odometry_from_mavlink(parser.parse_buffer(raw)[0], 0.0))
     out["mavlink SET_ACTUATOR_CONTROL_TARGET: thrust map + pack"] = per_call_us(
-        lambda: mav.set_actuator_control_target_encode(1, 0, 1, 1, pm.actuator_controls(
-            tmap.command_for(np.full(6, 5.0), 22.2)[0], None)).pack(mav))
+        lambda: mav.set_actuator_control_target_encode(1, 0, 1, 1, list(
+            2.0 * tmap.command_for(np.full(6, 5.0), 22.2)[0] - 1.0) + [-1.0, -1.0]).pack(mav))
 
     from borinot_runtime.transports import px4_fork as pf
 

@@ -93,6 +93,7 @@ def plan_from_file(path: Path) -> OfflinePlan:
 def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail", iterations: int = 1,
             horizon: int = 35, tracking: str = "riccati", vehicle_options=None, flight_config=None,
             fault=None, mpc=None, vehicle_priority: int = 70, sim_link: str = "sil", thrust_map=None,
+            odri: tuple[str, str] | None = None, odri_version: int = 3, odri_timeout_s: float = 0.020,
             progress=print) -> dict:
     """Fly ``plan`` on the simulated vehicle; returns the JSON summary (FlightReport + log path).
 
@@ -108,6 +109,10 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     transport against a fake PX4 1.13 on UDP 127.0.0.1) or ``"px4-fork"`` (the Borinot fork's
     microRTPS link against a fake of it, UDP 127.0.0.1); ``thrust_map``: the runtime's
     thrust -> ESC command map for PX4 links (default :func:`~.thrust_map.default_thrust_map`).
+    ``odri``: (our interface, the vehicle's interface), two ends of a veth pair: the joints
+    through the ODRI driver and a fake master board instead of the SIL link (root; the caller
+    sets the pair up, e.g. in a private network namespace); ``odri_timeout_s``: the fake board's
+    control timeout (the firmware's 20 ms; this shared VM's stalls exceed it now and then).
     """
     import threading
 
@@ -146,7 +151,7 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     if sim_link not in SIM_LINKS:
         raise ValueError(f"sim_link {sim_link!r}: one of {SIM_LINKS}")
     link = SilLink(model.nr, model.nj, on_packet=on_packet)
-    handle = fc = None
+    handle = fc = joints = None
     try:
         domain, mavlink_port, fork_port = 0, None, None
         if sim_link == "px4-fork":
@@ -157,9 +162,23 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
         elif sim_link == "px4-mavlink":
             fc = _px4_mavlink_flight_controller(model.nr, link, logger, thrust_map)
             mavlink_port = fc.port
-        handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port, cpus="all",
+        handle = spawn_sim_vehicle(plan.platform, plan.xs[0], options, runtime_port=link.port, cpus=_vehicle_cpus(),
                                    realtime_priority=vehicle_priority, fc=sim_link, dds_domain=domain,
-                                   mavlink_port=mavlink_port, fork_port=fork_port)
+                                   mavlink_port=mavlink_port, fork_port=fork_port,
+                                   odri_iface=odri[1] if odri else None, odri_version=odri_version,
+                                   odri_timeout_s=odri_timeout_s)
+        joints = link.joint_driver() if model.nj else None
+        if odri is not None and model.nj:
+            import gc
+
+            from .transports.odri_ethernet import OdriMasterBoard
+
+            # the flight's own full collection (Flight.run) would hold the GIL for ~0.25 s with the
+            # board's 20 ms timeout running: collect and freeze now, before the link has a deadline
+            gc.collect()
+            gc.freeze()
+            joints = OdriMasterBoard(odri[0], odri_version, clock=link.clock, input_lock=link.input_lock)
+            joints.connect(5.0)
         link.set_vehicle_port(handle.vehicle_port)
         if fc is None:
             fc = link.flight_controller()
@@ -172,7 +191,7 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
         elif sim_link == "px4-mavlink":
             info = fc.connect(10.0)
             progress(f"PX4 {info.version_text} over MAVLink at {info.address[0]}:{info.address[1]}")
-        vehicle = Vehicle(fc, link.joint_driver() if model.nj else None, link.input_lock)
+        vehicle = Vehicle(fc, joints, link.input_lock)
         flight = Flight(vehicle, ctrl, model, plan.xs, plan.dt, logger=logger, config=config, progress=progress)
         restore = None
         if threading.current_thread() is threading.main_thread():
@@ -188,8 +207,12 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
         summary["link"] = link.stats()
         if sim_link != "sil":
             summary["px4"] = fc.stats()
+        if odri is not None and joints is not None:
+            summary["odri"] = joints.stats()
     finally:
         vehicle_stats = handle.stop() if handle is not None else None
+        if odri is not None and joints is not None:
+            joints.close()
         if fc is not None:
             fc.close()
         link.close()
@@ -201,6 +224,16 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
 
 
 SIM_LINKS = ("sil", "px4-dds", "px4-mavlink", "px4-fork")
+
+
+def _vehicle_cpus() -> str:
+    """The simulated vehicle's CPUs: every CPU but this process's when there are others (a
+    SCHED_FIFO plant on the runtime's core would starve its receive and MPC threads), else all."""
+    if not hasattr(os, "sched_getaffinity"):
+        return "all"
+    ours = os.sched_getaffinity(0)
+    others = sorted(set(range(os.cpu_count() or 1)) - ours)
+    return ",".join(map(str, others)) if others and len(ours) == 1 else "all"
 
 
 def _px4_fork_flight_controller(nr: int, link, logger, thrust_map):

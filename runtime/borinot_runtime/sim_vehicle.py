@@ -125,7 +125,7 @@ class _Timing:
 def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runtime_port: int,
                     vehicle_port: int = 0, host: str = "127.0.0.1", stop: threading.Event | None = None,
                     on_ready: Callable[[dict], None] | None = None, parent_pid: int | None = None,
-                    duration_s: float | None = None, flight_controller_peer=None) -> dict:
+                    duration_s: float | None = None, flight_controller_peer=None, joint_peer=None) -> dict:
     """Run the vehicle in real time until ``stop`` is set, the parent dies, or ``duration_s``.
 
     Binds ``host:vehicle_port`` (0: ephemeral), sends to ``host:runtime_port`` and accepts
@@ -136,7 +136,8 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
     :class:`~.fakes.px4_dds_peer.FakePx4Dds`) with ``poll(t) -> [messages]``,
     ``publish(msg, t) -> handled`` and ``stats()``: the flight-controller messages go through it
     and only the joint messages through the SIL socket (flight-controller commands arriving
-    there are refused as ``link``).
+    there are refused as ``link``). ``joint_peer``: the same for the joints (e.g.
+    :class:`~.fakes.odri_vehicle_peer.FakeOdriJoints`, a fake master board on a raw interface).
     """
     options = options if options is not None else SimVehicleOptions()
     stop = stop if stop is not None else threading.Event()
@@ -174,6 +175,8 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
                     rejected["peer"] += 1
                 elif flight_controller_peer is not None and not isinstance(packet.msg, _JOINT_COMMANDS):
                     rejected["link"] += 1
+                elif joint_peer is not None and isinstance(packet.msg, _JOINT_COMMANDS):
+                    rejected["link"] += 1
                 elif not sequence.accept(packet.type, packet.seq):
                     rejected["stale"] += 1
                 else:
@@ -186,8 +189,13 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
                     vehicle.handle(msg, t)
                     if isinstance(msg, sp.RotorThrustsMsg) and len(latency) < 1_000_000:
                         latency.append(t - msg.t_sample)
+            if joint_peer is not None:
+                for msg in joint_peer.poll(t):
+                    vehicle.handle(msg, t)
             for msg in vehicle.tick(t, t - t0):
                 if flight_controller_peer is not None and flight_controller_peer.publish(msg, t):
+                    continue
+                if joint_peer is not None and joint_peer.publish(msg, t):
                     continue
                 try:
                     sock.sendto(encoder.encode(msg, clock.now()), peer)
@@ -214,14 +222,16 @@ def run_sim_vehicle(desc, x0, options: SimVehicleOptions | None = None, *, runti
     finally:
         sock.close()
         peer_stats = flight_controller_peer.stats() if flight_controller_peer is not None else None
-        if flight_controller_peer is not None:
-            flight_controller_peer.close()
+        joint_stats = joint_peer.stats() if joint_peer is not None else None
+        for p in (flight_controller_peer, joint_peer):
+            if p is not None:
+                p.close()
     lat = np.asarray(latency) * 1e3
     lat_ms = ({"p50": float(np.median(lat)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
                "n": int(lat.size)} if lat.size else None)
     return timing.summary() | {"command_latency_ms": lat_ms, "exit": exit_reason, "sim_time_s": vehicle.plant.t,
                                "received": dict(vehicle.counts), "rejected": dict(rejected), "lost": sequence.lost,
-                               "sent": dict(sent), "flight_controller_peer": peer_stats}
+                               "sent": dict(sent), "flight_controller_peer": peer_stats, "joint_peer": joint_stats}
 
 
 # --- process entry point and spawning ----------------------------------------------------
@@ -260,6 +270,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="--fc px4-mavlink: the runtime's MAVLink UDP port on --host (PX4's onboard default 14540)")
     ap.add_argument("--fork-port", type=int, default=2020,
                     help="--fc px4-fork: the runtime's microRTPS UDP port on --host (the agent's 2020)")
+    ap.add_argument("--odri-iface", default=None,
+                    help="the joints behind a fake ODRI master board on this raw interface (root; a veth end)")
+    ap.add_argument("--odri-version", type=int, choices=[3, 4], default=3)
+    ap.add_argument("--odri-timeout-s", type=float, default=0.020,
+                    help="the fake board's control timeout (the firmware's 20 ms)")
     ap.add_argument("--px4-version", default="1.13.3",
                     help="--fc px4-mavlink: the firmware version the fake PX4 reports (>= 1.14: no per-motor path)")
     args = ap.parse_args(argv)
@@ -312,6 +327,12 @@ def main(argv: list[str] | None = None) -> int:
         peer = FakePx4Fork(len(desc.rotors), (args.host, args.fork_port), bind=(args.host, 0),
                            voltage_v=getattr(pm, "battery_voltage_v", 22.2))
 
+    joint_peer = None
+    if args.odri_iface:
+        from .fakes.odri_vehicle_peer import FakeOdriJoints
+
+        joint_peer = FakeOdriJoints(args.odri_iface, args.odri_version, control_timeout_s=args.odri_timeout_s)
+
     def ready(info):
         extra = {"fc": args.fc} | ({"fc_port": peer.port} if args.fc in ("px4-mavlink", "px4-fork") else {})
         print("READY " + json.dumps(info | extra), flush=True)
@@ -322,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     gc.freeze()
     stats = run_sim_vehicle(desc, x0, options, runtime_port=args.runtime_port, vehicle_port=args.port, host=args.host,
                             stop=stop, on_ready=ready, parent_pid=args.parent_pid, duration_s=args.duration_s,
-                            flight_controller_peer=peer)
+                            flight_controller_peer=peer, joint_peer=joint_peer)
     print("STATS " + json.dumps(stats), flush=True)
     return 0
 
@@ -397,7 +418,8 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
                       cpus: str | None = "all", duration_s: float | None = None, realtime_priority: int = 0,
                       python: str = sys.executable, fc: str = "sil", dds_domain: int = 0,
                       dds_loopback: bool = True, mavlink_port: int | None = None,
-                      px4_version: str = "1.13.3", fork_port: int | None = None) -> SimVehicleHandle:
+                      px4_version: str = "1.13.3", fork_port: int | None = None, odri_iface: str | None = None,
+                      odri_version: int = 3, odri_timeout_s: float = 0.020) -> SimVehicleHandle:
     """Start ``python -m borinot_runtime.sim_vehicle`` and wait for its READY line.
 
     The child inherits stderr, exits when this process dies, and by default may run on all
@@ -407,6 +429,8 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
     (:data:`FC_LINKS`); ``"px4-dds"`` on DDS domain ``dds_domain``, loopback only by default;
     ``"px4-mavlink"`` sending to the runtime's UDP ``mavlink_port``, reporting ``px4_version``;
     ``"px4-fork"`` sending to the runtime's UDP ``fork_port`` (READY's ``fc_port``: the fake's).
+    ``odri_iface``: the joints behind a fake master board on that raw interface (protocol
+    ``odri_version``) instead of the SIL link.
     """
     if fc not in FC_LINKS:
         raise ValueError(f"fc {fc!r}: one of {FC_LINKS}")
@@ -441,6 +465,9 @@ def spawn_sim_vehicle(platform: str | Path = "borinot", x0=None, options: SimVeh
         if fork_port is None:
             raise ValueError("fc='px4-fork' needs the runtime's fork_port")
         cmd += ["--fc", fc, "--fork-port", str(int(fork_port))]
+    if odri_iface:
+        cmd += ["--odri-iface", odri_iface, "--odri-version", str(int(odri_version)),
+                "--odri-timeout-s", str(float(odri_timeout_s))]
     process = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
     lines: queue.Queue = queue.Queue()
 

@@ -64,10 +64,17 @@ def driver_scenario(version):
         out["dq"] = s.velocity_radps.tolist()
         out["error"] = s.error
         out["board_state_flying"] = board.state
-        time.sleep(0.08)  # silence: the board's 20 ms control timeout
+        time.sleep(0.08)  # the runtime silent: the driver's keep-alive sends motors-disabled commands
         out["board_state_silent"] = board.state
         out["torque_silent"] = drv.latest().torque_nm.tolist()
         out["driver"] = drv.stats()
+        drv.keepalive_s, drv.reconnect = None, False
+        time.sleep(0.08)  # no keep-alive: the board's own 20 ms control timeout
+        out["board_state_timeout"] = board.state
+        for _ in range(30):  # commands the board no longer applies: the driver says so
+            drv.send(cmd)
+            time.sleep(0.0025)
+        out["error_after_timeout"] = drv.latest().error
     board.stop()
     thread.join(2)
     out["board"] = board.stats()
@@ -147,9 +154,33 @@ def dry_run_scenario(version):
             "board": board.stats()}
 
 
+def fly_scenario(version, link, board_timeout_s):
+    """The hover mission flown with the joints through the ODRI driver and the vehicle's fake
+    master board (the flight controller on ``link``)."""
+    from borinot_runtime.flight import FlightConfig
+    from borinot_runtime.fly import fly_sim, plan_from_mission, runtime_cpu
+    from borinot_runtime.supervisor import WatchdogConfig
+
+    from borinot_jax._cpu import configure_cpu_process
+
+    configure_cpu_process(runtime_cpu())  # as `borinot fly`: JAX on one core (jaxlib can hang on two), XLA flags
+    from borinot_jax.missions import load_mission
+
+    plan = plan_from_mission(load_mission("hover"), None, lambda m: None)
+    config = FlightConfig(watchdogs=WatchdogConfig(plan_max_age_s=0.2, odometry_max_age_s=0.2, joint_max_age_s=0.2,
+                                                   overrun_limit=80))
+    s = fly_sim(plan, log_path=None, flight_config=config, sim_link=link, odri=(PC, BOARD), odri_version=version,
+                odri_timeout_s=board_timeout_s, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    return {k: s.get(k) for k in ("status", "final_state", "pos_rms_m", "last_events", "error", "odri", "link",
+                                  "mission_s")} | {"joint_peer": (s.get("vehicle") or {}).get("joint_peer"),
+                                                   "vehicle_rejected": (s.get("vehicle") or {}).get("rejected")}
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("scenario", choices=["driver", "sdk", "dry-run"])
+    ap.add_argument("scenario", choices=["driver", "sdk", "dry-run", "fly"])
+    ap.add_argument("--link", default="sil", help="fly: the flight controller's link")
+    ap.add_argument("--board-timeout", type=float, default=0.2, help="fly: the fake board's control timeout [s]")
     ap.add_argument("--version", type=int, default=3)
     ap.add_argument("--sdk-python", default=None)
     args = ap.parse_args()
@@ -158,8 +189,10 @@ def main():
         out = driver_scenario(args.version)
     elif args.scenario == "sdk":
         out = sdk_scenario(args.version, args.sdk_python)
-    else:
+    elif args.scenario == "dry-run":
         out = dry_run_scenario(args.version)
+    else:
+        out = fly_scenario(args.version, args.link, args.board_timeout)
     print(json.dumps(out, default=str))
 
 

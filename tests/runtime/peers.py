@@ -39,3 +39,13 @@ class MiniVehicle:
         self.stop.set()
         self.thread.join(2.0)
         self.fake.close()
+
+
+def wait_for(predicate, timeout_s=3.0):
+    """Poll ``predicate`` every 5 ms until true (True) or ``timeout_s`` (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return False

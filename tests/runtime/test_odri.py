@@ -172,9 +172,13 @@ def test_driver_closes_a_pd_loop_through_the_fake_board_and_the_board_times_out(
     assert r["ack"]["spi"] == 1 and r["ack"]["version"] == (None if version == 3 else 4)
     np.testing.assert_allclose(r["q"], [0.3, -0.5], atol=2e-3)  # the µDriver PD law on the fake's rotors
     assert r["error"] == 0 and r["board_state_flying"] == "active_control"
-    assert r["board_state_silent"] == "wifi_eth_error" and r["torque_silent"] == [0.0, 0.0]  # 20 ms: limp
+    # the runtime silent: the keep-alive holds the link with motors disabled (limp), no re-Init needed
+    assert r["board_state_silent"] == "active_control" and r["torque_silent"] == [0.0, 0.0]
     d, b = r["driver"], r["board"]
-    assert d["commands"] == b["commands"] == 600 and b["lost_commands"] == 0 and d["commands_lost"] == 0
+    assert d["commands"] == 600 and d["keepalive"] >= 4 and b["lost_commands"] == 0 and d["commands_lost"] == 0
+    assert b["commands"] >= 600 + d["keepalive"]
+    # without it, the board's 20 ms timeout: it ignores commands until an Init, and the driver reports it
+    assert r["board_state_timeout"] == "wifi_eth_error" and r["error_after_timeout"] == 3
     assert d["sensors"] > 1400 and d["sensors_lost"] <= 0.01 * d["sensors"]  # 1 kHz for about 2 s
 
 
@@ -227,3 +231,21 @@ def test_odri_dry_run_finds_the_board_and_its_joints_and_leaves_the_motors_disab
     assert c["joints' µDrivers connected"]["ok"] and c["joints inside their limits"]["ok"]
     assert c["no driver error"]["ok"] and c["packet loss"]["ok"]
     assert r["board"]["commands"] >= 300 and r["board"]["state"] in ("active_control", "wifi_eth_error")
+
+
+@needs_netns
+def test_hover_flies_with_the_joints_through_the_odri_driver_and_a_fake_board():
+    """The SIL vehicle's joints behind the master-board protocol: the runtime's commands as
+    command packets on the wire, the limb's state back in 1 kHz sensor packets. The fake board's
+    control timeout is 200 ms here, not the firmware's 20 ms: this shared 2-core VM stalls the
+    runtime beyond 20 ms now and then (measured: 3-19 board timeouts a flight, each recovered by
+    the driver's new session but latching the joints in damping); the 20 ms behaviour itself is
+    tested with the driver alone above."""
+    r = in_netns("fly", "--version", "3", timeout=240)
+    assert r["final_state"] == "disarmed", (r["last_events"], r["error"])
+    assert r["pos_rms_m"] < 0.05
+    d, b = r["odri"], r["joint_peer"]
+    assert d["commands"] > 400 * r["mission_s"] and b["commands"] >= d["commands"] - 5
+    assert b.get("control_timeout", 0) == 0, b  # the board never timed out
+    assert d["sensors"] > 900 * r["mission_s"] and d.get("sensors_lost", 0) <= 0.01 * d["sensors"]
+    assert r["link"]["rejected"] == {} and r["vehicle_rejected"] == {}  # no joint command on the SIL link

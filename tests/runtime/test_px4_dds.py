@@ -20,16 +20,9 @@ from borinot_runtime.transports import px4_dds as pd  # noqa: E402
 from borinot_runtime.transports import px4_types as px  # noqa: E402
 from borinot_runtime.transports import sil_protocol as sp  # noqa: E402
 
+from .peers import wait_for  # noqa: E402
+
 YAW_90 = np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])  # ours (x, y, z, w): facing north in ENU
-
-
-def wait_for(predicate, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 # --- conversions on known poses ---------------------------------------------------------------
@@ -90,9 +83,14 @@ def test_status_battery_and_motor_slots():
     assert pd.status_from_px4(px.VehicleStatus(arming_state=1, nav_state=18), 1.0).mode is FlightMode.OTHER  # land
     b = pd.battery_from_px4(px.BatteryStatus(voltage_v=0.0, current_a=-1.0, remaining=-1.0), 1.0)
     assert np.isnan(b.voltage_v) and np.isnan(b.current_a) and np.isnan(b.remaining)
-    control = pd.motor_controls(np.array([0.1, 0.2, 0.3]), (2, 0, 5))
+    fc = pd.Px4DdsFlightController.__new__(pd.Px4DdsFlightController)  # slots only: no DDS needed
+    pd.Px4Link.__init__(fc, default_thrust_map(), 3, (2, 0, 5), clock=None, input_lock=None, on_sample=None)
+    control = fc.in_slots(np.array([0.1, 0.2, 0.3]), float("nan"))
+    assert len(control) == 12
     assert control[2] == pytest.approx(0.1) and control[0] == pytest.approx(0.2) and control[5] == pytest.approx(0.3)
     assert all(np.isnan(control[i]) for i in (1, 3, 4, 6, 7, 8, 9, 10, 11))
+    with pytest.raises(ValueError, match="distinct slots"):
+        pd.Px4DdsFlightController(default_thrust_map(), 3, pd.Px4DdsOptions(motor_index=(0, 0, 1)))
 
 
 # --- the link, end to end ---------------------------------------------------------------------

@@ -2,7 +2,6 @@
 text, and the transport against the fake fork (UDP on 127.0.0.1)."""
 
 import struct
-import time
 
 import numpy as np
 import pytest
@@ -12,18 +11,9 @@ from borinot_runtime.thrust_map import default_thrust_map
 from borinot_runtime.transports import px4_fork as pf
 from borinot_runtime.transports import sil_protocol as sp
 
-from .peers import YAW_90, MiniVehicle
+from .peers import YAW_90, MiniVehicle, wait_for
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def wait_for(predicate, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 def test_crc_is_crc16_arc():

@@ -18,19 +18,10 @@ from borinot_runtime.transports import px4_mavlink as pm
 from borinot_runtime.transports import sil_protocol as sp
 from pymavlink.dialects.v20 import common as mavlink
 
-from .peers import MiniVehicle
+from .peers import MiniVehicle, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 YAW_90 = np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])
-
-
-def wait_for(predicate, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 # --- pure pieces ------------------------------------------------------------------------------
@@ -90,8 +81,12 @@ def test_battery_and_actuator_slots():
     assert b.voltage_v == pytest.approx(22.2) and b.current_a == pytest.approx(12.34) and b.remaining == 0.55
     b = pm.battery_from_battery_status(mav.battery_status_encode(0, 0, 1, 0, [pm.UINT16_MAX] * 10, -1, -1, -1, -1), 0)
     assert math.isnan(b.voltage_v) and math.isnan(b.current_a) and math.isnan(b.remaining)
-    c = pm.actuator_controls(np.array([0.0, 0.5, 1.0]), (3, 1, 0))
+    with pm.Px4MavlinkFlightController(default_thrust_map(), 3, pm.Px4MavlinkOptions(
+            bind=("127.0.0.1", 0), motor_index=(3, 1, 0))) as fc:
+        c = fc.in_slots(2.0 * np.array([0.0, 0.5, 1.0]) - 1.0, -1.0)
     assert c == [1.0, 0.0, -1.0, -1.0, -1.0, -1.0, -1.0, -1.0]
+    with pytest.raises(ValueError, match="8 slots"):
+        pm.Px4MavlinkFlightController(default_thrust_map(), 9, pm.Px4MavlinkOptions(bind=("127.0.0.1", 0)))
 
 
 # --- the link, end to end ---------------------------------------------------------------------

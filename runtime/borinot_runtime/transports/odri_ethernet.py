@@ -18,10 +18,23 @@ clamped and counted (``gain_clamped``), never wrapped.
 
 **Safety.** Commands carry the µDriver's own SPI timeout (``driver_timeout_ms``, 5 ms as
 odri_control_interface); the board itself zeroes every command 20 ms after the last one (the
-joints go limp); :meth:`OdriMasterBoard.disable` sends system-enabled, motors-disabled
-commands. A sensor packet whose joint is outside ``position_limits_rad`` or faster than
-``max_velocity_radps``, or a driver error, is reported in ``JointState.error`` (the supervisor
-damps the joints); codes: :data:`ERROR_LIMIT`, :data:`ERROR_VELOCITY`, or 16 + the driver's.
+joints go limp) and then needs a new Init; :meth:`OdriMasterBoard.disable` sends
+system-enabled, motors-disabled commands. **Keep-alive**: from :meth:`~OdriMasterBoard.connect`
+on, whenever nothing was sent for ``keepalive_s`` (15 ms, under the board's 20 ms), the
+receive thread sends a command itself: the last one again while it is younger than ``hold_s``
+(0.1 s: the board repeats the PC's last command every millisecond anyway; this bridges a
+loop that sends joint commands less often, or a collection pause), a motors-disabled one after
+that — so the board streams its sensors before the flight loop starts, and a loop that stopped
+ends with limp joints on a link that still answers, not with a board waiting for an Init. If the board timed
+out all the same (this process stalled longer than 20 ms: a garbage collection, a compile), the
+receive thread notices from the board's ``last_cmd_index`` and starts a new session at once
+(``reconnect``, counted as ``reinit``); commands sent meanwhile are dropped (``not_connected``).
+
+A sensor packet whose joint is outside ``position_limits_rad`` or faster than
+``max_velocity_radps``, or a driver error, or a board that no longer applies our commands
+(its ``last_cmd_index`` lagging ours by more than ``LINK_LAG`` commands: it timed out and waits
+for an Init), is reported in ``JointState.error`` (the supervisor damps the joints); codes:
+:data:`ERROR_LIMIT`, :data:`ERROR_VELOCITY`, :data:`ERROR_LINK`, or 16 + the driver's.
 
 Not validated without hardware: the board's firmware timing, real encoders and calibration
 (index search, which this driver leaves to the offsets it is given).
@@ -45,7 +58,9 @@ from . import odri_protocol as op
 
 ERROR_LIMIT = 1  # a joint outside its position limits
 ERROR_VELOCITY = 2  # a joint faster than max_velocity_radps
+ERROR_LINK = 3  # the board stopped applying our commands (its control timeout fired: it needs an Init)
 ERROR_DRIVER = 16  # + the µDriver's error code (op.ERRORS)
+LINK_LAG = 16  # commands behind before ERROR_LINK (40 ms at 400 Hz, twice the board's timeout)
 
 
 class OdriError(RuntimeError):
@@ -154,7 +169,8 @@ class OdriMasterBoard:
 
     def __init__(self, iface: str, version: int = 3, limb: LimbConfig | None = None, *, clock: Clock | None = None,
                  input_lock: threading.Lock | None = None, on_packet: Callable[[bytes, float], None] | None = None,
-                 src_mac: bytes = op.SDK_SRC_MAC):
+                 src_mac: bytes = op.SDK_SRC_MAC, keepalive_s: float | None = 0.015, hold_s: float = 0.1,
+                 reconnect: bool = True):
         self.iface, self.version = iface, op._check_version(version)
         self.limb = limb if limb is not None else LimbConfig()
         self.nj = self.limb.nj
@@ -167,10 +183,16 @@ class OdriMasterBoard:
         self.last_sensor: op.Sensor | None = None
         self._enabled = False
         self._command_index = 0
+        self.keepalive_s, self.hold_s, self.reconnect = keepalive_s, hold_s, reconnect
+        self._last_command: JointCommand | None = None
+        self._t_command = -1.0  # when the runtime last sent a command (monotonic)
+        self._t_sent = -1.0
         self._counts: collections.Counter[str] = collections.Counter()
         self._lock = threading.Lock()
         self._last_sensor_index: int | None = None
         self._acked = threading.Event()
+        self._init_frame: bytes | None = None  # while a handshake runs
+        self._send_lock = threading.Lock()
         self._closed = threading.Event()
         self._sock = open_raw_socket(iface)
         self._drivers = sorted({m // 2 for m in self.limb.motor_numbers})
@@ -181,18 +203,27 @@ class OdriMasterBoard:
 
     # -- link --------------------------------------------------------------------------------
 
+    def _begin_init(self) -> None:
+        """A new session: send Init now; the receive thread resends it every millisecond until
+        the board's Ack (then sends a first, motors-disabled, command: the board streams its
+        sensors from its first command on)."""
+        session = (int(time.time() * 1000) & 0xFFFF) or 1  # 0 is reserved
+        if session == self.session_id:
+            session = (session % 0xFFFF) + 1  # a new session, even within the same millisecond
+        self._acked.clear()
+        self.last_sensor = None  # the old session's last_cmd_index says nothing about the new one
+        self.session_id = session
+        self._init_frame = op.frame(op.encode_init(self.version, session), self.src_mac)
+        self._write(self._init_frame)
+
     def connect(self, timeout_s: float = 2.5) -> op.Ack:
-        """Send Init (every millisecond, as the SDK does) until the board's Ack; raises OdriError
-        after ``timeout_s`` (the SDK's 2.5 s) or on a protocol version mismatch (v4 acks)."""
-        self.session_id = (int(time.time() * 1000) & 0xFFFF) or 1  # 0 is reserved
-        init = op.frame(op.encode_init(self.version, self.session_id), self.src_mac)
-        deadline = self.clock.now() + timeout_s
-        while not self._acked.is_set():
-            if self.clock.now() > deadline:
-                raise OdriError(f"no ack from the master board on {self.iface} within {timeout_s:g} s "
-                                f"(protocol v{self.version}; is the board powered and the cable direct?)")
-            self._write(init)
-            self._acked.wait(0.001)
+        """The Init/Ack handshake (Init every millisecond, as the SDK); raises OdriError after
+        ``timeout_s`` (the SDK's 2.5 s) or on a protocol version mismatch (v4 acks)."""
+        self._begin_init()
+        if not self._acked.wait(timeout_s):
+            self._init_frame = None
+            raise OdriError(f"no ack from the master board on {self.iface} within {timeout_s:g} s "
+                            f"(protocol v{self.version}; is the board powered and the cable direct?)")
         ack = self.ack
         if ack.protocol_version is not None and ack.protocol_version != self.version:
             raise OdriError(f"the board speaks protocol v{ack.protocol_version}, this driver v{self.version}")
@@ -204,6 +235,7 @@ class OdriMasterBoard:
     def _write(self, data: bytes) -> bool:
         try:
             self._sock.send(data)
+            self._t_sent = time.monotonic()
             return True
         except OSError:
             self._count("send_errors")
@@ -211,10 +243,19 @@ class OdriMasterBoard:
 
     def _receive_loop(self) -> None:
         while not self._closed.is_set():
+            initiating = self._init_frame is not None
             try:
-                readable, _, _ = select.select([self._sock], [], [], 0.05)
+                readable, _, _ = select.select([self._sock], [], [], 0.001 if initiating else
+                                               0.005 if self.keepalive_s else 0.05)
             except (OSError, ValueError):
                 break
+            if initiating and not readable:
+                self._write(self._init_frame)
+            elif (self.keepalive_s and self._acked.is_set() and self._t_sent >= 0
+                    and time.monotonic() - self._t_sent > self.keepalive_s):
+                held = self._last_command if time.monotonic() - self._t_command <= self.hold_s else None
+                if self._send_command(held):
+                    self._count("keepalive" if held is not None or not self._enabled else "keepalive_limp")
             if not readable:
                 continue
             while True:
@@ -241,7 +282,9 @@ class OdriMasterBoard:
                 self._count("rejected:session")
                 return
             self.ack = ack
+            self._init_frame = None
             self._acked.set()
+            self._send_command(None)
         elif n == op.SENSOR_SIZE[self.version] and self._acked.is_set():
             with self.input_lock:
                 t = self.clock.now()
@@ -254,6 +297,9 @@ class OdriMasterBoard:
                     self._count("rejected:session")
                     return
                 self._sensor(sensor, t)
+            if self.reconnect and self._init_frame is None and self.link_lost():
+                self._count("reinit")  # the board timed out (a stall of this process): a new session
+                self._begin_init()
             if self.on_packet is not None:
                 try:
                     self.on_packet(payload, t)
@@ -275,8 +321,10 @@ class OdriMasterBoard:
         q, dq, tau = self.limb.joint_state([m.position_rad for m in motors], [m.velocity_radps for m in motors],
                                            [m.current_a for m in motors])
         error = 0
+        if (self._command_index - s.last_command_index) & 0xFFFF > LINK_LAG:
+            error = ERROR_LINK
         for d in self._drivers:
-            if s.drivers[d].error:
+            if s.drivers[d].error and not error:
                 error = ERROR_DRIVER + s.drivers[d].error
                 break
         lo, hi = (np.asarray(v, float) for v in self.limb.position_limits_rad)
@@ -292,7 +340,7 @@ class OdriMasterBoard:
     def latest(self) -> JointState | None:
         return self.state.get()
 
-    def _packet(self, command: JointCommand | None) -> bytes:
+    def _packet(self, command: JointCommand | None) -> list[op.DriverCommand]:
         drivers = [op.DISABLED] * self._n_drivers
         motors = {d: [op.MotorCommand(), op.MotorCommand()] for d in range(self._n_drivers)}
         enabled_motors = {d: [False, False] for d in range(self._n_drivers)}
@@ -310,19 +358,34 @@ class OdriMasterBoard:
             if d in self._drivers:
                 drivers[d] = op.DriverCommand(enable=True, motor_enable=tuple(enabled_motors[d]),
                                               timeout_ms=self.limb.driver_timeout_ms, motors=tuple(motors[d]))
-        self._command_index = (self._command_index + 1) & 0xFFFF
-        return op.frame(op.encode_command(self.version, self.session_id or 0, drivers, self._command_index),
-                        self.src_mac)
+        return drivers
+
+    def _send_command(self, command: JointCommand | None) -> bool:
+        """Encode and send one command packet; the loop's and the keep-alive's packets are numbered
+        and sent in one order (the board counts gaps in ``command_index`` as lost commands)."""
+        drivers = self._packet(command)
+        with self._send_lock:
+            self._command_index = (self._command_index + 1) & 0xFFFF
+            frame = op.frame(op.encode_command(self.version, self.session_id or 0, drivers, self._command_index),
+                             self.src_mac)
+            return self._write(frame)
 
     def send(self, command: JointCommand) -> None:
         """One command packet: the joints' torques, PD targets and gains (enabled joints only)."""
         if self.session_id is None or not self._acked.is_set():
-            self._count("not_connected")
+            self._count("not_connected")  # before connect(), or while a new session is set up
             return
-        if self._write(self._packet(command)):
+        self._last_command, self._t_command = command, time.monotonic()
+        if self._send_command(command):
             self._count("commands")
 
+    def link_lost(self) -> bool:
+        """The board stopped applying our commands (its control timeout fired; it needs an Init)."""
+        s = self.last_sensor
+        return s is not None and (self._command_index - s.last_command_index) & 0xFFFF > LINK_LAG
+
     def enable(self) -> None:
+        """Enable the motors from the next command."""
         self._enabled = True
 
     def disable(self) -> None:
@@ -330,7 +393,7 @@ class OdriMasterBoard:
         after its control timeout."""
         self._enabled = False
         if self._acked.is_set():
-            self._write(self._packet(None))
+            self._send_command(None)
 
     def _count(self, key: str, n: int = 1) -> None:
         with self._lock:

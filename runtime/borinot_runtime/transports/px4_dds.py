@@ -34,7 +34,6 @@ PX4's timesync of our timestamps, and what reaches the PWM outputs.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import threading
 from collections.abc import Callable
@@ -42,10 +41,11 @@ from collections.abc import Callable
 import numpy as np
 
 from .. import frames
-from ..clock import Clock, MonotonicClock
-from ..interfaces import Battery, FlightMode, FlightStatus, Latest, Odometry
+from ..clock import Clock
+from ..interfaces import Battery, FlightMode, FlightStatus, Odometry
 from ..thrust_map import ThrustMap
 from . import px4_types as px
+from .px4_link import Px4Link
 from .px4_modes import requested_main_mode
 
 #: Cyclone DDS on the loopback interface only, unicast discovery on 127.0.0.1 (no multicast):
@@ -240,19 +240,10 @@ def vehicle_command(command: int, options: Px4DdsOptions, timestamp_us: int, *pa
                              confirmation=0, from_external=True)
 
 
-def motor_controls(commands: np.ndarray, motor_index: tuple[int, ...] | None) -> list[float]:
-    """``ActuatorMotors.control`` (12 values): our rotors' commands in their PX4 slots, NaN (stop)
-    in the others."""
-    control = [float("nan")] * px.ActuatorMotors.NUM_CONTROLS
-    for i, u in enumerate(np.asarray(commands, float)):
-        control[i if motor_index is None else motor_index[i]] = float(u)
-    return control
-
-
 # --- the transport ---------------------------------------------------------------------------
 
 
-class Px4DdsFlightController:
+class Px4DdsFlightController(Px4Link):
     """The :class:`~..interfaces.FlightController` of upstream PX4 over uXRCE-DDS.
 
     Args:
@@ -265,11 +256,11 @@ class Px4DdsFlightController:
       on_sample: called in the receive thread as ``on_sample(topic_key, cdr_bytes, t_received)``
         for every accepted sample (logging); its exceptions are counted, not raised.
 
-    Counters (:meth:`stats`): ``received``/``rejected`` (by reason: ``non_finite``, ``frame``,
-    ``decode``) per input, ``sent`` per output, ``gated`` (motor commands withheld outside
-    OFFBOARD), ``saturated`` (commands clamped by the thrust map), ``voltage_assumed``
-    (commands mapped without a battery voltage yet: the middle of the map's range).
+    Counters (:meth:`stats`, :class:`~.px4_link.Px4Link`): rejected by reason ``non_finite``,
+    ``frame``, ``decode``, ``no_data`` (a writer's instance-state change) per input.
     """
+
+    SLOTS = px.ActuatorMotors.NUM_CONTROLS
 
     def __init__(self, thrust_map: ThrustMap, nr: int, options: Px4DdsOptions | None = None, *,
                  clock: Clock | None = None, input_lock: threading.Lock | None = None,
@@ -277,25 +268,9 @@ class Px4DdsFlightController:
         from cyclonedds.core import GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet
 
         self.options = options if options is not None else Px4DdsOptions()
-        if self.options.motor_index is not None and sorted(self.options.motor_index) != sorted(set(
-                self.options.motor_index)):
-            raise ValueError(f"motor_index {self.options.motor_index}: repeated slots")
-        if self.options.motor_index is not None and (len(self.options.motor_index) != nr or not all(
-                0 <= i < px.ActuatorMotors.NUM_CONTROLS for i in self.options.motor_index)):
-            raise ValueError(f"motor_index {self.options.motor_index}: needs {nr} slots in 0..11")
-        self.thrust_map, self.nr = thrust_map, int(nr)
-        self.clock = clock if clock is not None else MonotonicClock()
-        self.input_lock = input_lock if input_lock is not None else threading.Lock()
-        self.on_sample = on_sample
-        self.odometry: Latest[Odometry] = Latest()
-        self.status: Latest[FlightStatus] = Latest()
-        self.battery: Latest[Battery] = Latest()
+        super().__init__(thrust_map, nr, self.options.motor_index, clock=clock, input_lock=input_lock,
+                         on_sample=on_sample)
         self.failsafe_reported: bool | None = None
-        self._received: collections.Counter[str] = collections.Counter()
-        self._rejected: collections.Counter[str] = collections.Counter()
-        self._sent: collections.Counter[str] = collections.Counter()
-        self._lock = threading.Lock()
-        self._voltage = float("nan")
         self._dds = DdsEndpoints(self.options, read=["odometry", "status", "battery"],
                                  write=["offboard_control_mode", "actuator_motors", "vehicle_command"])
         self._stop = GuardCondition(self._dds.participant)
@@ -304,7 +279,6 @@ class Px4DdsFlightController:
         for reader in self._dds.readers.values():
             self._waitset.attach(ReadCondition(reader, mask))
         self._waitset.attach(self._stop)
-        self._closed = threading.Event()
         self._thread = threading.Thread(target=self._receive_loop, name="px4-dds-receive", daemon=True)
         self._thread.start()
 
@@ -337,10 +311,7 @@ class Px4DdsFlightController:
                             self._count(self._rejected, f"{key}:decode")
                             continue
                     if self.on_sample is not None:
-                        try:
-                            self.on_sample(key, sample.serialize(), t)
-                        except Exception:  # noqa: BLE001
-                            self._count(self._rejected, "on_sample_error")
+                        self._notify(key, sample.serialize(), t)
 
     def _on_odometry(self, m: px.VehicleOdometry, t: float) -> None:
         try:
@@ -362,25 +333,10 @@ class Px4DdsFlightController:
         self._count(self._received, "status")
 
     def _on_battery(self, m: px.BatteryStatus, t: float) -> None:
-        b = battery_from_px4(m, t)
-        if np.isfinite(b.voltage_v):
-            self._voltage = b.voltage_v
-        self.battery.put(b)
+        self._put_battery(battery_from_px4(m, t))
         self._count(self._received, "battery")
 
-    def latest_odometry(self) -> Odometry | None:
-        return self.odometry.get()
-
-    def latest_status(self) -> FlightStatus | None:
-        return self.status.get()
-
-    def latest_battery(self) -> Battery | None:
-        return self.battery.get()
-
     # -- outputs -----------------------------------------------------------------------------
-
-    def _now_us(self) -> int:
-        return int(self.clock.now() * 1e6)
 
     def _write(self, key: str, sample) -> None:
         try:
@@ -389,29 +345,10 @@ class Px4DdsFlightController:
         except Exception:  # noqa: BLE001 - a send never raises into the control loop
             self._count(self._sent, f"{key}:error")
 
-    def motor_commands(self, thrust_n: np.ndarray) -> np.ndarray:
-        """The normalised commands [0, 1] of thrusts [N] at the latest battery voltage."""
-        voltage = self._voltage
-        if not np.isfinite(voltage):
-            voltage = float(np.mean(self.thrust_map.voltage_range_v))
-            self._count(self._sent, "voltage_assumed")
-        u, saturated = self.thrust_map.command_for(thrust_n, voltage)
-        if saturated.any():
-            self._count(self._sent, "saturated", int(saturated.sum()))
-        return u
-
-    def send_rotor_thrusts(self, thrust_n: np.ndarray, t: float) -> None:
-        thrust_n = np.asarray(thrust_n, float)
-        if thrust_n.shape != (self.nr,):
-            raise ValueError(f"{thrust_n.shape[0] if thrust_n.ndim else 0} thrusts for {self.nr} rotors")
-        status = self.status.get()
-        if status is None or status.mode is not FlightMode.OFFBOARD:
-            self._count(self._sent, "gated")
-            return
-        u = self.motor_commands(thrust_n)
+    def _send_motors(self, u: np.ndarray, t: float) -> None:
         self._write("actuator_motors", px.ActuatorMotors(
             timestamp=self._now_us(), timestamp_sample=int(t * 1e6), reversible_flags=0,
-            control=motor_controls(u, self.options.motor_index)))
+            control=self.in_slots(u, float("nan"))))
 
     def send_proof_of_life(self) -> None:
         self._write("offboard_control_mode", px.OffboardControlMode(timestamp=self._now_us(), direct_actuator=True))
@@ -427,10 +364,6 @@ class Px4DdsFlightController:
 
     # -- bookkeeping -------------------------------------------------------------------------
 
-    def _count(self, counter: collections.Counter, key: str, n: int = 1) -> None:
-        with self._lock:
-            counter[key] += n
-
     def matched(self) -> dict[str, int]:
         """Discovered PX4 endpoints per topic (0: the agent or PX4 is not there yet)."""
         return self._dds.matched()
@@ -444,29 +377,9 @@ class Px4DdsFlightController:
             self._closed.wait(0.02)
         return False
 
-    def stats(self) -> dict:
-        with self._lock:
-            return {"received": dict(self._received), "rejected": dict(self._rejected), "sent": dict(self._sent)}
-
-    @property
-    def thread_id(self) -> int | None:
-        return self._thread.native_id
-
-    def close(self) -> None:
-        if self._closed.is_set():
-            return
-        self._closed.set()
+    def _wake(self) -> None:
         self._stop.set(True)
-        self._thread.join(timeout=2.0)
+
+    def _release(self) -> None:
         self._waitset = None
         self._dds.close()
-
-    @property
-    def closed(self) -> bool:
-        return self._closed.is_set()
-
-    def __enter__(self) -> Px4DdsFlightController:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

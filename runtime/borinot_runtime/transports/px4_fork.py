@@ -54,9 +54,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import frames
-from ..clock import Clock, MonotonicClock
-from ..interfaces import Battery, FlightMode, FlightStatus, Latest, Odometry
+from ..clock import Clock
+from ..interfaces import Battery, FlightMode, FlightStatus, Odometry
 from ..thrust_map import ThrustMap
+from .px4_link import Px4Link
 from .px4_modes import CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE
 
 MSG_DIR = Path(__file__).parent / "px4_fork_msgs"
@@ -300,7 +301,7 @@ class Px4ForkOptions:
     accept_non_finite: bool = False
 
 
-class Px4ForkFlightController:
+class Px4ForkFlightController(Px4Link):
     """The :class:`~..interfaces.FlightController` of the Borinot PX4 fork over microRTPS/UDP.
 
     Args and counters as :class:`~.px4_dds.Px4DdsFlightController` (``on_sample(topic, payload,
@@ -308,6 +309,7 @@ class Px4ForkFlightController:
     ``vehicle_control_mode``.
     """
 
+    SLOTS = N_OUTPUTS
     IN = ("vehicle_local_position", "vehicle_attitude", "vehicle_angular_velocity", "vehicle_control_mode",
           "battery_status")
 
@@ -315,36 +317,19 @@ class Px4ForkFlightController:
                  clock: Clock | None = None, input_lock: threading.Lock | None = None,
                  on_sample: Callable[[str, bytes, float], None] | None = None):
         self.options = o = options if options is not None else Px4ForkOptions()
-        if not 1 <= nr <= N_OUTPUTS:
-            raise ValueError(f"{nr} rotors: actuator_direct_control has {N_OUTPUTS} outputs")
-        if o.motor_index is not None and (len(o.motor_index) != nr or len(set(o.motor_index)) != nr or not all(
-                0 <= i < N_OUTPUTS for i in o.motor_index)):
-            raise ValueError(f"motor_index {o.motor_index}: {nr} distinct outputs in 0..15")
-        self.thrust_map, self.nr = thrust_map, int(nr)
+        super().__init__(thrust_map, nr, o.motor_index, clock=clock, input_lock=input_lock, on_sample=on_sample)
         self.ids = load_topic_ids(o.topic_ids)
         missing = [t for t in self.IN + ("actuator_direct_control", "vehicle_command") if t not in self.ids]
         if missing:
             raise ValueError(f"the topics file has no id for {missing}")
         self._names = {v: k for k, v in self.ids.items()}
-        self.clock = clock if clock is not None else MonotonicClock()
-        self.input_lock = input_lock if input_lock is not None else threading.Lock()
-        self.on_sample = on_sample
-        self.odometry: Latest[Odometry] = Latest()
-        self.status: Latest[FlightStatus] = Latest()
-        self.battery: Latest[Battery] = Latest()
         self._latest: dict[str, dict] = {}
-        self._received: collections.Counter[str] = collections.Counter()
-        self._rejected: collections.Counter[str] = collections.Counter()
-        self._sent: collections.Counter[str] = collections.Counter()
-        self._lock = threading.Lock()
         self._seq = 0
-        self._voltage = math.nan
         self._parser = FrameParser(o.sys_id)
         self._peer = o.pixhawk
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(o.bind)
         self._sock.setblocking(False)
-        self._closed = threading.Event()
         self._thread = threading.Thread(target=self._receive_loop, name="px4-fork-receive", daemon=True)
         self._thread.start()
 
@@ -400,10 +385,7 @@ class Px4ForkFlightController:
                     self._count(self._rejected, f"{name}:decode")
                     continue
             if accepted and self.on_sample is not None:
-                try:
-                    self.on_sample(name, payload, t)
-                except Exception:  # noqa: BLE001
-                    self._count(self._rejected, "on_sample_error")
+                self._notify(name, payload, t)
 
     def _dispatch(self, name: str, m: dict, t: float) -> bool:
         self._latest[name] = m
@@ -421,21 +403,10 @@ class Px4ForkFlightController:
         elif name == "vehicle_control_mode":
             self.status.put(FlightStatus(bool(m["flag_armed"]), mode_from_control_mode(m), t))
         elif name == "battery_status":
-            voltage = m["voltage_v"] if m["voltage_v"] > 0 else math.nan
-            if math.isfinite(voltage):
-                self._voltage = voltage
-            self.battery.put(Battery(voltage, m["current_a"] if m["current_a"] >= 0 else math.nan,
-                                     m["remaining"] if m["remaining"] >= 0 else math.nan, t))
+            self._put_battery(Battery(m["voltage_v"] if m["voltage_v"] > 0 else math.nan,
+                                      m["current_a"] if m["current_a"] >= 0 else math.nan,
+                                      m["remaining"] if m["remaining"] >= 0 else math.nan, t))
         return True
-
-    def latest_odometry(self) -> Odometry | None:
-        return self.odometry.get()
-
-    def latest_status(self) -> FlightStatus | None:
-        return self.status.get()
-
-    def latest_battery(self) -> Battery | None:
-        return self.battery.get()
 
     # -- outputs -----------------------------------------------------------------------------
 
@@ -453,28 +424,9 @@ class Px4ForkFlightController:
         except OSError:
             self._count(self._sent, f"{name}:dropped")
 
-    def _now_us(self) -> int:
-        return int(self.clock.now() * 1e6)
-
-    def send_rotor_thrusts(self, thrust_n: np.ndarray, t: float) -> None:
-        thrust_n = np.asarray(thrust_n, float)
-        if thrust_n.shape != (self.nr,):
-            raise ValueError(f"{thrust_n.shape[0] if thrust_n.ndim else 0} thrusts for {self.nr} rotors")
-        status = self.status.get()
-        if status is None or status.mode is not FlightMode.OFFBOARD:
-            self._count(self._sent, "gated")
-            return
-        voltage = self._voltage
-        if not math.isfinite(voltage):
-            voltage = float(np.mean(self.thrust_map.voltage_range_v))
-            self._count(self._sent, "voltage_assumed")
-        u, saturated = self.thrust_map.command_for(thrust_n, voltage)
-        if saturated.any():
-            self._count(self._sent, "saturated", int(saturated.sum()))
-        output = [-1.0] * N_OUTPUTS
-        for i, c in enumerate(self.thrust_map.fork_output(u)):
-            output[i if self.options.motor_index is None else self.options.motor_index[i]] = float(c)
-        self._send("actuator_direct_control", {"timestamp": self._now_us(), "noutputs": N_OUTPUTS, "output": output})
+    def _send_motors(self, u: np.ndarray, t: float) -> None:
+        self._send("actuator_direct_control", {"timestamp": self._now_us(), "noutputs": N_OUTPUTS,
+                                               "output": self.in_slots(self.thrust_map.fork_output(u), -1.0)})
 
     def send_proof_of_life(self) -> None:
         """Nothing: the fork has no offboard-loss timeout (the module docstring)."""
@@ -501,28 +453,10 @@ class Px4ForkFlightController:
 
     # -- bookkeeping -------------------------------------------------------------------------
 
-    def _count(self, counter: collections.Counter, key: str, n: int = 1) -> None:
-        with self._lock:
-            counter[key] += n
-
     def stats(self) -> dict:
-        with self._lock:
-            return {"received": dict(self._received), "rejected": dict(self._rejected) | {
-                f"frame:{k}": v for k, v in self._parser.counts.items()}, "sent": dict(self._sent)}
+        out = super().stats()
+        out["rejected"] |= {f"frame:{k}": v for k, v in self._parser.counts.items()}
+        return out
 
-    @property
-    def thread_id(self) -> int | None:
-        return self._thread.native_id
-
-    def close(self) -> None:
-        if self._closed.is_set():
-            return
-        self._closed.set()
-        self._thread.join(timeout=2.0)
+    def _release(self) -> None:
         self._sock.close()
-
-    def __enter__(self) -> Px4ForkFlightController:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -50,9 +50,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from .. import frames
-from ..clock import Clock, MonotonicClock
-from ..interfaces import Battery, FlightMode, FlightStatus, Latest, Odometry
+from ..clock import Clock
+from ..interfaces import Battery, FlightMode, FlightStatus, Odometry
 from ..thrust_map import ThrustMap
+from .px4_link import Px4Link
 from .px4_modes import CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE, MAIN_MODE_FLIGHT_MODE, requested_main_mode
 
 #: the last PX4 release with SET_ACTUATOR_CONTROL_TARGET (1.14 removed it, PR #20837)
@@ -188,15 +189,6 @@ def battery_from_sys_status(m, t_received: float) -> Battery:
     return Battery(voltage_v=voltage, current_a=current, remaining=remaining, t_received=t_received)
 
 
-def actuator_controls(commands: np.ndarray, motor_index: tuple[int, ...] | None) -> list[float]:
-    """SET_ACTUATOR_CONTROL_TARGET's 8 controls: ``2u - 1`` of each rotor in its slot, -1 (the
-    pass-through mixer's minimum output) elsewhere."""
-    controls = [-1.0] * 8
-    for i, u in enumerate(np.asarray(commands, float)):
-        controls[i if motor_index is None else motor_index[i]] = float(2.0 * u - 1.0)
-    return controls
-
-
 # --- the transport ----------------------------------------------------------------------------
 
 
@@ -208,7 +200,7 @@ class _Pending:
     next_t: float
 
 
-class Px4MavlinkFlightController:
+class Px4MavlinkFlightController(Px4Link):
     """The :class:`~..interfaces.FlightController` of PX4 over MAVLink 2 (UDP).
 
     Args:
@@ -218,35 +210,20 @@ class Px4MavlinkFlightController:
       clock, input_lock, on_sample: as :class:`~.px4_dds.Px4DdsFlightController`
         (``on_sample(message_name, raw_bytes, t)``).
 
-    Counters (:meth:`stats`): ``received`` / ``rejected`` per message, ``sent`` per message,
-    ``acks`` per command and result, ``no_ack`` (attempts exhausted), ``gated`` (motor
-    commands withheld outside OFFBOARD), ``saturated``, ``voltage_assumed``.
+    Counters (:meth:`stats`, :class:`~.px4_link.Px4Link`), plus ``acks`` per command and
+    result (``<command>:no_ack`` when the attempts ran out).
     """
+
+    SLOTS = 8  # one actuator group
 
     def __init__(self, thrust_map: ThrustMap, nr: int, options: Px4MavlinkOptions | None = None, *,
                  clock: Clock | None = None, input_lock: threading.Lock | None = None,
                  on_sample: Callable[[str, bytes, float], None] | None = None):
         self.options = o = options if options is not None else Px4MavlinkOptions()
-        if not 1 <= nr <= 8:
-            raise ValueError(f"{nr} rotors: one actuator group carries 1 to 8")
-        if o.motor_index is not None and (len(o.motor_index) != nr or len(set(o.motor_index)) != nr
-                                          or not all(0 <= i < 8 for i in o.motor_index)):
-            raise ValueError(f"motor_index {o.motor_index}: needs {nr} distinct slots in 0..7")
-        self.thrust_map, self.nr = thrust_map, int(nr)
-        self.clock = clock if clock is not None else MonotonicClock()
-        self.input_lock = input_lock if input_lock is not None else threading.Lock()
-        self.on_sample = on_sample
-        self.odometry: Latest[Odometry] = Latest()
-        self.status: Latest[FlightStatus] = Latest()
-        self.battery: Latest[Battery] = Latest()
+        super().__init__(thrust_map, nr, o.motor_index, clock=clock, input_lock=input_lock, on_sample=on_sample)
         self.info: AutopilotInfo | None = None
-        self._received: collections.Counter[str] = collections.Counter()
-        self._rejected: collections.Counter[str] = collections.Counter()
-        self._sent: collections.Counter[str] = collections.Counter()
         self._acks: collections.Counter[str] = collections.Counter()
-        self._lock = threading.Lock()  # counters, pending commands, the encoder's sequence
-        self._pending: dict[int, _Pending] = {}
-        self._voltage = math.nan
+        self._pending: dict[int, _Pending] = {}  # guarded by _lock, as the encoder's sequence
         self._battery_status_seen = False
         self._version: tuple[int, int, int] | None = None
         self._heartbeat: tuple[tuple[str, int], int, int] | None = None
@@ -258,7 +235,6 @@ class Px4MavlinkFlightController:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(o.bind)
         self._sock.setblocking(False)
-        self._closed = threading.Event()
         self._thread = threading.Thread(target=self._receive_loop, name="px4-mavlink-receive", daemon=True)
         self._thread.start()
 
@@ -343,10 +319,7 @@ class Px4MavlinkFlightController:
                     self._count(self._rejected, f"{name}:decode")
                     continue
             if accepted and self.on_sample is not None:
-                try:
-                    self.on_sample(name, bytes(m.get_msgbuf()), t)
-                except Exception:  # noqa: BLE001
-                    self._count(self._rejected, "on_sample_error")
+                self._notify(name, bytes(m.get_msgbuf()), t)
 
     def _dispatch(self, name: str, m, addr, t: float) -> bool:
         if name == "HEARTBEAT":
@@ -368,10 +341,8 @@ class Px4MavlinkFlightController:
             if name == "SYS_STATUS" and self._battery_status_seen:
                 return False
             self._battery_status_seen |= name == "BATTERY_STATUS"
-            b = battery_from_battery_status(m, t) if name == "BATTERY_STATUS" else battery_from_sys_status(m, t)
-            if math.isfinite(b.voltage_v):
-                self._voltage = b.voltage_v
-            self.battery.put(b)
+            self._put_battery(battery_from_battery_status(m, t) if name == "BATTERY_STATUS"
+                              else battery_from_sys_status(m, t))
         elif name == "COMMAND_ACK":
             result = ACK_RESULTS.get(m.result, str(m.result))
             self._count(self._acks, f"{m.command}:{result}")
@@ -384,15 +355,6 @@ class Px4MavlinkFlightController:
             return False
         self._count(self._received, name)
         return True
-
-    def latest_odometry(self) -> Odometry | None:
-        return self.odometry.get()
-
-    def latest_status(self) -> FlightStatus | None:
-        return self.status.get()
-
-    def latest_battery(self) -> Battery | None:
-        return self.battery.get()
 
     # -- outputs -------------------------------------------------------------------------------
 
@@ -444,39 +406,19 @@ class Px4MavlinkFlightController:
         with self._lock:
             return sorted(self._pending)
 
-    def motor_commands(self, thrust_n: np.ndarray) -> np.ndarray:
-        voltage = self._voltage
-        if not math.isfinite(voltage):
-            voltage = float(np.mean(self.thrust_map.voltage_range_v))
-            self._count(self._sent, "voltage_assumed")
-        u, saturated = self.thrust_map.command_for(thrust_n, voltage)
-        if saturated.any():
-            self._count(self._sent, "saturated", int(saturated.sum()))
-        return u
-
-    def _actuator_target(self, u: np.ndarray, t: float) -> None:
+    def _send_motors(self, u: np.ndarray, t: float) -> None:
         o = self.options
         self._send(self._mav.set_actuator_control_target_encode(
             int(t * 1e6), o.actuator_group, o.autopilot_system, o.autopilot_component,
-            actuator_controls(u, o.motor_index)))
+            self.in_slots(2.0 * np.asarray(u, float) - 1.0, -1.0)))  # -1: the pass-through mixer's minimum
         self._last_actuator_t = self.clock.now()
-
-    def send_rotor_thrusts(self, thrust_n: np.ndarray, t: float) -> None:
-        thrust_n = np.asarray(thrust_n, float)
-        if thrust_n.shape != (self.nr,):
-            raise ValueError(f"{thrust_n.shape[0] if thrust_n.ndim else 0} thrusts for {self.nr} rotors")
-        status = self.status.get()
-        if status is None or status.mode is not FlightMode.OFFBOARD:
-            self._count(self._sent, "gated")
-            return
-        self._actuator_target(self.motor_commands(thrust_n), t)
 
     def send_proof_of_life(self) -> None:
         """PX4 over MAVLink counts setpoints as the offboard stream: while rotor commands flow
         they are the proof; otherwise (before offboard, idle) the least command is sent."""
         if self.clock.now() - self._last_actuator_t < 0.05:
             return
-        self._actuator_target(np.zeros(self.nr), self.clock.now())
+        self._send_motors(np.zeros(self.nr), self.clock.now())
 
     def arm(self, armed: bool) -> None:
         self.command(CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0)
@@ -487,34 +429,14 @@ class Px4MavlinkFlightController:
 
     # -- bookkeeping ---------------------------------------------------------------------------
 
-    def _count(self, counter: collections.Counter, key: str, n: int = 1) -> None:
-        with self._lock:
-            counter[key] += n
-
     def stats(self) -> dict:
+        out = super().stats()
         with self._lock:
-            return {"received": dict(self._received), "rejected": dict(self._rejected), "sent": dict(self._sent),
-                    "acks": dict(self._acks), "autopilot": None if self.info is None else {
-                        "version": self.info.version_text, "autopilot": self.info.autopilot,
-                        "type": self.info.vehicle_type}}
+            out["acks"] = dict(self._acks)
+        out["autopilot"] = None if self.info is None else {"version": self.info.version_text,
+                                                           "autopilot": self.info.autopilot,
+                                                           "type": self.info.vehicle_type}
+        return out
 
-    @property
-    def thread_id(self) -> int | None:
-        return self._thread.native_id
-
-    def close(self) -> None:
-        if self._closed.is_set():
-            return
-        self._closed.set()
-        self._thread.join(timeout=2.0)
+    def _release(self) -> None:
         self._sock.close()
-
-    @property
-    def closed(self) -> bool:
-        return self._closed.is_set()
-
-    def __enter__(self) -> Px4MavlinkFlightController:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -17,7 +17,8 @@ Measured:
    fast as it can (ODRI: the board answers in its next 1 kHz sensor packet, as the firmware);
 3. loss: rotor (joint) commands at 400 Hz for ``--duration`` seconds, counted at the peer;
 4. ``--flights``: ``borinot fly MISSION --sim LINK --json`` per link (tracking RMS, loop overruns,
-   MPC deadline misses, command latency).
+   MPC deadline misses, command latency), and the mission with the joints through the ODRI
+   driver and a fake board (root), with the firmware's 20 ms control timeout and with 200 ms.
 
 Results: a table on stdout and ``benchmarks/results/bench_transports.json``; timing never
 decides a pass or fail.
@@ -307,6 +308,23 @@ def flight(mission: str, link: str) -> dict:
             "loop_period_max_ms": s["loop_period_ms"]["max"], "last_events": s.get("last_events", [])[-3:]}
 
 
+def odri_flight(mission: str, board_timeout_s: float) -> dict:
+    """The mission with the joints through the ODRI driver and a fake board (a namespace)."""
+    if os.geteuid() != 0:
+        return {"skipped": "needs root (a private network namespace, raw sockets)"}
+    run = subprocess.run(["unshare", "-n", sys.executable, str(ROOT / "tests" / "runtime" / "odri_netns.py"), "fly",
+                          "--mission", mission, "--board-timeout", str(board_timeout_s)], capture_output=True,
+                         text=True, timeout=600)
+    try:
+        s = json.loads(run.stdout.strip().splitlines()[-1])
+    except (IndexError, json.JSONDecodeError):
+        return {"error": run.stderr[-500:]}
+    return {"status": s["status"], "pos_rms_cm": 100 * s["pos_rms_m"], "pos_max_cm": 100 * s["pos_max_m"],
+            "overruns": s["overruns"], "mpc_deadline_misses": s["mpc_deadline_misses"], "mpc_ticks": s["mpc_ticks"],
+            "board_timeout_s": board_timeout_s, "odri": s["odri"],
+            "last_events": [e for e in s.get("last_events", []) if "overrun" not in e][-3:]}
+
+
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == ODRI_CHILD_FLAG:
         print(json.dumps(odri_child(float(sys.argv[2]))))
@@ -343,6 +361,10 @@ def main() -> None:
         for link in ("sil", "px4-dds", "px4-mavlink", "px4-fork"):
             r = result["flights"][link] = flight(args.mission, link)
             print(f"  {link:<12s} {json.dumps(r)}", flush=True)
+        for timeout in (0.02, 0.2):  # the firmware's control timeout, and ten times it
+            key = f"sil + odri joints (board timeout {timeout * 1e3:g} ms)"
+            r = result["flights"][key] = odri_flight(args.mission, timeout)
+            print(f"  {key} {json.dumps(r)}", flush=True)
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps(result, indent=2))
     print(f"\nwrote {RESULTS}")

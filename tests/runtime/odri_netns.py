@@ -154,7 +154,7 @@ def dry_run_scenario(version):
             "board": board.stats()}
 
 
-def fly_scenario(version, link, board_timeout_s):
+def fly_scenario(version, link, board_timeout_s, mission="hover"):
     """The hover mission flown with the joints through the ODRI driver and the vehicle's fake
     master board (the flight controller on ``link``)."""
     from borinot_runtime.flight import FlightConfig
@@ -166,14 +166,16 @@ def fly_scenario(version, link, board_timeout_s):
     configure_cpu_process(runtime_cpu())  # as `borinot fly`: JAX on one core (jaxlib can hang on two), XLA flags
     from borinot_jax.missions import load_mission
 
-    plan = plan_from_mission(load_mission("hover"), None, lambda m: None)
+    plan = plan_from_mission(load_mission(mission), None, lambda m: None)
     config = FlightConfig(watchdogs=WatchdogConfig(plan_max_age_s=0.2, odometry_max_age_s=0.2, joint_max_age_s=0.2,
                                                    overrun_limit=80))
     s = fly_sim(plan, log_path=None, flight_config=config, sim_link=link, odri=(PC, BOARD), odri_version=version,
                 odri_timeout_s=board_timeout_s, progress=lambda m: print(m, file=sys.stderr, flush=True))
-    return {k: s.get(k) for k in ("status", "final_state", "pos_rms_m", "last_events", "error", "odri", "link",
-                                  "mission_s")} | {"joint_peer": (s.get("vehicle") or {}).get("joint_peer"),
-                                                   "vehicle_rejected": (s.get("vehicle") or {}).get("rejected")}
+    keys = ("status", "final_state", "pos_rms_m", "pos_max_m", "last_events", "error", "odri", "link", "mission_s",
+            "overruns", "mpc_deadline_misses", "mpc_ticks")
+    vehicle = s.get("vehicle") or {}
+    return {k: s.get(k) for k in keys} | {"joint_peer": vehicle.get("joint_peer"),
+                                          "vehicle_rejected": vehicle.get("rejected")}
 
 
 def main():
@@ -181,6 +183,7 @@ def main():
     ap.add_argument("scenario", choices=["driver", "sdk", "dry-run", "fly"])
     ap.add_argument("--link", default="sil", help="fly: the flight controller's link")
     ap.add_argument("--board-timeout", type=float, default=0.2, help="fly: the fake board's control timeout [s]")
+    ap.add_argument("--mission", default="hover", help="fly: the mission")
     ap.add_argument("--version", type=int, default=3)
     ap.add_argument("--sdk-python", default=None)
     args = ap.parse_args()
@@ -192,7 +195,7 @@ def main():
     elif args.scenario == "dry-run":
         out = dry_run_scenario(args.version)
     else:
-        out = fly_scenario(args.version, args.link, args.board_timeout)
+        out = fly_scenario(args.version, args.link, args.board_timeout, args.mission)
     print(json.dumps(out, default=str))
 
 

@@ -84,7 +84,7 @@ def test_the_library_never_imports_the_runtime_except_the_command_line(file):
 
 _NO_JAX = ("supervisor.py", "odometry_gate.py", "scheduler.py", "realtime.py", "clock.py", "interfaces.py", "log.py",
            "sim_vehicle.py", "sim_vehicle_model.py", "thrust_map.py", "frames.py", "transports/px4_dds.py",
-           "transports/px4_types.py", "transports/px4_modes.py", "transports/px4_mavlink.py",
+           "transports/px4_types.py", "transports/px4_modes.py", "transports/px4_link.py", "transports/px4_mavlink.py",
            "fakes/px4_dds_peer.py", "fakes/px4_mavlink_peer.py", "transports/odri_protocol.py",
            "transports/odri_ethernet.py", "fakes/odri_board.py", "transports/px4_fork.py", "fakes/px4_fork_peer.py",
            "dry_run.py")

@@ -236,15 +236,23 @@ def _vehicle_cpus() -> str:
     return ",".join(map(str, others)) if others and len(ours) == 1 else "all"
 
 
+def _raw_input_logger(logger, source: str):
+    """A transport's ``on_sample(topic, data, t)`` writing each input as received to
+    ``/inputs/raw`` (None without a logger)."""
+    if logger is None:
+        return None
+
+    def on_sample(topic, data, t):
+        logger.log("/inputs/raw", t, {"source": source, "topic": topic, "data": data, "t_received": t})
+    return on_sample
+
+
 def _px4_fork_flight_controller(nr: int, link, logger, thrust_map):
     """The Borinot fork's microRTPS link on an ephemeral UDP port of 127.0.0.1."""
     from .thrust_map import default_thrust_map
     from .transports.px4_fork import Px4ForkFlightController, Px4ForkOptions
 
-    on_sample = None
-    if logger is not None:
-        def on_sample(name, data, t):
-            logger.log("/inputs/raw", t, {"source": "px4-fork", "topic": name, "data": data, "t_received": t})
+    on_sample = _raw_input_logger(logger, "px4-fork")
     return Px4ForkFlightController(thrust_map or default_thrust_map(), nr, Px4ForkOptions(bind=("127.0.0.1", 0)),
                                    clock=link.clock, input_lock=link.input_lock, on_sample=on_sample)
 
@@ -255,10 +263,7 @@ def _px4_mavlink_flight_controller(nr: int, link, logger, thrust_map):
     from .thrust_map import default_thrust_map
     from .transports.px4_mavlink import Px4MavlinkFlightController, Px4MavlinkOptions
 
-    on_sample = None
-    if logger is not None:
-        def on_sample(name, data, t):
-            logger.log("/inputs/raw", t, {"source": "px4-mavlink", "topic": name, "data": data, "t_received": t})
+    on_sample = _raw_input_logger(logger, "px4-mavlink")
     return Px4MavlinkFlightController(thrust_map or default_thrust_map(), nr, Px4MavlinkOptions(bind=("127.0.0.1", 0)),
                                       clock=link.clock, input_lock=link.input_lock, on_sample=on_sample)
 
@@ -270,10 +275,7 @@ def _px4_dds_flight_controller(nr: int, link, logger, thrust_map):
     from .transports.px4_dds import LOOPBACK_CONFIG, Px4DdsFlightController, Px4DdsOptions
 
     domain = 1 + os.getpid() % 200
-    on_sample = None
-    if logger is not None:
-        def on_sample(topic, data, t):
-            logger.log("/inputs/raw", t, {"source": "px4-dds", "topic": topic, "data": data, "t_received": t})
+    on_sample = _raw_input_logger(logger, "px4-dds")
     fc = Px4DdsFlightController(thrust_map or default_thrust_map(), nr,
                                 Px4DdsOptions(domain_id=domain, config=LOOPBACK_CONFIG),
                                 clock=link.clock, input_lock=link.input_lock, on_sample=on_sample)

@@ -44,7 +44,6 @@ import dataclasses
 import math
 import re
 import select
-import socket
 import struct
 import threading
 from collections.abc import Callable
@@ -57,7 +56,7 @@ from .. import frames
 from ..clock import Clock
 from ..interfaces import Battery, FlightMode, FlightStatus, Odometry
 from ..thrust_map import ThrustMap
-from .px4_link import Px4Link
+from .px4_link import Px4UdpLink
 from .px4_modes import CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE
 
 MSG_DIR = Path(__file__).parent / "px4_fork_msgs"
@@ -301,7 +300,7 @@ class Px4ForkOptions:
     accept_non_finite: bool = False
 
 
-class Px4ForkFlightController(Px4Link):
+class Px4ForkFlightController(Px4UdpLink):
     """The :class:`~..interfaces.FlightController` of the Borinot PX4 fork over microRTPS/UDP.
 
     Args and counters as :class:`~.px4_dds.Px4DdsFlightController` (``on_sample(topic, payload,
@@ -317,25 +316,19 @@ class Px4ForkFlightController(Px4Link):
                  clock: Clock | None = None, input_lock: threading.Lock | None = None,
                  on_sample: Callable[[str, bytes, float], None] | None = None):
         self.options = o = options if options is not None else Px4ForkOptions()
-        super().__init__(thrust_map, nr, o.motor_index, clock=clock, input_lock=input_lock, on_sample=on_sample)
-        self.ids = load_topic_ids(o.topic_ids)
+        self.ids = load_topic_ids(o.topic_ids)  # checked before the socket opens
         missing = [t for t in self.IN + ("actuator_direct_control", "vehicle_command") if t not in self.ids]
         if missing:
             raise ValueError(f"the topics file has no id for {missing}")
+        super().__init__(thrust_map, nr, o.motor_index, o.bind, clock=clock, input_lock=input_lock,
+                         on_sample=on_sample)
         self._names = {v: k for k, v in self.ids.items()}
         self._latest: dict[str, dict] = {}
         self._seq = 0
         self._parser = FrameParser(o.sys_id)
         self._peer = o.pixhawk
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind(o.bind)
-        self._sock.setblocking(False)
         self._thread = threading.Thread(target=self._receive_loop, name="px4-fork-receive", daemon=True)
         self._thread.start()
-
-    @property
-    def port(self) -> int:
-        return self._sock.getsockname()[1]
 
     def set_pixhawk(self, address: tuple[str, int]) -> None:
         """Where to send (e.g. a fake client's port, known once it started)."""
@@ -457,6 +450,3 @@ class Px4ForkFlightController(Px4Link):
         out = super().stats()
         out["rejected"] |= {f"frame:{k}": v for k, v in self._parser.counts.items()}
         return out
-
-    def _release(self) -> None:
-        self._sock.close()

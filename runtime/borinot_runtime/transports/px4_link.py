@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import collections
 import math
+import socket
 import threading
 from collections.abc import Callable
 
@@ -160,3 +161,22 @@ class Px4Link:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class Px4UdpLink(Px4Link):
+    """A :class:`Px4Link` on one non-blocking UDP socket bound to ``bind`` (MAVLink, the fork)."""
+
+    def __init__(self, thrust_map: ThrustMap, nr: int, motor_index: tuple[int, ...] | None, bind: tuple[str, int],
+                 **kw):
+        super().__init__(thrust_map, nr, motor_index, **kw)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(bind)
+        self._sock.setblocking(False)
+
+    @property
+    def port(self) -> int:
+        """The bound UDP port (an ephemeral one when ``bind`` asked for port 0)."""
+        return self._sock.getsockname()[1]
+
+    def _release(self) -> None:
+        self._sock.close()

@@ -42,7 +42,6 @@ import collections
 import dataclasses
 import math
 import select
-import socket
 import threading
 from collections.abc import Callable
 
@@ -53,7 +52,7 @@ from .. import frames
 from ..clock import Clock
 from ..interfaces import Battery, FlightMode, FlightStatus, Odometry
 from ..thrust_map import ThrustMap
-from .px4_link import Px4Link
+from .px4_link import Px4UdpLink
 from .px4_modes import CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE, MAIN_MODE_FLIGHT_MODE, requested_main_mode
 
 #: the last PX4 release with SET_ACTUATOR_CONTROL_TARGET (1.14 removed it, PR #20837)
@@ -200,7 +199,7 @@ class _Pending:
     next_t: float
 
 
-class Px4MavlinkFlightController(Px4Link):
+class Px4MavlinkFlightController(Px4UdpLink):
     """The :class:`~..interfaces.FlightController` of PX4 over MAVLink 2 (UDP).
 
     Args:
@@ -220,7 +219,8 @@ class Px4MavlinkFlightController(Px4Link):
                  clock: Clock | None = None, input_lock: threading.Lock | None = None,
                  on_sample: Callable[[str, bytes, float], None] | None = None):
         self.options = o = options if options is not None else Px4MavlinkOptions()
-        super().__init__(thrust_map, nr, o.motor_index, clock=clock, input_lock=input_lock, on_sample=on_sample)
+        super().__init__(thrust_map, nr, o.motor_index, o.bind, clock=clock, input_lock=input_lock,
+                         on_sample=on_sample)
         self.info: AutopilotInfo | None = None
         self._acks: collections.Counter[str] = collections.Counter()
         self._pending: dict[int, _Pending] = {}  # guarded by _lock, as the encoder's sequence
@@ -232,15 +232,8 @@ class Px4MavlinkFlightController(Px4Link):
         self._mav = mavlink.MAVLink(None, srcSystem=o.system_id, srcComponent=o.component_id)
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind(o.bind)
-        self._sock.setblocking(False)
         self._thread = threading.Thread(target=self._receive_loop, name="px4-mavlink-receive", daemon=True)
         self._thread.start()
-
-    @property
-    def port(self) -> int:
-        return self._sock.getsockname()[1]
 
     # -- connecting ----------------------------------------------------------------------------
 
@@ -437,6 +430,3 @@ class Px4MavlinkFlightController(Px4Link):
                                                            "autopilot": self.info.autopilot,
                                                            "type": self.info.vehicle_type}
         return out
-
-    def _release(self) -> None:
-        self._sock.close()

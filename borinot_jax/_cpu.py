@@ -15,6 +15,7 @@ Two measured facts on the project's 2-core VMs (jax/jaxlib 0.10.2):
 
 from __future__ import annotations
 
+import gc
 import os
 
 _XLA_CPU_FLAGS = ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false")
@@ -48,3 +49,21 @@ def configure_cpu_process(cpu: int | None = None) -> int | None:
     chosen = allowed[0] if cpu is None else cpu
     os.sched_setaffinity(0, {chosen})
     return chosen
+
+
+#: gen-0 threshold of Python's cycle collector while tracing (the default is 700)
+TRACING_GC_THRESHOLD = 50_000
+
+
+def relax_gc_for_tracing() -> None:
+    """Run Python's cycle collector ~70x less often (gen-0 threshold 700 -> 50 000).
+
+    Tracing and lowering JAX programs allocate millions of short-lived containers; with the
+    default threshold the collector ran thousands of times and took ≈ 0.3 s of a 2.7 s warm
+    ``borinot solve`` (perf: ``gc_collect_main`` + ``visit_*``), for no memory gained. For
+    processes that compile and then exit or run Python at leisure (the CLI's solve and simulate,
+    tests, benchmarks), not for a real-time loop: the onboard runtime freezes its heap instead
+    (``borinot_runtime.realtime``).
+    """
+    _, gen1, gen2 = gc.get_threshold()
+    gc.set_threshold(TRACING_GC_THRESHOLD, max(gen1, 50), max(gen2, 100))

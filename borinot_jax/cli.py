@@ -327,6 +327,9 @@ def cmd_solve(args) -> int:
     except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
     store = _setup_jax(args)
+    from ._cpu import relax_gc_for_tracing
+
+    relax_gc_for_tracing()
     import dataclasses
 
     import jax.numpy as jnp
@@ -491,6 +494,9 @@ def cmd_simulate(args) -> int:
     except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
     store = _setup_jax(args)
+    from ._cpu import relax_gc_for_tracing
+
+    relax_gc_for_tracing()
     import numpy as np
 
     from . import mpc as bm
@@ -680,5 +686,34 @@ def main(argv=None) -> int:
         return EXIT_INTERNAL_ERROR
 
 
+# Set by the commands after which the interpreter's teardown may be skipped (see run()).
+_TEARDOWN_FREE_COMMANDS = frozenset({"solve", "simulate"})
+
+
+def run() -> None:
+    """The ``borinot`` executable: :func:`main`, then exit.
+
+    After ``solve`` and ``simulate`` (every output written, closed and renamed, nothing else
+    running) the process exits without the interpreter's teardown, which spends ≈ 0.3–0.4 s
+    destroying JAX's loaded executables and the traced graphs on this project's CPU (a warm
+    ``borinot solve`` is ≈ 2 s in all; benchmarks/RESULTS.md "Time to first result").
+    ``BORINOT_FULL_EXIT=1`` keeps the normal exit.
+    """
+    import threading
+
+    argv = sys.argv[1:]
+    code = main(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    if (command in _TEARDOWN_FREE_COMMANDS and threading.active_count() == 1
+            and not os.environ.get("BORINOT_FULL_EXIT")):
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except OSError:  # a closed pipe: nothing more can be said
+            pass
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -7,7 +7,7 @@ wall time of the compile-heavy suite.
 
 import os
 
-from borinot_jax._cpu import configure_cpu_process
+from borinot_jax._cpu import configure_cpu_process, relax_gc_for_tracing
 
 
 def pytest_configure(config):
@@ -24,6 +24,8 @@ def pytest_configure(config):
         allowed = sorted(os.sched_getaffinity(0))
         cpu = allowed[int(worker[2:]) % len(allowed)]
     configure_cpu_process(cpu)
+    if not os.environ.get("BORINOT_TEST_DEFAULT_GC"):
+        relax_gc_for_tracing()  # the suite traces thousands of programs (_cpu.py)
     import jax
 
     jax.config.update("jax_enable_x64", True)

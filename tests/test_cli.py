@@ -79,6 +79,32 @@ def platform_without_power_model(tmp_path, extra=""):
     return f
 
 
+@pytest.mark.slow
+def test_the_executable_exits_without_teardown_after_writing_everything(tmp_path):
+    """``python -m borinot_jax.cli`` (cli.run, as the ``borinot`` script) skips the interpreter's
+    teardown after solve: the summary line, the trajectory and the figures must all be complete
+    and the exit status the command's (the same mission as above: its programs are stored)."""
+    import os
+    import subprocess
+    import sys
+
+    out, plots = tmp_path / "hover.npz", tmp_path / "figs"
+    env = {**os.environ, "PYTHONPATH": str(Path(cli.__file__).parents[1])}
+    res = subprocess.run([sys.executable, "-m", "borinot_jax.cli", "solve", "hover", "--out", str(out), "--plot",
+                          str(plots), "--json", *cache_args()], capture_output=True, text=True, env=env, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.endswith("}\n")
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    assert summary["status"] == "converged" and summary["out"] == str(out)
+    assert np.isclose(load_trajectory(out).metadata["cost"], summary["cost"])
+    assert sorted(p.name for p in plots.iterdir()) == sorted(Path(p).name for p in summary["plots"])
+    assert len(summary["plots"]) == 5
+
+    bad = subprocess.run([sys.executable, "-m", "borinot_jax.cli", "solve", "hover", "--max-iter", "0"],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert bad.returncode == cli.EXIT_BAD_INPUT and "--max-iter" in bad.stderr
+
+
 def short_mission(tmp_path, platform):
     f = tmp_path / "bare_hover.yaml"
     f.write_text(textwrap.dedent(f"""\

@@ -54,13 +54,13 @@ def test_a_mission_with_fewer_terms_loads_the_larger_missions_program_and_takes_
 
     store = ProgramStore(tmp_path / "store")
     solve(compile_for_store(full, solver, store), solver, store)
-    assert store.exported == ["init", "step", "finish"]
+    assert store.exported == ["hover_controls", "init", "step", "finish"]
 
     again = ProgramStore(tmp_path / "store")  # a new process
     shared = compile_for_store(fewer, solver, again)
     assert shared.problem.cost.residual.names == compile_mission(full).problem.cost.residual.names
     sol = solve(shared, solver, again)
-    assert again.loaded == ["init", "step", "finish"] and again.exported == []
+    assert again.loaded == ["hover_controls", "init", "step", "finish"] and again.exported == []
 
     own = compile_mission(fewer)  # its own, smaller program, compiled without a store
     assert own.problem.cost.residual.names != shared.problem.cost.residual.names

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .. import linalg
 from . import spatial as sp
 from .model import RobotModel
 
@@ -253,7 +254,9 @@ def aba(model: RobotModel, q, v, tau):
         par = model.parents[b]
         IA[par] = IA[par] + Xinv[b].T @ Ia @ Xinv[b]
         pA[par] = pA[par] + Xinv[b].T @ pa
-    a0 = jnp.linalg.solve(IA[0], tau[:6] - pA[0])  # base acceleration with gravity offset
+    # base acceleration with gravity offset; IA[0] (6x6) is SPD: the unrolled Cholesky, which
+    # fuses under vmap and leaves no LAPACK call in the program (solvers/programs.py)
+    a0 = linalg.cho_solve(linalg.cholesky(IA[0]), tau[:6] - pA[0])
     acc = [a0]
     ddq = []
     for b in range(1, nb):

@@ -181,7 +181,8 @@ class CompiledMission:
 
 
 def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucket: int = DEFAULT_BUCKET,
-                    extra_slots: tuple[set[str], set[str]] | None = None) -> CompiledMission:
+                    extra_slots: tuple[set[str], set[str]] | None = None,
+                    u_hover: np.ndarray | None = None) -> CompiledMission:
     """Build the padded :class:`Problem` of a mission.
 
     Args:
@@ -189,11 +190,15 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
       model: the robot model (default: built from the spec's robot description).
       bucket: pad the running horizon to a multiple of this many nodes (1: no padding).
       extra_slots: (running, terminal) slots to include with zero weight (see module doc).
+      u_hover: the hover controls at the mission's x0 (nu,), when already computed
+        (default: :func:`~borinot_jax.dynamics.hover_controls`).
     """
     if model is None:
         model = build_model(spec.robot.description)
     x0 = np.asarray(spec.x0, float)
-    u_hover = np.asarray(hover_controls(model, jnp.asarray(x0, model.dtype)), float)
+    if u_hover is None:
+        u_hover = hover_controls(model, jnp.asarray(x0, model.dtype))
+    u_hover = np.asarray(u_hover, float)
     running, terminal = mission_slots(spec)
     if extra_slots is not None:
         running |= set(extra_slots[0])
@@ -229,16 +234,22 @@ def compile_for_store(spec: MissionSpec, solver, store, model: RobotModel | None
     of compiling a new one. The slot set used is remembered in the store. Without a store
     this is ``compile_mission``.
     """
-    mission = compile_mission(spec, model, bucket=bucket)
     if store is None:
-        return mission
+        return compile_mission(spec, model, bucket=bucket)
     from ..solvers.programs import family_key
+
+    if model is None:
+        model = build_model(spec.robot.description)
+    # the hover controls through the store too: no tracing or lowering on a warm start
+    x0 = jnp.asarray(spec.x0, model.dtype)
+    u_hover = store.program("hover_controls", hover_controls, (model, x0))(model, x0)
+    mission = compile_mission(spec, model, bucket=bucket, u_hover=u_hover)
 
     family = family_key(mission.problem, solver, mission.xs_init, mission.us_init)
     own = tuple(frozenset(s) for s in mission_slots(spec))
     chosen = store.smallest_superset(family, *own) or own
     if chosen != own:
-        mission = compile_mission(spec, mission.model, bucket=bucket, extra_slots=chosen)
+        mission = compile_mission(spec, model, bucket=bucket, extra_slots=chosen, u_hover=u_hover)
     store.add_family_member(family, *chosen)
     return mission
 

@@ -11,8 +11,11 @@ fresh cache folder per route:
   its ``tail_down`` joint term, and another iteration limit; with the program store it
   loads sagittal_2.0's program with that slot at zero weight, ``missions.compile_for_store``);
 
-each through two routes: the XLA persistent cache alone (``BORINOT_PROGRAM_STORE=0``) and with
-the solver program store (``borinot_jax/solvers/programs.py``, the CLI's default). Crocoddyl's
+each through three routes: the XLA persistent cache alone (``BORINOT_PROGRAM_STORE=0``), with
+the solver program store's exported programs (``BORINOT_PROGRAM_EXECUTABLES=0``), and with its
+executables too (``borinot_jax/solvers/programs.py``, the CLI's default). The processes write
+Python's bytecode cache as on a user's machine (``PYTHONDONTWRITEBYTECODE`` is removed from
+their environment). Crocoddyl's
 whole process builds and solves the equivalent ``bench_sagittal`` manoeuvre (import, model,
 problem, SolverBoxFDDP). Warm cases are medians of ``--repeats`` runs; cold cases run once.
 
@@ -65,8 +68,14 @@ def run(cmd: list[str], env: dict) -> tuple[float, str]:
     return wall, out.stdout
 
 
-def solve(mission: str, cache: Path, store: bool, repeats: int = 1) -> dict:
-    env = dict(os.environ, BORINOT_PROGRAM_STORE="1" if store else "0")
+def user_env(**extra) -> dict:
+    env = dict(os.environ, **extra)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def solve(mission: str, cache: Path, store: bool, repeats: int = 1, executables: bool = True) -> dict:
+    env = user_env(BORINOT_PROGRAM_STORE="1" if store else "0", BORINOT_PROGRAM_EXECUTABLES="1" if executables else "0")
     walls, summaries = [], []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
@@ -97,21 +106,22 @@ def main() -> None:
     library = sorted(str(f) for f in (ROOT / "borinot_jax" / "missions" / "library").glob("*.yaml"))
     for argv, case in ((["missions"], "borinot missions"), (["--help"], "borinot --help"),
                        (["validate", *library], f"borinot validate ({len(library)} files)")):
-        walls = [run([sys.executable, "-m", "borinot_jax.cli", *argv], dict(os.environ))[0] for _ in range(args.repeats)]
+        walls = [run([sys.executable, "-m", "borinot_jax.cli", *argv], user_env())[0] for _ in range(args.repeats)]
         row(case, "-", {"wall_s": statistics.median(walls), "runs": len(walls)})
 
     with tempfile.TemporaryDirectory() as tmp:
-        for store, route in ((False, "XLA cache only"), (True, "XLA cache + programs")):
-            cache = Path(tmp) / ("store" if store else "xla")
-            row("solve sagittal_2.0, empty cache", route, solve("sagittal_2.0", cache, store))
-            row("solve sagittal_2.0, warm", route, solve("sagittal_2.0", cache, store, args.repeats))
-            row("solve sagittal_1.8 (same structure)", route, solve("sagittal_1.8", cache, store, args.repeats))
-            row("solve bench_sagittal (a subset of the terms)", route, solve("bench_sagittal", cache, store))
+        for store, exe, route in ((False, False, "XLA cache only"), (True, False, "+ exported programs"),
+                                  (True, True, "+ executables")):
+            cache = Path(tmp) / route.replace(" ", "_").replace("+", "")
+            row("solve sagittal_2.0, empty cache", route, solve("sagittal_2.0", cache, store, 1, exe))
+            row("solve sagittal_2.0, warm", route, solve("sagittal_2.0", cache, store, args.repeats, exe))
+            row("solve sagittal_1.8 (same structure)", route, solve("sagittal_1.8", cache, store, args.repeats, exe))
+            row("solve bench_sagittal (a subset of the terms)", route, solve("bench_sagittal", cache, store, 1, exe))
 
     if not args.no_crocoddyl:
         walls, inner = [], []
         for _ in range(args.repeats):
-            wall, stdout = run([sys.executable, "-c", CROCODDYL_PROCESS], dict(os.environ, PYTHONPATH=str(ROOT)))
+            wall, stdout = run([sys.executable, "-c", CROCODDYL_PROCESS], user_env(PYTHONPATH=str(ROOT)))
             walls.append(wall)
             inner.append(float(stdout.split()[-1]))
         row("Crocoddyl whole process (bench_sagittal)", "crocoddyl 3.2.1",

@@ -258,7 +258,7 @@ def _setup_jax(args):
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     if os.environ.get("BORINOT_PROGRAM_STORE", "1") == "0":  # benchmarks/bench_startup.py compares the routes
         return None
-    return ProgramStore(Path(cache) / "borinot-programs")
+    return ProgramStore(Path(cache) / "borinot-programs", executables=os.environ.get("BORINOT_PROGRAM_EXECUTABLES", "1") != "0")
 
 
 def _log(args):

@@ -131,7 +131,8 @@ def test_executables_load_first_fall_back_to_the_export_and_are_never_copied_fro
         exe.write_bytes(b"damaged")
     third = process()
     assert third["loaded"] == ["f"] and third["from_executables"] == []
-    assert [f.read_bytes() for f in store.glob("*.xlaexe")] == [b"damaged"], "an executable from XLA's cache was serialized"
+    exes = [f.read_bytes() for f in store.glob("*.xlaexe")]
+    assert exes == [b"damaged"], "an executable read from XLA's cache was serialized"
     for exe in store.glob("*.xlaexe"):
         exe.unlink()
     fourth = process()

@@ -129,8 +129,10 @@ def family_key(problem, solver, xs_init, us_init) -> str:
 class ProgramStore:
     """A folder of exported solver programs (see the module docstring)."""
 
-    def __init__(self, directory: str | Path):
+    def __init__(self, directory: str | Path, executables: bool = True):
+        """``executables=False``: exported programs only (no executable files read or written)."""
         self.directory = Path(directory)
+        self.executables = executables
         self.loaded: list[str] = []  # names of the programs read from the store (for reports)
         self.exported: list[str] = []  # names of the programs traced and written
         #: names of the loaded programs that came from this host's executable files (a subset of loaded)
@@ -140,7 +142,7 @@ class ProgramStore:
         """``fn`` compiled for ``args``' structure: read from the store, or traced, exported and stored."""
         key = _key(name, args)
         executable_path = self.directory / f"{name}-{key}-{host_fingerprint()}.xlaexe"
-        program = self._read_executable(executable_path)
+        program = self._read_executable(executable_path) if self.executables else None
         if program is not None:
             self.loaded.append(name)
             self.from_executables.append(name)
@@ -165,7 +167,7 @@ class ProgramStore:
             exported, out_tree = entry
             self.loaded.append(name)
         program = Program.from_exported(exported, out_tree)
-        if program.serializable and "stablehlo.custom_call" not in exported.mlir_module():
+        if self.executables and program.serializable and "stablehlo.custom_call" not in exported.mlir_module():
             self._write_executable(executable_path, program)
         return program
 

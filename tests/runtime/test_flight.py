@@ -121,13 +121,15 @@ def test_odometry_silence_of_100_ms_takes_the_safe_action(hover_flight, tmp_path
 
 
 def test_nan_and_wild_odometry_samples_are_rejected_and_counted(hover_flight, tmp_path):
+    """The wild sample jumps 30 m: the gate allows 0.05 m + 10 m/s x the time since the last
+    accepted sample, so a 3 m jump passed once after a 0.3 s stall of the loaded machine."""
     from borinot_runtime.sim_vehicle_model import SimVehicleOptions
 
-    options = SimVehicleOptions(ground_z_m=-0.5, nan_odometry_at_s=(1.5,), wild_odometry_at_s=((2.0, 3.0, 0.0, 0.0),),
+    options = SimVehicleOptions(ground_z_m=-0.5, nan_odometry_at_s=(1.5,), wild_odometry_at_s=((2.0, 30.0, 0.0, 0.0),),
                                 fault_time_origin="armed")
     s = fly(hover_flight, tmp_path, relaxed=True, vehicle_options=options)
     assert s["link"]["rejected"].get("non_finite", 0) >= 1 or s["odometry"]["non_finite"] >= 1, s["link"]
-    assert s["odometry"]["position_jump"] >= 1, s["odometry"]
+    assert s["odometry"]["position_jump"] >= 1, (s["odometry"], s["vehicle"])
     assert s["final_state"] == "disarmed", s["supervisor"]  # one bad sample is not a fault
 
 

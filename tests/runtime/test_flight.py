@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -154,20 +155,27 @@ def test_commands_beyond_the_bounds_are_clamped(hover_flight, tmp_path, monkeypa
 
 
 def test_dead_vehicle_is_noticed_within_the_odometry_timeout(hover_flight, tmp_path):
+    """Timed by the flight log's stamps (the runtime clock), not by a polling thread:
+    the flight ends at SAFE, possibly before such a thread runs again (seen in CI)."""
+    from borinot_runtime.log import read_log
+
     seen = {}
+    killed = threading.Event()
 
     def kill_vehicle(flight, vehicle):
         while flight.supervisor.state.value != "mission":
             time.sleep(0.01)
-        seen["t"] = time.monotonic()
+        seen["t"] = flight.clock.now()
         vehicle.kill()
-        while flight.supervisor.state.value != "safe":
-            time.sleep(0.001)
-        seen["safe"] = time.monotonic()
+        killed.set()
 
     s = fly(hover_flight, tmp_path, fault=kill_vehicle)
+    assert killed.wait(5.0)
     assert s["final_state"] == "safe" and events(s)["odometry_stale"] >= 1
-    assert seen["safe"] - seen["t"] < 0.025 + 0.05  # the 25 ms timeout, plus the last sample's age and slack
+    stale = [t for t, r in read_log(s["log"]).topic("/supervisor")
+             if t >= seen["t"] and any(e.startswith("odometry_stale") for e in r["events"])]
+    assert stale, s["last_events"]
+    assert stale[0] - seen["t"] < 0.025 + 0.05  # the 25 ms timeout, plus the last sample's age and slack
 
 
 def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):

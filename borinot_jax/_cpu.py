@@ -9,6 +9,10 @@ Two measured facts on the project's 2-core VMs (jax/jaxlib 0.10.2):
   and run them ~15 % slower than the classic loop emitters
   (``--xla_cpu_use_fusion_emitters=false``): 35-node step + Jacobians 8.1 s -> 4.7 s compile,
   0.217 -> 0.188 ms run.
+- XLA:CPU runs a loop body op by op (a thunk each, ≈ 0.5-1 µs) unless the loop is "small";
+  every loop of ours is made small (``xla_cpu_small_while_loop_byte_threshold``), so a loop
+  free of Eigen and custom calls becomes one compiled kernel (``linalg.small_matmul`` keeps
+  the sweeps' matrix products out of Eigen).
 
 :func:`configure_cpu_process` applies both; call it before ``import jax``.
 """
@@ -18,7 +22,16 @@ from __future__ import annotations
 import gc
 import os
 
-_XLA_CPU_FLAGS = ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false")
+_XLA_CPU_FLAGS = (
+    "--xla_cpu_multi_thread_eigen=false",
+    "--xla_cpu_use_fusion_emitters=false",
+    # Compile every while loop without Eigen calls or custom calls into one kernel (XLA:CPU's
+    # SmallWhileLoopHoistingPass; default threshold 1 KiB moved per iteration), instead of
+    # dispatching each op of its body as a thunk (≈ 0.5-1 µs each): the solver's sequential
+    # sweeps. 35-node backward pass 0.30 -> 0.21 ms, rollout 0.28 -> 0.12 ms, the replayed
+    # 1-iteration MPC tick 1.40x -> 1.08x Crocoddyl's (benchmarks/RESULTS.md, issue 14).
+    "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000",
+)
 
 
 def configure_cpu_process(cpu: int | None = None) -> int | None:

@@ -61,3 +61,21 @@ def cho_solve(L, B):
         X[i] = s / L[..., i, i, None]
     X = jnp.stack(X, axis=-2)
     return X[..., 0] if vec else X
+
+
+def small_matmul(A, B):
+    """A @ B for small matrices (..., m, k) x (..., k, n) as a sum of k outer products.
+
+    XLA:CPU implements a matrix-matrix ``dot`` larger than about 6 x 6 x 6 by a call into
+    Eigen, and a loop whose body holds such a call is not compiled into one kernel (its
+    ``SmallWhileLoopHoisting`` pass, enabled by ``_cpu.py``'s
+    ``xla_cpu_small_while_loop_byte_threshold``): every op of the body is then dispatched on
+    its own, ≈ 0.5-1 µs each. A broadcast product reduced over k is rewritten into the same
+    dot by XLA's simplifier; an explicit sum of outer products is not, and fuses into one loop.
+    For the sweeps' products (at most 24 x 16 x 24).
+    """
+    k = A.shape[-1]
+    out = A[..., :, 0, None] * B[..., None, 0, :]
+    for j in range(1, k):
+        out = out + A[..., :, j, None] * B[..., None, j, :]
+    return out

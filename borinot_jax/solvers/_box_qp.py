@@ -64,7 +64,7 @@ def solve_box_qp(H, q, lb, ub, x_init, iterations: int = 10, th_grad: float = 1e
         L = linalg.cholesky(_masked_hessian(H, free))
         dx = -linalg.cho_solve(L, g * free)
         trial = jnp.clip(x[None, :] + alphas[:, None] * dx[None, :], lb, ub)
-        f_trial = jax.vmap(objective)(trial)
+        f_trial = 0.5 * jnp.sum(linalg.small_matmul(trial, H) * trial, axis=-1) + trial @ q
         ok = objective(x) - f_trial > ARMIJO * ((x[None, :] - trial) @ g)
         first = jnp.argmax(ok)
         return jnp.where(jnp.any(ok), trial[first], x)

@@ -117,7 +117,7 @@ def backward_pass(
         Vx, Vxx = carry
         Fx, Fu, lx, lu, lxx, lxu, luu, f, lb, ub, has_time = inp
         F = jnp.concatenate([Fx, Fu], axis=1)  # (ndx, ndx + nu)
-        Q = F.T @ (Vxx @ F)
+        Q = linalg.small_matmul(F.T, linalg.small_matmul(Vxx, F))
         g = F.T @ Vx
         Qx, Qu = lx + g[:ndx], lu + g[ndx:]
         Qxx = lxx + Q[:ndx, :ndx]
@@ -144,7 +144,7 @@ def backward_pass(
         k, K, free = jax.lax.cond(inside, unconstrained, constrained)
         Qu_c = Qu * free
         Vx_new = Qx + K.T @ Qu_c
-        Vxx_new = Qxx + Qxu @ K
+        Vxx_new = Qxx + linalg.small_matmul(Qxu, K)
         Vxx_new = 0.5 * (Vxx_new + Vxx_new.T) + jnp.where(has_time, reg, 0.0) * eye_x
         Vx_new = Vx_new + Vxx_new @ f
         dg_k = -(Qu_c @ k)

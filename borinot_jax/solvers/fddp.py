@@ -352,14 +352,9 @@ def run(problem: Problem, solver: FDDP, xs, us, is_feasible=False) -> Solution:
     def running(s: SolverState):
         return is_running(solver, s)
 
-    stepper = jax.checkpoint(body) if solver.unrolled else body
-    if solver.max_iter == 1:
-        # The MPC's one iteration a tick: is_running(s0) always holds (status RUNNING, iteration
-        # 0), so the loop is exactly one step; without the loop and its condition XLA folds the
-        # initial state's constants (recalc, feasibility) into the iteration.
-        s = stepper(s0)
-    elif solver.terminate and not solver.unrolled:
+    if solver.terminate and not solver.unrolled:
         s = jax.lax.while_loop(running, body, s0)
     else:
+        stepper = jax.checkpoint(body) if solver.unrolled else body
         s = jax.lax.fori_loop(0, solver.max_iter, lambda i, s: jax.lax.cond(running(s), stepper, lambda s: s, s), s0)
     return finish(problem, solver, s)

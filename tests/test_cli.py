@@ -297,8 +297,11 @@ def test_ctrl_c_saves_the_last_iterate_and_exits_130(tmp_path, capsys, monkeypat
     np.testing.assert_array_equal(np.asarray(sol.us), np.asarray(three.us))
     np.testing.assert_array_equal(np.asarray(sol.xs), np.asarray(three.xs))
     xs, us = m.trim(sol.xs, sol.us)
-    np.testing.assert_array_equal(traj.us, us)
-    np.testing.assert_array_equal(traj.xs, xs)
+    # The CLI ran the program store's (exported) programs, the library traced its own: XLA
+    # compiles the two modules to kernels that may round differently (2e-12 after 3
+    # iterations once the loops are single kernels, _cpu.py); the same iterate otherwise.
+    np.testing.assert_allclose(traj.us, us, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(traj.xs, xs, rtol=1e-9, atol=1e-12)
 
     # a real SIGINT (Ctrl-C) during iteration 1 is deferred to its end; the handler is restored
     import os

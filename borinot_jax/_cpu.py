@@ -1,6 +1,6 @@
 """CPU process setup for JAX on small shared machines (tests, benchmarks, the CLI).
 
-Two measured facts on the project's 2-core VMs (jax/jaxlib 0.10.2):
+Measured facts on the project's 2-core VMs (jax/jaxlib 0.10.2):
 
 - jaxlib can hang forever in ``block_until_ready`` on larger vmapped graphs when the process
   may use both cores (upstream jax-ml/jax#25861). Pinning the process to one core *before
@@ -14,7 +14,7 @@ Two measured facts on the project's 2-core VMs (jax/jaxlib 0.10.2):
   free of Eigen and custom calls becomes one compiled kernel (``linalg.small_matmul`` keeps
   the sweeps' matrix products out of Eigen).
 
-:func:`configure_cpu_process` applies both; call it before ``import jax``.
+:func:`configure_cpu_process` applies the pinning and the flags; call it before ``import jax``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ _XLA_CPU_FLAGS = (
     # SmallWhileLoopHoistingPass; default threshold 1 KiB moved per iteration), instead of
     # dispatching each op of its body as a thunk (≈ 0.5-1 µs each): the solver's sequential
     # sweeps. 35-node backward pass 0.30 -> 0.21 ms, rollout 0.28 -> 0.12 ms, the replayed
-    # 1-iteration MPC tick 1.40x -> 1.08x Crocoddyl's (benchmarks/RESULTS.md, issue 14).
+    # 1-iteration MPC tick 1.47x -> 1.11x Crocoddyl's (benchmarks/RESULTS.md, issue 14).
     "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000",
 )
 

@@ -122,11 +122,13 @@ def test_odometry_silence_of_100_ms_takes_the_safe_action(hover_flight, tmp_path
 
 
 def test_nan_and_wild_odometry_samples_are_rejected_and_counted(hover_flight, tmp_path):
-    """The wild sample jumps 30 m: the gate allows 0.05 m + 10 m/s x the time since the last
-    accepted sample, so a 3 m jump passed once after a 0.3 s stall of the loaded machine."""
+    """The gate judges the latest sample the 400 Hz loop reads, so a single wild sample that the
+    next one supersedes during a stall of this shared VM is never seen (twice in CI): the wild
+    offset (30 m: far beyond 0.05 m + 10 m/s x dt) lasts 40 ms of samples here."""
     from borinot_runtime.sim_vehicle_model import SimVehicleOptions
 
-    options = SimVehicleOptions(ground_z_m=-0.5, nan_odometry_at_s=(1.5,), wild_odometry_at_s=((2.0, 30.0, 0.0, 0.0),),
+    wild = tuple((2.0 + 0.004 * k, 30.0, 0.0, 0.0) for k in range(10))  # 10 samples at 250 Hz
+    options = SimVehicleOptions(ground_z_m=-0.5, nan_odometry_at_s=(1.5,), wild_odometry_at_s=wild,
                                 fault_time_origin="armed")
     s = fly(hover_flight, tmp_path, relaxed=True, vehicle_options=options)
     assert s["link"]["rejected"].get("non_finite", 0) >= 1 or s["odometry"]["non_finite"] >= 1, s["link"]

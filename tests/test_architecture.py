@@ -87,7 +87,7 @@ _NO_JAX = ("supervisor.py", "odometry_gate.py", "scheduler.py", "realtime.py", "
            "transports/px4_types.py", "transports/px4_modes.py", "transports/px4_link.py", "transports/px4_mavlink.py",
            "fakes/px4_dds_peer.py", "fakes/px4_mavlink_peer.py", "transports/odri_protocol.py",
            "transports/odri_ethernet.py", "fakes/odri_board.py", "transports/px4_fork.py", "fakes/px4_fork_peer.py",
-           "dry_run.py")
+           "dry_run.py", "transports/udp.py")
 
 
 @pytest.mark.parametrize("name", _NO_JAX)

@@ -30,6 +30,7 @@ from ..thrust_map import ThrustMap, default_thrust_map
 from ..transports import px4_fork as pf
 from ..transports import sil_protocol as sp
 from ..transports.px4_modes import CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE
+from ..transports.udp import drain_datagrams
 
 _MODES = {pf.MAIN_MODE_MOTORCTL: FlightMode.OFFBOARD, pf.MAIN_MODE_POSCTL: FlightMode.POSITION,
           pf.MAIN_MODE_MANUAL: FlightMode.MANUAL}
@@ -64,13 +65,7 @@ class FakePx4Fork:
 
     def poll(self, t: float) -> list[sp.Message]:
         out: list[sp.Message] = []
-        while True:
-            try:
-                data, _ = self._sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break
+        for data, _ in drain_datagrams(self._sock):
             for topic_id, _sys, _seq, payload in self._parser.feed(data):
                 name = self._names.get(topic_id)
                 try:

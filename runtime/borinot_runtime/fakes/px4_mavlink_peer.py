@@ -40,6 +40,7 @@ from ..thrust_map import ThrustMap, default_thrust_map
 from ..transports import px4_mavlink as pm
 from ..transports import sil_protocol as sp
 from ..transports.px4_modes import CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE, MAIN_MODE_FLIGHT_MODE, MODE_REQUEST
+from ..transports.udp import drain_datagrams
 
 
 class FakePx4Mavlink:
@@ -84,13 +85,7 @@ class FakePx4Mavlink:
 
     def poll(self, t: float) -> list[sp.Message]:
         out: list[sp.Message] = []
-        while True:
-            try:
-                data, _ = self._sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break
+        for data, _ in drain_datagrams(self._sock):
             try:
                 messages = self._parser.parse_buffer(data) or []
             except Exception:  # noqa: BLE001

@@ -58,6 +58,7 @@ from ..interfaces import Battery, FlightMode, FlightStatus, Odometry
 from ..thrust_map import ThrustMap
 from .px4_link import Px4UdpLink
 from .px4_modes import CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE
+from .udp import drain_datagrams
 
 MSG_DIR = Path(__file__).parent / "px4_fork_msgs"
 MARKER = b">>>"
@@ -352,13 +353,7 @@ class Px4ForkFlightController(Px4UdpLink):
                 break
             if not readable:
                 continue
-            while True:
-                try:
-                    data, addr = self._sock.recvfrom(65536)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    return
+            for data, addr in drain_datagrams(self._sock):
                 self._handle(data, addr)
 
     def _handle(self, data: bytes, addr) -> None:

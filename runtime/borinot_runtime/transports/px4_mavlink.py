@@ -54,6 +54,7 @@ from ..interfaces import Battery, FlightMode, FlightStatus, Odometry
 from ..thrust_map import ThrustMap
 from .px4_link import Px4UdpLink
 from .px4_modes import CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE, MAIN_MODE_FLIGHT_MODE, requested_main_mode
+from .udp import drain_datagrams
 
 #: the last PX4 release with SET_ACTUATOR_CONTROL_TARGET (1.14 removed it, PR #20837)
 LAST_ACTUATOR_TARGET_RELEASE = (1, 13)
@@ -269,13 +270,7 @@ class Px4MavlinkFlightController(Px4UdpLink):
             except (OSError, ValueError):
                 break
             if readable:
-                while True:
-                    try:
-                        data, addr = self._sock.recvfrom(65536)
-                    except (BlockingIOError, InterruptedError):
-                        break
-                    except OSError:
-                        break
+                for data, addr in drain_datagrams(self._sock):
                     self._handle(data, addr)
             now = self.clock.now()
             if now >= next_heartbeat and self._peer is not None:

@@ -32,6 +32,7 @@ import numpy as np
 from ..clock import Clock, MonotonicClock
 from ..interfaces import Battery, FlightMode, FlightStatus, JointCommand, JointState, Latest, Odometry
 from . import sil_protocol as sp
+from .udp import drain_datagrams
 
 _TO_VEHICLE = {sp.MsgType.ROTOR_THRUSTS, sp.MsgType.JOINT_COMMAND, sp.MsgType.ARM, sp.MsgType.MODE,
                sp.MsgType.PROOF_OF_LIFE, sp.MsgType.JOINT_ENABLE}
@@ -142,15 +143,7 @@ class SilLink:
                 return  # closed under us
             if not ready:
                 continue
-            while True:
-                try:
-                    data, addr = self._sock.recvfrom(65536)
-                except BlockingIOError:
-                    break
-                except OSError:
-                    if self._closed.is_set():
-                        return
-                    break  # e.g. ECONNREFUSED from an ICMP error: nothing to read
+            for data, addr in drain_datagrams(self._sock):  # stops at an ICMP error (ECONNREFUSED) too
                 self._handle(data, addr)
 
     def _handle(self, data: bytes, addr) -> None:

@@ -388,7 +388,8 @@ def test_offboard_hover_holds_then_disarmed_it_falls_to_the_ground(desc, link, v
     fc.send_proof_of_life()
     fc.send_rotor_thrusts(thrust, time.monotonic())
     fc.request_mode(FlightMode.OFFBOARD)
-    assert wait_for(lambda: fc.latest_status().mode == FlightMode.OFFBOARD, 2.0)
+    # the first status may not have arrived yet (seen under CI load): wait for it too
+    assert wait_for(lambda: fc.latest_status() is not None and fc.latest_status().mode == FlightMode.OFFBOARD, 2.0)
     fc.arm(True)
     assert wait_for(lambda: fc.latest_status().armed, 2.0)
     t_end = time.monotonic() + 1.0

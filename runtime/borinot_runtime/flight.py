@@ -78,6 +78,9 @@ class FlightConfig:
         take-off hover without a usable MPC plan this long after ``takeoff_hold_s``: it lands.
       mpc_enabled: False: no MPC worker; the hold LQR hovers at the plan's start for the
         mission's duration, then lands (a baseline of the loop without a solve beside it).
+      disarm_confirm_s: after the loop ends DISARMED, wait at most this long for the flight
+        controller to report disarmed and to acknowledge every pending command [s]; a flight
+        whose disarm is not confirmed in time ends with ``status="fallback"`` and says so.
       realtime_priority: SCHED_FIFO priority of the loop thread (only; the MPC and receive
         threads keep the normal policy, so the loop pre-empts a solve at once), with
         ``gc.freeze``; None: the normal scheduler. Where not permitted the flight goes on
@@ -98,6 +101,7 @@ class FlightConfig:
     realtime_priority: int | None = 80
     arming_timeout_s: float = 5.0
     mpc_enabled: bool = True
+    disarm_confirm_s: float = 2.0
 
 
 @dataclasses.dataclass
@@ -145,6 +149,7 @@ class _LoopMemory:
     requested_armed: bool | None = None
     bad_command: tuple[bool, bool] = (False, False)
     last_request_t: float = float("-inf")
+    disarm_requested: bool = False
 
 
 def _percentiles_ms(values) -> dict:
@@ -302,7 +307,32 @@ class Flight:
                     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
                 except OSError:
                     pass
+        if self.supervisor.state is State.DISARMED and self._loop.disarm_requested:
+            self._confirm_disarmed()
         return self.finish()
+
+    def _confirm_disarmed(self) -> bool:
+        """Wait (at most ``disarm_confirm_s``) until the flight controller's latest status says
+        disarmed (the newest one received: after an armed one it can only be newer than the
+        request) and no command awaits its acknowledgement (links that track acknowledgements:
+        MAVLink); the loop has already stopped, so the request's retries are the link's own.
+        Not confirmed in time: an error in the report."""
+        fc = self.vehicle.flight_controller
+        deadline = self.clock.now() + self.config.disarm_confirm_s
+        pending = getattr(fc, "pending_commands", lambda: [])
+        while True:
+            status = fc.latest_status()
+            disarmed = status is not None and not status.armed
+            waiting = pending()
+            if disarmed and not waiting:
+                return True
+            if self.clock.now() >= deadline:
+                break
+            time.sleep(0.01)
+        self.errors.append(f"the flight controller did not confirm the disarm within "
+                           f"{self.config.disarm_confirm_s:g} s (status: {status}; commands awaiting an "
+                           f"acknowledgement: {waiting})")
+        return False
 
     def finish(self) -> FlightReport:
         fell_back = any(self.supervisor.counters()["fallbacks"].values())
@@ -372,7 +402,7 @@ class Flight:
             self.supervisor.arm()
         elif state is State.ARMED and m.touched_down:
             fc.arm(False)
-            m.requested_armed = False
+            m.requested_armed, m.disarm_requested = False, True
             self.supervisor.disarm()
         elif state is State.ARMED and now - m.phase_t > cfg.arming_timeout_s:
             self.errors.append(f"the flight controller did not report armed and offboard within "
@@ -423,6 +453,8 @@ class Flight:
         if decision.armed is not None and decision.armed is not m.requested_armed:
             fc.arm(decision.armed)
             m.requested_armed = decision.armed
+            if not decision.armed:
+                m.disarm_requested = True
         if tick.index % self._proof_of_life_every == 0 and decision.state in _OFFBOARD_STATES:
             fc.send_proof_of_life()  # the offboard stream PX4 wants before and while in offboard
         # -- the control

@@ -231,3 +231,46 @@ def test_mavsdk_connects_to_the_fake_px4_reads_telemetry_and_arms():
     finally:
         vehicle.close()
         sdk.destroy()
+
+
+def _confirmation(fc, timeout_s):
+    """The part of a flight after its loop ended DISARMED: Flight._confirm_disarmed on this link."""
+    import types
+
+    from borinot_runtime.clock import MonotonicClock
+    from borinot_runtime.flight import Flight, FlightConfig
+
+    flight = types.SimpleNamespace(vehicle=types.SimpleNamespace(flight_controller=fc), errors=[],
+                                   clock=MonotonicClock(spin_s=0.0), config=FlightConfig(disarm_confirm_s=timeout_s))
+    return Flight._confirm_disarmed(flight), flight.errors
+
+
+def test_a_flight_ends_after_the_disarm_is_acknowledged_and_reported(link):
+    fc, vehicle = link
+    fc.connect(3.0)
+    fc.arm(True)
+    assert wait_for(lambda: fc.latest_status() is not None and fc.latest_status().armed)
+    fc.arm(False)  # the loop's last request; it stops at once
+    confirmed, errors = _confirmation(fc, 2.0)
+    assert confirmed and errors == []
+    assert not fc.latest_status().armed and fc.pending_commands() == []
+    assert fc.stats()["acks"]["400:accepted"] == 2
+
+
+def test_a_disarm_no_one_confirms_is_an_error_of_the_flight():
+    fc, vehicle = make_link()
+    try:
+        fc.connect(3.0)
+        fc.arm(True)
+        assert wait_for(lambda: fc.latest_status() is not None and fc.latest_status().armed)
+        vehicle.stop.set()  # PX4 stops answering: the disarm is neither acknowledged nor reported
+        vehicle.thread.join()
+        fc.arm(False)
+        t0 = time.monotonic()
+        confirmed, errors = _confirmation(fc, 0.1)  # within the link's 4 × 0.05 s of resends
+        assert not confirmed and 0.1 <= time.monotonic() - t0 < 1.0
+        assert len(errors) == 1 and "did not confirm the disarm within 0.1 s" in errors[0], errors
+        assert "armed=True" in errors[0] and "[400]" in errors[0], errors
+    finally:
+        fc.close()
+        vehicle.close()

@@ -80,3 +80,50 @@ def relax_gc_for_tracing() -> None:
     """
     _, gen1, gen2 = gc.get_threshold()
     gc.set_threshold(TRACING_GC_THRESHOLD, max(gen1, 50), max(gen2, 100))
+
+
+def loops_run_op_by_op(hlo_text: str) -> list[str]:
+    """The while loops of a compiled CPU program that XLA did not make into one kernel.
+
+    ``hlo_text``: ``compiled.as_text()`` of a ``jax.jit(...).lower(...).compile()``. A loop
+    that the ``SmallWhileLoopHoistingPass`` accepted sits in a computation called through a
+    ``call`` marked ``xla_cpu_small_call``; every other loop reachable from the entry runs its
+    body op by op (one thunk each). Returns those loops' names (empty: every loop is one
+    kernel). A diagnostic for tests and benchmarks: an Eigen-sized matrix product or a custom
+    call added to a loop body shows up here.
+    """
+    import re
+
+    computations = {}
+    for m in re.finditer(r"^(ENTRY )?%([\w.\-]+) .*?\{\n(.*?)^\}", hlo_text, re.S | re.M):
+        computations[m.group(2)] = (bool(m.group(1)), m.group(3))
+    entry = next((name for name, (is_entry, _) in computations.items() if is_entry), None)
+    callee = re.compile(r"(?:body|condition|to_apply|calls|true_computation|false_computation)=%([\w.\-]+)"
+                        r"|branch_computations=\{([^}]*)\}")
+    seen, stack, loops = set(), [entry], []
+    while stack:
+        name = stack.pop()
+        if name is None or name in seen or name not in computations:
+            continue
+        seen.add(name)
+        for line in computations[name][1].splitlines():
+            if "xla_cpu_small_call" in line or " fusion(" in line:
+                continue  # one kernel (or a fused elementwise kernel): nothing inside is dispatched
+            if " while(" in line:
+                loops.append(line.split("=")[0].strip().lstrip("%"))
+            for m in callee.finditer(line):
+                names = [m.group(1)] if m.group(1) else re.findall(r"%([\w.\-]+)", m.group(2))
+                stack.extend(names)
+    return loops
+
+
+def tracing_for_cpu() -> bool:
+    """Whether the program being traced runs on the CPU: the platform of ``jax_default_device``
+    when it is set, else of the default backend. (Structure choices made at trace time: the
+    solver's node loop, the large-system Cholesky.)"""
+    import jax
+
+    device = jax.config.jax_default_device
+    if device is None:
+        return jax.default_backend() == "cpu"
+    return (device if isinstance(device, str) else device.platform) == "cpu"

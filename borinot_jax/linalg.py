@@ -2,14 +2,19 @@
 
 For the n <= 12 systems of a floating-base robot (mass matrix 8x8, box-QP Hessians 8x8)
 a Cholesky factorisation written out as straight-line scalar code fuses into a few XLA
-loops under ``vmap``, where a LAPACK call per batch element would not. Larger systems use
-``jnp.linalg.cholesky``.
+loops under ``vmap``, where a LAPACK call per batch element would not. Larger systems use,
+when tracing for the CPU, a column loop of elementwise ops (a LAPACK call is a custom call,
+which keeps an enclosing solver loop from compiling into one kernel: ``_cpu.py``), and
+``jnp.linalg`` elsewhere.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
+
+from ._cpu import tracing_for_cpu
 
 UNROLL_MAX = 12
 
@@ -18,7 +23,7 @@ def cholesky(A):
     """Lower Cholesky factor L (A = L L^T) of an SPD matrix A (..., n, n)."""
     n = A.shape[-1]
     if n > UNROLL_MAX:
-        return jnp.linalg.cholesky(A)
+        return _cholesky_loop(A) if tracing_for_cpu() else jnp.linalg.cholesky(A)
     L = [[None] * n for _ in range(n)]
     for j in range(n):
         s = A[..., j, j]
@@ -43,7 +48,7 @@ def cho_solve(L, B):
     if vec:
         B = B[..., None]
     if n > UNROLL_MAX:
-        X = jsl.cho_solve((L, True), B)
+        X = _cho_solve_loop(L, B) if tracing_for_cpu() else jsl.cho_solve((L, True), B)
         return X[..., 0] if vec else X
     # forward substitution L Y = B
     Y = []
@@ -61,6 +66,50 @@ def cho_solve(L, B):
         X[i] = s / L[..., i, i, None]
     X = jnp.stack(X, axis=-2)
     return X[..., 0] if vec else X
+
+
+def _cholesky_loop(A):
+    """Lower Cholesky factor of A (..., n, n), one column per iteration of a ``fori_loop``:
+    L[:, j] = (A[:, j] - L[:, :j] L[j, :j]) / L[j, j] below the diagonal. Rows and columns are
+    picked by one-hot masks (no gather or scatter), so the loop stays elementwise."""
+    n = A.shape[-1]
+    idx = jnp.arange(n)
+
+    def column(j, L):
+        e = (idx == j).astype(A.dtype)
+        row = jnp.sum(L * e[:, None], axis=-2)  # L[j, :], zero from column j on
+        a = jnp.sum(A * e, axis=-1)  # A[:, j]
+        d = jnp.sqrt(jnp.sum(a * e, axis=-1) - jnp.sum(row * row, axis=-1))
+        col = (a - jnp.sum(L * row[..., None, :], axis=-1)) / d[..., None]
+        col = jnp.where(idx > j, col, 0.0) + e * d[..., None]
+        return L + col[..., :, None] * e
+
+    return jax.lax.fori_loop(0, n, column, jnp.zeros_like(A))
+
+
+def _cho_solve_loop(L, B):
+    """Solve (L L^T) X = B, B (..., n, k), by loops of forward and back substitution."""
+    n = L.shape[-1]
+    idx = jnp.arange(n)
+    diag = jnp.diagonal(L, axis1=-2, axis2=-1)
+
+    def forward(i, Y):  # y_i = (b_i - L[i, :i] y_:i) / L[i, i]; rows >= i of Y still zero
+        e = (idx == i).astype(L.dtype)
+        row = jnp.sum(L * e[:, None], axis=-2)
+        b = jnp.sum(B * e[:, None], axis=-2)
+        y = (b - jnp.sum(row[..., :, None] * Y, axis=-2)) / jnp.sum(diag * e, axis=-1)[..., None]
+        return Y + e[:, None] * y[..., None, :]
+
+    Y = jax.lax.fori_loop(0, n, forward, jnp.zeros_like(B))
+
+    def backward(t, X):  # x_i = (y_i - L[i+1:, i] . x_i+1:) / L[i, i]; rows <= i of X still zero
+        e = (idx == n - 1 - t).astype(L.dtype)
+        col = jnp.sum(L * e, axis=-1)  # L[:, i], zero above the diagonal
+        y = jnp.sum(Y * e[:, None], axis=-2)
+        x = (y - jnp.sum(col[..., :, None] * X, axis=-2)) / jnp.sum(diag * e, axis=-1)[..., None]
+        return X + e[:, None] * x[..., None, :]
+
+    return jax.lax.fori_loop(0, n, backward, jnp.zeros_like(B))
 
 
 def small_matmul(A, B):

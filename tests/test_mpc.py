@@ -106,6 +106,17 @@ def test_mpc_tick_does_not_retrace(sagittal, borinot):
     assert ctrl._step._cache_size() == 1
 
 
+def test_every_loop_of_the_tick_is_one_cpu_kernel(rail):
+    """The compiled tick's loops (the FDDP iteration, the node loop of the linearization, the
+    backward scan, box-QP, line search, rollouts) are one XLA:CPU kernel each, not op by op
+    (tests/test_cpu_kernels.py says why)."""
+    from borinot_jax._cpu import loops_run_op_by_op
+
+    text = rail._compiled.as_text()
+    assert text.count("xla_cpu_small_call") >= 1
+    assert loops_run_op_by_op(text) == []
+
+
 def test_tracking_controller(rail, sagittal, borinot):
     _, xs, _ = sagittal
     out = rail.step(rail.init(xs[0]), xs[0], 0.0)

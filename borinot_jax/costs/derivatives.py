@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from .._struct import struct
+from ..linalg import small_matmul
 from .activation import activation
 from .cost import Cost, CostData, Manifold, node_cost, terminal_cost
 
@@ -71,7 +72,7 @@ def _gauss_newton_node(cost: Cost, params, manifold: Manifold, x, u, data: CostD
     ndx = Rx.shape[-1]
     R = jnp.concatenate([Rx, Ru], axis=1)  # one product for all Hessian blocks
     grad = dt * (R.T @ g)
-    hess = dt * (R.T @ (h[:, None] * R))
+    hess = dt * small_matmul(R.T, h[:, None] * R)
     return dt * value, grad[:ndx], grad[ndx:], hess[:ndx, :ndx], hess[:ndx, ndx:], hess[ndx:, ndx:]
 
 
@@ -86,24 +87,32 @@ def _exact_node(cost: Cost, params, manifold: Manifold, x, u, data: CostData, dt
     return f(z0), g[:ndx], g[ndx:], H[:ndx, :ndx], H[:ndx, ndx:], H[ndx:, ndx:]
 
 
-def cost_derivatives(cost: Cost, params, manifold: Manifold, xs, us, dt, hessian: Hessian = Hessian.GAUSS_NEWTON):
-    """Every node's cost value, gradients and Hessians at xs (N+1, nx), us (N, nu)."""
-    hessian = Hessian(hessian)
-    node = _gauss_newton_node if hessian is Hessian.GAUSS_NEWTON else _exact_node
-    l, lx, lu, lxx, lxu, luu = jax.vmap(lambda x, u, d, h: node(cost, params, manifold, x, u, d, h))(
-        xs[:-1], us, cost.running, dt
-    )
-    xN = xs[-1]
-    if hessian is Hessian.GAUSS_NEWTON:
+def node_cost_derivatives(cost: Cost, params, manifold: Manifold, x, u, data: CostData, dt,
+                          hessian: Hessian = Hessian.GAUSS_NEWTON):
+    """One running node's (l, lx, lu, lxx, lxu, luu) at (x, u), its data and duration dt [s]."""
+    node = _gauss_newton_node if Hessian(hessian) is Hessian.GAUSS_NEWTON else _exact_node
+    return node(cost, params, manifold, x, u, data, dt)
+
+
+def terminal_cost_derivatives(cost: Cost, params, manifold: Manifold, xN, hessian: Hessian = Hessian.GAUSS_NEWTON):
+    """The terminal node's (l_T, lx_T, lxx_T) at xN."""
+    if Hessian(hessian) is Hessian.GAUSS_NEWTON:
         r, Rx = terminal_residual_jacobians(cost, params, manifold, xN)
         t = cost.terminal
         value, g, h = activation(r, t.weights, t.lb, t.ub)
-        lT, lxT, lxxT = value, Rx.T @ g, Rx.T @ (h[:, None] * Rx)
-    else:
+        return value, Rx.T @ g, small_matmul(Rx.T, h[:, None] * Rx)
 
-        def cT(dx):
-            return terminal_cost(cost, params, manifold.integrate(xN, dx))
+    def cT(dx):
+        return terminal_cost(cost, params, manifold.integrate(xN, dx))
 
-        z = jnp.zeros(lx.shape[-1], xN.dtype)
-        lT, lxT, lxxT = cT(z), jax.grad(cT)(z), jax.hessian(cT)(z)
-    return CostDerivatives(l, lx, lu, lxx, lxu, luu, lT, lxT, lxxT)
+    z = jnp.zeros(manifold.difference(xN, xN).shape[-1], xN.dtype)
+    return cT(z), jax.grad(cT)(z), jax.hessian(cT)(z)
+
+
+def cost_derivatives(cost: Cost, params, manifold: Manifold, xs, us, dt, hessian: Hessian = Hessian.GAUSS_NEWTON):
+    """Every node's cost value, gradients and Hessians at xs (N+1, nx), us (N, nu)."""
+    def node(x, u, data, h):
+        return node_cost_derivatives(cost, params, manifold, x, u, data, h, hessian)
+
+    running = jax.vmap(node)(xs[:-1], us, cost.running, dt)
+    return CostDerivatives(*running, *terminal_cost_derivatives(cost, params, manifold, xs[-1], hessian))

@@ -64,7 +64,7 @@ def acceleration_derivatives(model: RobotModel, x, u):
 
 def _base_rows(J6, M, nv):
     """Apply blockdiag(J6, I) (nv x nv) to the rows of M (nv, k)."""
-    return jnp.concatenate([J6 @ M[:6], M[6:nv]], axis=0)
+    return jnp.concatenate([linalg.small_matmul(J6, M[:6]), M[6:nv]], axis=0)
 
 
 def _integrate_x_jacobians(x, dx, nv):
@@ -121,8 +121,8 @@ def rk4_step_jacobians(model: RobotModel, x, u, dt):
         y_u = apply_dx(c * dt * kus[-1])
         k, k_y, k_u = stage(y)
         ks.append(k)
-        kxs.append(k_y @ y_x)
-        kus.append(k_y @ y_u + k_u)
+        kxs.append(linalg.small_matmul(k_y, y_x))
+        kus.append(linalg.small_matmul(k_y, y_u) + k_u)
     w = (1.0, 2.0, 2.0, 1.0)
     dx = dt / 6.0 * sum(wi * ki for wi, ki in zip(w, ks))
     dx_x = dt / 6.0 * sum(wi * ki for wi, ki in zip(w, kxs))

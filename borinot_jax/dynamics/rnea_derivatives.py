@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._struct import struct
+from ..linalg import small_matmul as mm
 from . import spatial as sp
 from .model import RobotModel
 from .rigid_body import forward_kinematics
@@ -195,11 +196,11 @@ def world_kinematics(model: RobotModel, q, v) -> WorldKinematics:
     R = jnp.stack([w[0] for w in world])
     p = jnp.stack([w[1] for w in world])
     S = _world_subspace(model, R, p)
-    vel = (t.anc_col * v) @ S  # sum of the ancestors' S_c v_c
+    vel = mm(t.anc_col * v, S)  # sum of the ancestors' S_c v_c
     inertia = _world_inertias(model, R, p)
     Y = _subtree_sum(model.parents, inertia)
     YS = _mv6(_by_column(Y), S)  # (nv, 6): Y of column c's body times S_c
-    T = S @ YS.T  # T[r, c] = S_r . Y_{body c} S_c
+    T = mm(S, YS.T)  # T[r, c] = S_r . Y_{body c} S_c
     M = t.in_subtree.T * T + t.strict_ancestor.T * T.T
     return WorldKinematics(R[0], S, YS, vel, inertia, Y, M)
 
@@ -213,7 +214,7 @@ def _accelerations(model: RobotModel, wk: WorldKinematics, v, a):
     the sum over ancestor columns of S_c a_c + (v_body(c) x S_c) v_c."""
     t = _tree(model, v.dtype)
     Z = wk.S * a[:, None] + _mcross(_by_column(wk.vel), wk.S) * v[:, None]
-    return _gravity_offset(model) + t.anc_col @ Z
+    return _gravity_offset(model) + mm(t.anc_col, Z)
 
 
 def _body_forces(model: RobotModel, wk: WorldKinematics, acc):
@@ -257,13 +258,13 @@ def rnea_derivatives(model: RobotModel, wk: WorldKinematics, v, a):
     Qq = _mv6(Yc, dAdq) + _mv6(Dr, u) + _fcross(S, Fc)
     Qv = _mv6(Yc, dAdv) + _mv6(Dr, S)
     YS = wk.YS
-    dq = t.in_subtree * (YS @ dAdq.T + DtS @ u.T) + t.strict_ancestor * (S @ Qq.T)
-    dtau_dv = t.in_subtree * (YS @ dAdv.T + DtS @ S.T) + t.strict_ancestor * (S @ Qv.T)
+    dq = t.in_subtree * (mm(YS, dAdq.T) + mm(DtS, u.T)) + t.strict_ancestor * mm(S, Qq.T)
+    dtau_dv = t.in_subtree * (mm(YS, dAdv.T) + mm(DtS, S.T)) + t.strict_ancestor * mm(S, Qv.T)
     # Free-flyer configuration columns, closed form: with body-frame velocities ID depends on
     # the base pose only through g_b = R^T g, so d/d(position) = 0 and
     # d/d(rotation) = -M[:, :3] [g_b]x.
     g_b = sp.mtv(wk.base_rotation, model.gravity)
-    base_q = jnp.concatenate([jnp.zeros((nv, 3), dtype), -wk.M[:, :3] @ sp.skew(g_b)], axis=1)
+    base_q = jnp.concatenate([jnp.zeros((nv, 3), dtype), -mm(wk.M[:, :3], sp.skew(g_b))], axis=1)
     dtau_dq = jnp.concatenate([base_q, dq[:, 6:]], axis=1)
     return tau, dtau_dq, dtau_dv
 

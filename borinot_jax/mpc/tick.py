@@ -225,7 +225,17 @@ class MPC:
         """One tick from the measured state x_meas (nx,) at time t [s]."""
         dtype = state.xs.dtype
         fn = self._compiled or self._step
-        return fn(self.params, state, jnp.asarray(x_meas, dtype), jnp.asarray(t, dtype))
+        return fn(self.params, state, _tick_input(x_meas, dtype), _tick_input(t, dtype))
+
+
+def _tick_input(value, dtype):
+    """A tick's input as the compiled program takes it, with no eager JAX op before the call: a
+    JAX array of the right dtype as it is, anything else as a NumPy array (``jnp.asarray`` of
+    the measured state and time dispatched two conversions: +0.25 ms on a 0.7 ms tick, measured
+    in ``benchmarks/bench_mpc.py``'s replay)."""
+    if isinstance(value, jax.Array) and value.dtype == dtype:
+        return value
+    return np.asarray(value, dtype)
 
 
 # ---------------------------------------------------------------------------------------

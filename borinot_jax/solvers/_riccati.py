@@ -8,12 +8,16 @@ FDDP, the stored ``Vx`` already includes the gap term ``Vxx fs``, and the regula
 
 from __future__ import annotations
 
+import enum
+
 import jax
 import jax.numpy as jnp
 
-from .._struct import struct
 from .. import linalg
-from ..costs.derivatives import CostDerivatives, Hessian, cost_derivatives
+from .._choices import parse
+from .._cpu import tracing_for_cpu
+from .._struct import struct
+from ..costs.derivatives import CostDerivatives, Hessian, node_cost_derivatives, terminal_cost_derivatives
 from ..problem import Problem
 from ._box_qp import solve_box_qp
 
@@ -47,11 +51,47 @@ class Linearization:
         return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
 
 
-def linearize(problem: Problem, xs, us, hessian: Hessian = Hessian.GAUSS_NEWTON) -> Linearization:
-    dyn = problem.dynamics
-    x_next, Fx, Fu = jax.vmap(lambda x, u, dt: dyn.step_jacobians(problem.params, x, u, dt))(xs[:-1], us, problem.dt)
-    fs = jnp.concatenate([dyn.difference(xs[0], problem.x0)[None], jax.vmap(dyn.difference)(xs[1:], x_next)], axis=0)
-    costs = cost_derivatives(problem.cost, problem.params, dyn, xs, us, problem.dt, hessian)
+class NodeLoop(enum.StrEnum):
+    """How :func:`linearize` visits the N running nodes (a static solver setting).
+
+    ``sequential``: a ``lax.map`` loop, one node at a time. On CPU the loop compiles into one
+    kernel (``_cpu.py``'s ``xla_cpu_small_while_loop_byte_threshold``, with every matrix
+    product of the dynamics and cost derivatives written as ``linalg.small_matmul``), where
+    the vectorized form pays XLA:CPU's per-op dispatch on each of its ≈ 600 ops: 0.43 vs
+    0.60 ms at 35 nodes, 2.4 vs 3.4 ms at 255 (RESULTS.md). ``vectorized``: ``vmap`` over the
+    nodes, a few wide kernels (the GPU's form). ``auto``: sequential when tracing for the CPU,
+    vectorized otherwise.
+    """
+
+    AUTO = "auto"
+    SEQUENTIAL = "sequential"
+    VECTORIZED = "vectorized"
+
+
+def resolve_node_loop(choice) -> NodeLoop:
+    choice = parse(NodeLoop, choice)
+    if choice is NodeLoop.AUTO:
+        return NodeLoop.SEQUENTIAL if tracing_for_cpu() else NodeLoop.VECTORIZED
+    return choice
+
+
+def linearize(problem: Problem, xs, us, hessian: Hessian = Hessian.GAUSS_NEWTON,
+              node_loop: NodeLoop = NodeLoop.AUTO) -> Linearization:
+    """Dynamics and cost derivatives at (xs (N+1, nx), us (N, nu)); ``node_loop``: :class:`NodeLoop`."""
+    dyn, cost, params = problem.dynamics, problem.cost, problem.params
+
+    def node(x, u, dt, data, x_following):
+        x_next, Fx, Fu = dyn.step_jacobians(params, x, u, dt)
+        return (x_next, Fx, Fu, dyn.difference(x_following, x_next),
+                node_cost_derivatives(cost, params, dyn, x, u, data, dt, hessian))
+
+    nodes = (xs[:-1], us, problem.dt, cost.running, xs[1:])
+    if resolve_node_loop(node_loop) is NodeLoop.SEQUENTIAL:
+        x_next, Fx, Fu, f, running = jax.lax.map(lambda a: node(*a), nodes)
+    else:
+        x_next, Fx, Fu, f, running = jax.vmap(node)(*nodes)
+    fs = jnp.concatenate([dyn.difference(xs[0], problem.x0)[None], f], axis=0)
+    costs = CostDerivatives(*running, *terminal_cost_derivatives(cost, params, dyn, xs[-1], hessian))
     return Linearization(x_next, Fx, Fu, fs, costs, jnp.sum(costs.l) + costs.l_T)
 
 

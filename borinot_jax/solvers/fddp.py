@@ -34,7 +34,7 @@ from ..costs.derivatives import Hessian
 from ..problem import Problem, gaps
 from ._forward import Trial, forward_pass
 from ._results import IterationLog, Solution, Status
-from ._riccati import BackwardPass, Linearization, backward_pass, linearize
+from ._riccati import BackwardPass, Linearization, NodeLoop, backward_pass, linearize
 
 RUNNING = -1
 
@@ -71,6 +71,9 @@ class FDDP:
       qp_iterations: projected-Newton iterations per node (static).
       n_alphas: number of step lengths 1, 1/2, ... tried (static).
       qp_fixed: run exactly ``qp_iterations`` box-QP iterations (static).
+      node_loop: :class:`~borinot_jax.solvers.NodeLoop` ``"auto"`` (sequential on CPU,
+        vectorized elsewhere), ``"sequential"`` or ``"vectorized"``: how the linearization
+        visits the nodes (static; same results to rounding).
       verbose: print one line per iteration (cost, stop, step, reg, gap) from inside the
         compiled loop, through ``jax.debug.callback`` (static).
       unrolled: fixed-count loops only (parallel line search, fixed box-QP iterations, no
@@ -97,12 +100,14 @@ class FDDP:
     qp_iterations: int = static_field(default=10)
     n_alphas: int = static_field(default=10)
     qp_fixed: bool = static_field(default=False)
+    node_loop: NodeLoop = static_field(default=NodeLoop.AUTO)
     unrolled: bool = static_field(default=False)
     verbose: bool = static_field(default=False)
 
     def __post_init__(self):
         object.__setattr__(self, "line_search", parse(LineSearch, self.line_search))
         object.__setattr__(self, "hessian", parse(Hessian, self.hessian))
+        object.__setattr__(self, "node_loop", parse(NodeLoop, self.node_loop))
 
 
 def BoxFDDP(**options) -> FDDP:
@@ -247,7 +252,7 @@ def print_iteration(i, cost, stop, step, reg, gap):
 
 def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     """One FDDP iteration (see the module docstring)."""
-    lin = jax.lax.cond(s.recalc, lambda: linearize(problem, s.xs, s.us, solver.hessian), lambda: s.lin)
+    lin = jax.lax.cond(s.recalc, lambda: linearize(problem, s.xs, s.us, solver.hessian, solver.node_loop), lambda: s.lin)
     finite = lin.all_finite()
     gap = jnp.where(s.is_feasible, 0.0, jnp.max(jnp.abs(lin.fs)))
     fs = jnp.where(s.is_feasible, 0.0, lin.fs)

@@ -22,6 +22,7 @@ from .base import Residual, TermData, TermInput, named_groups, register, vector3
 
 jax = lazy("jax")
 jnp = lazy("jax.numpy")
+linalg = lazy("borinot_jax.linalg")
 kinematics = lazy("borinot_jax.dynamics.kinematics")
 st = lazy("borinot_jax.dynamics.state")
 
@@ -54,7 +55,7 @@ class FrameVelocityWorld(Residual):
         q, v = x[: model.nq], x[model.nq :]
         R, _ = kinematics.frame_placement(model, q, self.frame)
         J = kinematics.frame_jacobian_local(model, q, self.frame)
-        Rv = jnp.concatenate([R @ J[:3], R @ J[3:]], axis=0)
+        Rv = jnp.concatenate([linalg.small_matmul(R, J[:3]), linalg.small_matmul(R, J[3:])], axis=0)
         Rq = jax.jacfwd(lambda dq: self._twist(model, st.integrate_configuration(q, dq), v))(jnp.zeros(model.nv, x.dtype))
         return self(model, x, u, ref), jnp.concatenate([Rq, Rv], axis=1), jnp.zeros((6, u.shape[-1]), x.dtype)
 

@@ -21,6 +21,7 @@ from .base import Residual, TermData, TermInput, group, named_groups, orientatio
 
 jax = lazy("jax")
 jnp = lazy("jax.numpy")
+linalg = lazy("borinot_jax.linalg")
 kinematics = lazy("borinot_jax.dynamics.kinematics")
 sp = lazy("borinot_jax.dynamics.spatial")
 st = lazy("borinot_jax.dynamics.state")
@@ -69,7 +70,7 @@ class FramePlacement(_FrameResidual):
         return sp.log6(*sp.se3_inv_compose(sp.quat_to_rot(ref[3:7]), ref[:3], R, p))
 
     def _configuration_jacobian(self, model, x, r):
-        return sp.jlog6_of(r) @ self._J(model, x)
+        return linalg.small_matmul(sp.jlog6_of(r), self._J(model, x))
 
     @classmethod
     def read(cls, term: TermInput) -> TermData:
@@ -100,7 +101,7 @@ class FrameTranslation(_FrameResidual):
 
     def _configuration_jacobian(self, model, x, r):
         R, _ = kinematics.frame_placement(model, x[: model.nq], self.frame)
-        return R @ self._J(model, x)[:3]
+        return linalg.small_matmul(R, self._J(model, x)[:3])
 
     @classmethod
     def read(cls, term: TermInput) -> TermData:
@@ -132,7 +133,7 @@ class FrameRotation(_FrameResidual):
         return sp.log3(sp.mtm(sp.quat_to_rot(ref), R))
 
     def _configuration_jacobian(self, model, x, r):
-        return sp.jlog3_of(r) @ self._J(model, x)[3:]
+        return linalg.small_matmul(sp.jlog3_of(r), self._J(model, x)[3:])
 
     @classmethod
     def read(cls, term: TermInput) -> TermData:

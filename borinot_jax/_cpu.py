@@ -28,8 +28,9 @@ _XLA_CPU_FLAGS = (
     # Compile every while loop without Eigen calls or custom calls into one kernel (XLA:CPU's
     # SmallWhileLoopHoistingPass; default threshold 1 KiB moved per iteration), instead of
     # dispatching each op of its body as a thunk (≈ 0.5-1 µs each): the solver's sequential
-    # sweeps. 35-node backward pass 0.30 -> 0.21 ms, rollout 0.28 -> 0.12 ms, the replayed
-    # 1-iteration MPC tick 1.47x -> 1.11x Crocoddyl's (benchmarks/RESULTS.md, issue 14).
+    # sweeps and the per-node linearization. 35-node backward pass 0.30 -> 0.21 ms, rollout
+    # 0.28 -> 0.12 ms, linearization 0.60 -> 0.43 ms; the replayed 1-iteration MPC tick
+    # 1.47x -> 0.88x Crocoddyl's (benchmarks/RESULTS.md, issue 14).
     "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000",
 )
 

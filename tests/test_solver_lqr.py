@@ -176,18 +176,45 @@ def test_nan_in_data_gives_nonfinite_status():
     assert int(solvers.solve(bad_ref, solvers.BoxFDDP()).status) == solvers.Status.NONFINITE
 
 
-def test_batched_equals_unbatched():
+PENDULUM_X0S = jnp.array([[0.1, 0.0], [0.5, -0.2], [-0.3, 1.0], [1.0, 0.0], [2.5, 0.3], [0.0, 3.0], [-1.5, -2.0]])
+
+
+@pytest.fixture(scope="module")
+def pendulum_singles():
     base = pendulum_problem()
-    x0s = jnp.array([[0.1, 0.0], [0.5, -0.2], [-0.3, 1.0], [1.0, 0.0]])
-    problems = solvers.stack_problems([base.replace(x0=x0) for x0 in x0s])
-    batched = solvers.solve_batch(problems, solvers.BoxFDDP(max_iter=100))
-    for i, x0 in enumerate(x0s):
-        single = solvers.solve(base.replace(x0=x0), solvers.BoxFDDP(max_iter=100))
+    return [solvers.solve(base.replace(x0=x0), solvers.BoxFDDP(max_iter=100)) for x0 in PENDULUM_X0S]
+
+
+@pytest.mark.parametrize("schedule, width, chunk", [("fused", None, 4), ("pool", 1, 1), ("pool", 3, 2), ("auto", None, 4)])
+def test_batched_equals_unbatched(pendulum_singles, schedule, width, chunk):
+    """Every element of a batch as if solved alone (iterates, cost, iterations, status), for the
+    fused vmap and for the pool (one slot, three slots refilled every two iterations)."""
+    base = pendulum_problem()
+    problems = solvers.stack_problems([base.replace(x0=x0) for x0 in PENDULUM_X0S])
+    batched = solvers.solve_batch(problems, solvers.BoxFDDP(max_iter=100), schedule=schedule, pool_width=width, chunk=chunk)
+    for i, single in enumerate(pendulum_singles):
         np.testing.assert_allclose(batched.xs[i], single.xs, atol=1e-12)
         np.testing.assert_allclose(batched.us[i], single.us, atol=1e-12)
+        np.testing.assert_allclose(batched.cost[i], single.cost, rtol=1e-12)
+        np.testing.assert_allclose(batched.log.cost[i], single.log.cost, rtol=1e-12)
         assert int(batched.iterations[i]) == int(single.iterations)
         assert int(batched.status[i]) == int(single.status)
-    assert len(set(np.asarray(batched.iterations).tolist())) > 1, "elements should converge independently"
+    assert len(set(np.asarray(batched.iterations).tolist())) > 2, "elements should converge independently"
+
+
+def test_the_pool_is_refused_under_a_transformation_and_auto_differentiates():
+    base = pendulum_problem()
+    problems = solvers.stack_problems([base.replace(x0=x0) for x0 in PENDULUM_X0S[:3]])
+
+    def total_cost(x0s, schedule):
+        return jnp.sum(solvers.solve_batch(problems.replace(x0=x0s), solvers.BoxFDDP(), schedule=schedule).cost)
+
+    with pytest.raises(ValueError, match="schedule='fused'"):
+        jax.grad(total_cost)(PENDULUM_X0S[:3], "pool")
+    g = jax.grad(total_cost)(PENDULUM_X0S[:3], "auto")  # the fused vmap, with the implicit adjoint
+    g_fused = jax.grad(total_cost)(PENDULUM_X0S[:3], "fused")
+    np.testing.assert_allclose(g, g_fused, rtol=1e-12)
+    assert np.all(np.isfinite(g)) and float(jnp.max(jnp.abs(g))) > 0
 
 
 TRACE_COUNT = [0]

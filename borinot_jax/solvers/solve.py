@@ -26,6 +26,7 @@ from ..problem import Problem
 from ._adjoint import implicit_gradient
 from ._results import Solution
 from .fddp import FDDP, BoxFDDP, run
+from .pool import solve_pool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,18 +128,28 @@ def solve_batch(
     is_feasible: bool = False,
     adjoint=ImplicitAdjoint(),
     devices=None,
+    schedule: str = "auto",
+    pool_width: int | None = None,
+    chunk: int = 4,
 ) -> Solution:
     """Solve a batch of problems of one structure (every traced leaf has a leading batch axis).
 
-    Each element converges independently (its own iterations and status). With several
-    ``devices`` (default: all visible ones when more than one) the batch axis is sharded
-    over them with ``jax.sharding``; a batch that does not divide evenly is padded by
-    repeating its last element, and the padding is dropped from the result.
+    Each element converges independently (its own iterations and status, as if solved alone).
 
     Args:
       problems: a Problem whose leaves carry a leading batch dimension B (see
         :func:`stack_problems`).
       xs_init, us_init: (B, N+1, nx), (B, N, nu) warm starts; default per-problem guesses.
+      schedule: ``"pool"``: ``pool_width`` solver slots iterate ``chunk`` iterations at a
+        time and take the next element of the batch as soon as theirs stops, so the batch does
+        not run every element for the slowest one's iterations (:mod:`.pool`); not
+        differentiable. ``"fused"``: one ``vmap`` of the whole solve (differentiable with
+        ``adjoint``; with several ``devices``, default all visible ones, the batch axis is
+        sharded over them, padded by repeating its last element). ``"auto"``: the pool for
+        concrete inputs on one device, fused otherwise.
+      pool_width: slots of the pool; default: min(B, 4) on CPU (64 tracking problems: 0.74 s with 1 or 4
+        slots, 1.14 s with 16, 2.2 s with 32, the fused vmap 3.0 s), B on other devices.
+      chunk: iterations between two refills of the pool.
     """
     solver = BoxFDDP() if solver is None else solver
     B = jax.tree_util.tree_leaves(problems)[0].shape[0]
@@ -148,6 +159,17 @@ def solve_batch(
         us_init = us0 if us_init is None else us_init
     devices = jax.devices() if devices is None else list(devices)
     args = (problems, jnp.asarray(xs_init), jnp.asarray(us_init))
+    if schedule not in ("auto", "pool", "fused"):
+        raise ValueError(f"unknown schedule {schedule!r}; expected 'auto', 'pool' or 'fused'")
+    traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args))
+    if schedule == "auto":
+        schedule = "pool" if not traced and len(devices) == 1 else "fused"
+    if schedule == "pool":
+        if traced:
+            raise ValueError("schedule='pool' drives its loop from the host: it cannot run under jax.jit, "
+                             "jax.grad or jax.vmap; use schedule='fused'")
+        width = pool_width or (min(B, 4) if devices[0].platform == "cpu" else B)
+        return solve_pool(*args[:1], solver, *args[1:], width=width, chunk=int(chunk), is_feasible=is_feasible)
     if len(devices) > 1:
         pad = (-B) % len(devices)
         if pad:

@@ -1,0 +1,115 @@
+"""Batched solves that do not wait for their slowest member: a pool of solver slots.
+
+A ``vmap`` of the solver's while loop runs every element for as many iterations as the
+slowest one needs (a tracking batch: a median of ≈ 10 iterations, a slowest of 118), and
+costs the whole batch's width at every one of them. Here a fixed number ``width`` of slots
+iterates in chunks of ``chunk`` iterations; between chunks, inside the same compiled program,
+every slot whose element stopped writes that element's :class:`Solution` into the output and
+takes the next element of the queue. The host only reads how many slots are still busy, once
+a chunk. An element runs exactly the iterations of its own solve (``fddp.initial_state``,
+``fddp.step`` while ``fddp.is_running``, ``fddp.finish``, as :func:`fddp.run`), so its
+status, iteration count and result are those of solving it alone
+(tests/test_solver_pool.py: to 1e-12 in float64).
+
+One program is compiled per (structure, batch size, width, chunk); the batch is not
+differentiable through this path (use ``solve_batch(..., schedule="fused")`` under
+``jax.grad``; ``"auto"`` picks it whenever the inputs are traced).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from .._struct import struct
+from ._results import Solution
+from .fddp import FDDP, SolverState, finish, initial_state, is_running, step
+
+
+@struct
+class _Pool:
+    """The slots' solver states (leading ``width``), which element each slot holds (-1: none),
+    the next element of the queue, and the results so far (leading B)."""
+
+    state: SolverState
+    element: jax.Array
+    next: jax.Array
+    out: Solution
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda a: a[idx], tree)
+
+
+def _select(mask, a_tree, b_tree):
+    def sel(a, b):
+        return jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a, b)
+
+    return jax.tree_util.tree_map(sel, a_tree, b_tree)
+
+
+@functools.partial(jax.jit, static_argnames=("width", "is_feasible"))
+def _empty_pool(problems, solver: FDDP, xs, us, width: int, is_feasible: bool) -> _Pool:
+    B = xs.shape[0]
+    idx = jnp.zeros(width, jnp.int32)
+    state = jax.vmap(lambda p, x, u: initial_state(p, solver, x, u, is_feasible))(_take(problems, idx), xs[idx], us[idx])
+    sol = jax.eval_shape(lambda p, s: jax.vmap(lambda p, s: finish(p, solver, s))(p, s), _take(problems, idx[:1]),
+                         _take(state, idx[:1]))
+    out = jax.tree_util.tree_map(lambda a: jnp.zeros((B,) + a.shape[1:], a.dtype), sol)
+    return _Pool(state, jnp.full(width, -1, jnp.int32), jnp.asarray(0, jnp.int32), out)
+
+
+@functools.partial(jax.jit, static_argnames=("chunk", "is_feasible"), donate_argnames=("pool",))
+def _advance(problems, solver: FDDP, xs, us, pool: _Pool, chunk: int, is_feasible: bool):
+    """Collect the stopped slots' results, refill the free slots from the queue, then run
+    ``chunk`` iterations on every busy slot. Returns (pool, busy slots, next queue index)."""
+    B = xs.shape[0]
+    element, state = pool.element, pool.state
+    held = element >= 0
+    stopped = held & ~jax.vmap(lambda s: is_running(solver, s))(state)
+    slot_problems = _take(problems, jnp.maximum(element, 0))
+
+    def collect(out):
+        done = jax.vmap(lambda p, s: finish(p, solver, s))(slot_problems, state)
+        target = jnp.where(stopped, element, B)  # out of range: dropped
+        return jax.tree_util.tree_map(lambda o, d: o.at[target].set(d, mode="drop"), out, done)
+
+    out = jax.lax.cond(jnp.any(stopped), collect, lambda out: out, pool.out)
+
+    free = stopped | ~held
+    q = pool.next + jnp.cumsum(free) - 1
+    takes = free & (q < B)
+    element = jnp.where(takes, q, jnp.where(stopped, -1, element))
+    nxt = pool.next + jnp.sum(takes)
+    slot_problems = _take(problems, jnp.maximum(element, 0))
+
+    def refill(state):
+        qc = jnp.clip(q, 0, B - 1)
+        fresh = jax.vmap(lambda p, x, u: initial_state(p, solver, x, u, is_feasible))(slot_problems, xs[qc], us[qc])
+        return _select(takes, fresh, state)
+
+    state = jax.lax.cond(jnp.any(takes), refill, lambda s: s, state)
+    busy = element >= 0
+
+    def iterate(state):
+        def one(p, s, b):
+            return jax.lax.cond(b & is_running(solver, s), lambda s: step(p, solver, s), lambda s: s, s)
+
+        return jax.lax.fori_loop(0, chunk, lambda i, s: jax.vmap(one)(slot_problems, s, busy), state)
+
+    state = jax.lax.cond(jnp.any(busy), iterate, lambda s: s, state)
+    return _Pool(state, element, nxt, out), jnp.sum(busy), nxt
+
+
+def solve_pool(problems, solver: FDDP, xs, us, *, width: int, chunk: int, is_feasible: bool = False) -> Solution:
+    """Solve a batch (leading B on every leaf of ``problems``, ``xs`` (B, N+1, nx), ``us``
+    (B, N, nu)) in a pool of ``width`` slots, ``chunk`` iterations between refills."""
+    B = xs.shape[0]
+    width = max(1, min(int(width), B))
+    pool = _empty_pool(problems, solver, xs, us, width, is_feasible)
+    while True:
+        pool, busy, nxt = _advance(problems, solver, xs, us, pool, chunk, is_feasible)
+        if int(busy) == 0 and int(nxt) >= B:
+            return pool.out

@@ -3,13 +3,13 @@
 A ``vmap`` of the solver's while loop runs every element for as many iterations as the
 slowest one needs (a tracking batch: a median of ≈ 10 iterations, a slowest of 118), and
 costs the whole batch's width at every one of them. Here a fixed number ``width`` of slots
-iterates in chunks of ``chunk`` iterations; between chunks, inside the same compiled program,
-every slot whose element stopped writes that element's :class:`Solution` into the output and
-takes the next element of the queue. The host only reads how many slots are still busy, once
-a chunk. An element runs exactly the iterations of its own solve (``fddp.initial_state``,
+iterates until one of them stops (or ``chunk`` iterations have run); then, inside the same
+compiled program, every slot whose element stopped writes that element's :class:`Solution`
+into the output and takes the next element of the queue. The host only reads how many slots
+are still busy, once per such round. An element runs exactly the iterations of its own solve (``fddp.initial_state``,
 ``fddp.step`` while ``fddp.is_running``, ``fddp.finish``, as :func:`fddp.run`), so its
 status, iteration count and result are those of solving it alone
-(tests/test_solver_pool.py: to 1e-12 in float64).
+(tests/test_solver_lqr.py::test_batched_equals_unbatched: to 1e-12 in float64).
 
 One program is compiled per (structure, batch size, width, chunk); the batch is not
 differentiable through this path (use ``solve_batch(..., schedule="fused")`` under
@@ -39,6 +39,19 @@ class _Pool:
     out: Solution
 
 
+def _slots(f):
+    """``vmap(f)`` over the slots; with a single slot, f on the squeezed arguments (a vmapped
+    ``lax.cond`` computes both branches: measured 30 % slower per iteration on one slot)."""
+    def run(*args):
+        leaves = jax.tree_util.tree_leaves(args)
+        if leaves and all(a.shape[:1] == (1,) for a in leaves):
+            squeezed = jax.tree_util.tree_map(lambda a: a[0], args)
+            return jax.tree_util.tree_map(lambda a: a[None], f(*squeezed))
+        return jax.vmap(f)(*args)
+
+    return run
+
+
 def _take(tree, idx):
     return jax.tree_util.tree_map(lambda a: a[idx], tree)
 
@@ -63,16 +76,18 @@ def _empty_pool(problems, solver: FDDP, xs, us, width: int, is_feasible: bool) -
 
 @functools.partial(jax.jit, static_argnames=("chunk", "is_feasible"), donate_argnames=("pool",))
 def _advance(problems, solver: FDDP, xs, us, pool: _Pool, chunk: int, is_feasible: bool):
-    """Collect the stopped slots' results, refill the free slots from the queue, then run
-    ``chunk`` iterations on every busy slot. Returns (pool, busy slots, next queue index)."""
+    """Collect the stopped slots' results, refill the free slots from the queue, then iterate
+    every busy slot until one of them stops or ``chunk`` iterations have run (a vmapped
+    iteration computes every slot, so a stopped slot waiting for the others would be
+    wasted work). Returns (pool, busy slots, next queue index)."""
     B = xs.shape[0]
     element, state = pool.element, pool.state
     held = element >= 0
-    stopped = held & ~jax.vmap(lambda s: is_running(solver, s))(state)
+    stopped = held & ~_slots(lambda s: is_running(solver, s))(state)
     slot_problems = _take(problems, jnp.maximum(element, 0))
 
     def collect(out):
-        done = jax.vmap(lambda p, s: finish(p, solver, s))(slot_problems, state)
+        done = _slots(lambda p, s: finish(p, solver, s))(slot_problems, state)
         target = jnp.where(stopped, element, B)  # out of range: dropped
         return jax.tree_util.tree_map(lambda o, d: o.at[target].set(d, mode="drop"), out, done)
 
@@ -87,26 +102,35 @@ def _advance(problems, solver: FDDP, xs, us, pool: _Pool, chunk: int, is_feasibl
 
     def refill(state):
         qc = jnp.clip(q, 0, B - 1)
-        fresh = jax.vmap(lambda p, x, u: initial_state(p, solver, x, u, is_feasible))(slot_problems, xs[qc], us[qc])
+        fresh = _slots(lambda p, x, u: initial_state(p, solver, x, u, is_feasible))(slot_problems, xs[qc], us[qc])
         return _select(takes, fresh, state)
 
     state = jax.lax.cond(jnp.any(takes), refill, lambda s: s, state)
     busy = element >= 0
 
-    def iterate(state):
-        def one(p, s, b):
-            return jax.lax.cond(b & is_running(solver, s), lambda s: step(p, solver, s), lambda s: s, s)
+    def one(p, s, b):
+        return jax.lax.cond(b & is_running(solver, s), lambda s: step(p, solver, s), lambda s: s, s)
 
-        return jax.lax.fori_loop(0, chunk, lambda i, s: jax.vmap(one)(slot_problems, s, busy), state)
+    def iterating(carry):  # until a busy slot stops (it is refilled at once) or chunk iterations
+        i, s = carry
+        running = _slots(lambda s: is_running(solver, s))(s) & busy
+        return (i < chunk) & jnp.any(busy) & jnp.all(running == busy)
 
-    state = jax.lax.cond(jnp.any(busy), iterate, lambda s: s, state)
+    def iteration(carry):
+        i, s = carry
+        return i + 1, _slots(one)(slot_problems, s, busy)
+
+    _, state = jax.lax.while_loop(iterating, iteration, (jnp.asarray(0), state))
     return _Pool(state, element, nxt, out), jnp.sum(busy), nxt
 
 
-def solve_pool(problems, solver: FDDP, xs, us, *, width: int, chunk: int, is_feasible: bool = False) -> Solution:
+def solve_pool(problems, solver: FDDP, xs, us, *, width: int, chunk: int | None = None,
+               is_feasible: bool = False) -> Solution:
     """Solve a batch (leading B on every leaf of ``problems``, ``xs`` (B, N+1, nx), ``us``
-    (B, N, nu)) in a pool of ``width`` slots, ``chunk`` iterations between refills."""
+    (B, N, nu)) in a pool of ``width`` slots, at most ``chunk`` iterations (default
+    ``solver.max_iter``) between two looks of the host."""
     B = xs.shape[0]
+    chunk = solver.max_iter if chunk is None else int(chunk)
     width = max(1, min(int(width), B))
     pool = _empty_pool(problems, solver, xs, us, width, is_feasible)
     while True:

@@ -130,7 +130,7 @@ def solve_batch(
     devices=None,
     schedule: str = "auto",
     pool_width: int | None = None,
-    chunk: int = 4,
+    chunk: int | None = None,
 ) -> Solution:
     """Solve a batch of problems of one structure (every traced leaf has a leading batch axis).
 
@@ -140,16 +140,18 @@ def solve_batch(
       problems: a Problem whose leaves carry a leading batch dimension B (see
         :func:`stack_problems`).
       xs_init, us_init: (B, N+1, nx), (B, N, nu) warm starts; default per-problem guesses.
-      schedule: ``"pool"``: ``pool_width`` solver slots iterate ``chunk`` iterations at a
-        time and take the next element of the batch as soon as theirs stops, so the batch does
+      schedule: ``"pool"``: ``pool_width`` solver slots iterate, each taking the next element
+        of the batch as soon as its own stops, so the batch does
         not run every element for the slowest one's iterations (:mod:`.pool`); not
         differentiable. ``"fused"``: one ``vmap`` of the whole solve (differentiable with
         ``adjoint``; with several ``devices``, default all visible ones, the batch axis is
         sharded over them, padded by repeating its last element). ``"auto"``: the pool for
         concrete inputs on one device, fused otherwise.
-      pool_width: slots of the pool; default: min(B, 4) on CPU (64 tracking problems: 0.74 s with 1 or 4
-        slots, 1.14 s with 16, 2.2 s with 32, the fused vmap 3.0 s), B on other devices.
-      chunk: iterations between two refills of the pool.
+      pool_width: slots of the pool; default: 1 on CPU (one core gains nothing from a vmap:
+        64 tracking problems took 0.60 s with 1 slot before its single-slot path, 0.94 s with
+        4, 1.16 s with 16, the fused vmap 3.0 s; one by one 0.46 s), B on other devices.
+      chunk: the most iterations between two looks of the host at the pool (it looks, and
+        refills, as soon as a slot's element stops); default ``solver.max_iter``.
     """
     solver = BoxFDDP() if solver is None else solver
     B = jax.tree_util.tree_leaves(problems)[0].shape[0]
@@ -168,8 +170,8 @@ def solve_batch(
         if traced:
             raise ValueError("schedule='pool' drives its loop from the host: it cannot run under jax.jit, "
                              "jax.grad or jax.vmap; use schedule='fused'")
-        width = pool_width or (min(B, 4) if devices[0].platform == "cpu" else B)
-        return solve_pool(*args[:1], solver, *args[1:], width=width, chunk=int(chunk), is_feasible=is_feasible)
+        width = pool_width or (1 if devices[0].platform == "cpu" else B)
+        return solve_pool(*args[:1], solver, *args[1:], width=width, chunk=chunk, is_feasible=is_feasible)
     if len(devices) > 1:
         pad = (-B) % len(devices)
         if pad:

@@ -130,7 +130,7 @@ def solve_pool(problems, solver: FDDP, xs, us, *, width: int, chunk: int | None 
     (B, N, nu)) in a pool of ``width`` slots, at most ``chunk`` iterations (default
     ``solver.max_iter``) between two looks of the host."""
     B = xs.shape[0]
-    chunk = solver.max_iter if chunk is None else int(chunk)
+    chunk = max(1, solver.max_iter if chunk is None else int(chunk))  # a round always makes progress
     width = max(1, min(int(width), B))
     pool = _empty_pool(problems, solver, xs, us, width, is_feasible)
     while True:

@@ -232,7 +232,7 @@ def _tick_input(value, dtype):
     """A tick's input as the compiled program takes it, with no eager JAX op before the call: a
     JAX array of the right dtype as it is, anything else as a NumPy array (``jnp.asarray`` of
     the measured state and time dispatched two conversions: +0.25 ms on a 0.7 ms tick, measured
-    in ``benchmarks/bench_mpc.py``'s replay)."""
+    by calling the compiled tick with and without them; RESULTS.md, MPC section)."""
     if isinstance(value, jax.Array) and value.dtype == dtype:
         return value
     return np.asarray(value, dtype)

@@ -39,17 +39,20 @@ class _Pool:
     out: Solution
 
 
-def _slots(f):
-    """``vmap(f)`` over the slots; with a single slot, f on the squeezed arguments (a vmapped
-    ``lax.cond`` computes both branches: measured 30 % slower per iteration on one slot)."""
-    def run(*args):
-        leaves = jax.tree_util.tree_leaves(args)
-        if leaves and all(a.shape[:1] == (1,) for a in leaves):
-            squeezed = jax.tree_util.tree_map(lambda a: a[0], args)
-            return jax.tree_util.tree_map(lambda a: a[None], f(*squeezed))
-        return jax.vmap(f)(*args)
+def _over_slots(width: int):
+    """How a per-slot function maps over ``width`` slots: ``vmap``, or for a single slot the
+    function itself on the squeezed arguments (a vmapped ``lax.cond`` computes both branches:
+    measured 30 % slower per iteration on one slot)."""
+    if width > 1:
+        return jax.vmap
 
-    return run
+    def single(f):
+        def run(*args):
+            return jax.tree_util.tree_map(lambda a: a[None], f(*jax.tree_util.tree_map(lambda a: a[0], args)))
+
+        return run
+
+    return single
 
 
 def _take(tree, idx):
@@ -82,12 +85,13 @@ def _advance(problems, solver: FDDP, xs, us, pool: _Pool, chunk: int, is_feasibl
     wasted work). Returns (pool, busy slots, next queue index)."""
     B = xs.shape[0]
     element, state = pool.element, pool.state
+    slots = _over_slots(element.shape[0])
     held = element >= 0
-    stopped = held & ~_slots(lambda s: is_running(solver, s))(state)
+    stopped = held & ~slots(lambda s: is_running(solver, s))(state)
     slot_problems = _take(problems, jnp.maximum(element, 0))
 
     def collect(out):
-        done = _slots(lambda p, s: finish(p, solver, s))(slot_problems, state)
+        done = slots(lambda p, s: finish(p, solver, s))(slot_problems, state)
         target = jnp.where(stopped, element, B)  # out of range: dropped
         return jax.tree_util.tree_map(lambda o, d: o.at[target].set(d, mode="drop"), out, done)
 
@@ -102,7 +106,7 @@ def _advance(problems, solver: FDDP, xs, us, pool: _Pool, chunk: int, is_feasibl
 
     def refill(state):
         qc = jnp.clip(q, 0, B - 1)
-        fresh = _slots(lambda p, x, u: initial_state(p, solver, x, u, is_feasible))(slot_problems, xs[qc], us[qc])
+        fresh = slots(lambda p, x, u: initial_state(p, solver, x, u, is_feasible))(slot_problems, xs[qc], us[qc])
         return _select(takes, fresh, state)
 
     state = jax.lax.cond(jnp.any(takes), refill, lambda s: s, state)
@@ -113,12 +117,12 @@ def _advance(problems, solver: FDDP, xs, us, pool: _Pool, chunk: int, is_feasibl
 
     def iterating(carry):  # until a busy slot stops (it is refilled at once) or chunk iterations
         i, s = carry
-        running = _slots(lambda s: is_running(solver, s))(s) & busy
+        running = slots(lambda s: is_running(solver, s))(s) & busy
         return (i < chunk) & jnp.any(busy) & jnp.all(running == busy)
 
     def iteration(carry):
         i, s = carry
-        return i + 1, _slots(one)(slot_problems, s, busy)
+        return i + 1, slots(one)(slot_problems, s, busy)
 
     _, state = jax.lax.while_loop(iterating, iteration, (jnp.asarray(0), state))
     return _Pool(state, element, nxt, out), jnp.sum(busy), nxt

@@ -16,12 +16,14 @@ Differentiation through a solve is an explicit choice (``adjoint=``):
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._choices import parse
 from ..problem import Problem
 from ._adjoint import implicit_gradient
 from ._results import Solution
@@ -119,6 +121,14 @@ def _solve_batch_jit(problems, solver, xs, us, is_feasible, adjoint):
     return jax.vmap(lambda p, x, u: _run(p, solver, x, u, is_feasible, adjoint))(problems, xs, us)
 
 
+class BatchSchedule(enum.StrEnum):
+    """How :func:`solve_batch` runs its elements (see its ``schedule`` argument)."""
+
+    AUTO = "auto"
+    POOL = "pool"
+    FUSED = "fused"
+
+
 def solve_batch(
     problems: Problem,
     solver: FDDP | None = None,
@@ -128,7 +138,7 @@ def solve_batch(
     is_feasible: bool = False,
     adjoint=ImplicitAdjoint(),
     devices=None,
-    schedule: str = "auto",
+    schedule: BatchSchedule = BatchSchedule.AUTO,
     pool_width: int | None = None,
     chunk: int | None = None,
 ) -> Solution:
@@ -148,8 +158,8 @@ def solve_batch(
         sharded over them, padded by repeating its last element). ``"auto"``: the pool for
         concrete inputs on one device, fused otherwise.
       pool_width: slots of the pool; default: 1 on CPU (one core gains nothing from a vmap:
-        64 tracking problems took 0.60 s with 1 slot before its single-slot path, 0.94 s with
-        4, 1.16 s with 16, the fused vmap 3.0 s; one by one 0.46 s), B on other devices.
+        64 tracking problems took 0.46 s with one slot, 0.94 / 1.16 s with 4 / 16, 3.0 s fused,
+        0.53 s one by one; RESULTS.md), B on other devices.
       chunk: the most iterations between two looks of the host at the pool (it looks, and
         refills, as soon as a slot's element stops); default ``solver.max_iter``.
     """
@@ -161,12 +171,11 @@ def solve_batch(
         us_init = us0 if us_init is None else us_init
     devices = jax.devices() if devices is None else list(devices)
     args = (problems, jnp.asarray(xs_init), jnp.asarray(us_init))
-    if schedule not in ("auto", "pool", "fused"):
-        raise ValueError(f"unknown schedule {schedule!r}; expected 'auto', 'pool' or 'fused'")
+    schedule = parse(BatchSchedule, schedule)
     traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args))
-    if schedule == "auto":
-        schedule = "pool" if not traced and len(devices) == 1 else "fused"
-    if schedule == "pool":
+    if schedule is BatchSchedule.AUTO:
+        schedule = BatchSchedule.POOL if not traced and len(devices) == 1 else BatchSchedule.FUSED
+    if schedule is BatchSchedule.POOL:
         if traced:
             raise ValueError("schedule='pool' drives its loop from the host: it cannot run under jax.jit, "
                              "jax.grad or jax.vmap; use schedule='fused'")

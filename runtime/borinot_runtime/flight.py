@@ -149,7 +149,6 @@ class _LoopMemory:
     requested_armed: bool | None = None
     bad_command: tuple[bool, bool] = (False, False)
     last_request_t: float = float("-inf")
-    disarm_requested: bool = False
 
 
 def _percentiles_ms(values) -> dict:
@@ -307,7 +306,7 @@ class Flight:
                     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
                 except OSError:
                     pass
-        if self.supervisor.state is State.DISARMED and self._loop.disarm_requested:
+        if self.supervisor.state is State.DISARMED and self._loop.requested_armed is False:  # a disarm was sent
             self._confirm_disarmed()
         return self.finish()
 
@@ -402,7 +401,7 @@ class Flight:
             self.supervisor.arm()
         elif state is State.ARMED and m.touched_down:
             fc.arm(False)
-            m.requested_armed, m.disarm_requested = False, True
+            m.requested_armed = False
             self.supervisor.disarm()
         elif state is State.ARMED and now - m.phase_t > cfg.arming_timeout_s:
             self.errors.append(f"the flight controller did not report armed and offboard within "
@@ -453,8 +452,6 @@ class Flight:
         if decision.armed is not None and decision.armed is not m.requested_armed:
             fc.arm(decision.armed)
             m.requested_armed = decision.armed
-            if not decision.armed:
-                m.disarm_requested = True
         if tick.index % self._proof_of_life_every == 0 and decision.state in _OFFBOARD_STATES:
             fc.send_proof_of_life()  # the offboard stream PX4 wants before and while in offboard
         # -- the control

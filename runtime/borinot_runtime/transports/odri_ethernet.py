@@ -20,7 +20,9 @@ clamped and counted (``gain_clamped``), never wrapped.
 odri_control_interface); the board itself zeroes every command 20 ms after the last one (the
 joints go limp) and then needs a new Init; :meth:`OdriMasterBoard.disable` sends
 system-enabled, motors-disabled commands. **Keep-alive**: from :meth:`~OdriMasterBoard.connect`
-on, whenever nothing was sent for ``keepalive_s`` (15 ms, under the board's 20 ms), the
+on, whenever nothing was sent for ``keepalive_s`` (10 ms, half the board's 20 ms; 15 ms left
+only 5 ms for a stall of this process, and a CI run on the loaded 2-core VM once saw the board
+time out in the silent phase), the
 receive thread sends a command itself: the last one again while it is younger than ``hold_s``
 (0.1 s: the board repeats the PC's last command every millisecond anyway; this bridges a
 loop that sends joint commands less often, or a collection pause), a motors-disabled one after
@@ -169,7 +171,7 @@ class OdriMasterBoard:
 
     def __init__(self, iface: str, version: int = 3, limb: LimbConfig | None = None, *, clock: Clock | None = None,
                  input_lock: threading.Lock | None = None, on_packet: Callable[[bytes, float], None] | None = None,
-                 src_mac: bytes = op.SDK_SRC_MAC, keepalive_s: float | None = 0.015, hold_s: float = 0.1,
+                 src_mac: bytes = op.SDK_SRC_MAC, keepalive_s: float | None = 0.010, hold_s: float = 0.1,
                  reconnect: bool = True):
         self.iface, self.version = iface, op._check_version(version)
         self.limb = limb if limb is not None else LimbConfig()

@@ -75,6 +75,7 @@ def driver_scenario(version):
             drv.send(cmd)
             time.sleep(0.0025)
         out["error_after_timeout"] = drv.latest().error
+        out["driver_end"] = drv.stats()
     board.stop()
     thread.join(2)
     out["board"] = board.stats()

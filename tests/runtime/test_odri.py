@@ -176,7 +176,15 @@ def test_driver_closes_a_pd_loop_through_the_fake_board_and_the_board_times_out(
     assert r["board_state_silent"] == "active_control" and r["torque_silent"] == [0.0, 0.0]
     d, b = r["driver"], r["board"]
     assert d["commands"] == 600 and d["keepalive"] >= 4 and b["lost_commands"] == 0 and d["commands_lost"] == 0
-    assert b["commands"] >= 600 + d["keepalive"]
+    # every command packet the driver sent reached the board: applied, or ignored while it was timed
+    # out (after the silence below; or during the flight if the whole machine stalled for > 20 ms,
+    # which the driver answers with a new session: counted as reinit, seen once on a CI machine)
+    e = r["driver_end"]
+    sent = e["commands"] + e.get("keepalive", 0) + e.get("keepalive_limp", 0)
+    received = b["commands"] + b.get(f"ignored:{op.COMMAND_SIZE}", 0)
+    assert received >= sent, (b, e)
+    if not d.get("reinit"):
+        assert b["commands"] >= 600 + d["keepalive"], (b, d)
     # without it, the board's 20 ms timeout: it ignores commands until an Init, and the driver reports it
     assert r["board_state_timeout"] == "wifi_eth_error" and r["error_after_timeout"] == 3
     assert d["sensors"] > 1400 and d["sensors_lost"] <= 0.01 * d["sensors"]  # 1 kHz for about 2 s

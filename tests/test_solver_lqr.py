@@ -202,6 +202,30 @@ def test_batched_equals_unbatched(pendulum_singles, schedule, width, chunk):
     assert len(set(np.asarray(batched.iterations).tolist())) > 2, "elements should converge independently"
 
 
+@pytest.mark.parametrize("options, tol", [
+    (dict(sweep_unroll=4), 1e-12),
+    (dict(branch_free=True), 1e-12),
+    (dict(line_search="parallel", qp_fixed=True, branch_free=True, sweep_unroll=5), 1e-9),
+], ids=["unrolled-sweeps", "branch-free", "sync-free"])
+def test_loop_forms_take_the_same_iterates(pendulum_singles, options, tol):
+    """The GPU's loop forms (sweeps unrolled, no branch per node, every step length at once,
+    a fixed box-QP count) solve the same problem as the defaults: same iterations, status and
+    optimum (a fixed box-QP count polishes the QP past its 1e-9 gradient stop: 1e-9)."""
+    base = pendulum_problem()
+    solver = solvers.BoxFDDP(max_iter=100, **options)
+    for x0, single in zip(PENDULUM_X0S, pendulum_singles, strict=True):
+        sol = solvers.solve(base.replace(x0=x0), solver)
+        assert int(sol.iterations) == int(single.iterations) and int(sol.status) == int(single.status)
+        np.testing.assert_allclose(sol.us, single.us, atol=tol)
+        np.testing.assert_allclose(sol.cost, single.cost, rtol=tol)
+    assert any(float(jnp.max(jnp.abs(s.us))) >= 4.0 - 1e-9 for s in pendulum_singles), "the test needs active bounds"
+
+
+def test_solver_options_are_checked():
+    with pytest.raises(ValueError, match="sweep_unroll"):
+        solvers.BoxFDDP(sweep_unroll=0)
+
+
 def test_the_pool_is_refused_under_a_transformation_and_auto_differentiates():
     base = pendulum_problem()
     problems = solvers.stack_problems([base.replace(x0=x0) for x0 in PENDULUM_X0S[:3]])

@@ -35,7 +35,9 @@ class Trial:
         return Trial(jnp.zeros((N + 1, nx), dtype), jnp.zeros((N, nu), dtype), jnp.zeros((), dtype), jnp.zeros((), dtype))
 
 
-def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, close_gaps: bool) -> Trial:
+def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, close_gaps: bool,
+                 unroll: int = 1) -> Trial:
+    """The trial at step length alpha (``unroll``: nodes per iteration of the compiled loop)."""
     dyn = problem.dynamics
     close = alpha - 1.0
 
@@ -51,7 +53,7 @@ def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, cl
         return dyn.step(problem.params, x_try, u_try, dt), (x_try, u_try)
 
     inputs = (xs[:-1], us, k, K, fs[:-1], problem.u_lb, problem.u_ub, problem.dt)
-    x_last, (x_try, u_try) = jax.lax.scan(node, problem.x0, inputs)
+    x_last, (x_try, u_try) = jax.lax.scan(node, problem.x0, inputs, unroll=unroll)
     xs_try = jnp.concatenate([x_try, shift(x_last, fs[-1])[None]], axis=0)
     cost = total_cost(problem, xs_try, u_try)
     dx = jax.vmap(dyn.difference)(xs_try, xs)

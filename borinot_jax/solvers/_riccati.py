@@ -130,7 +130,8 @@ class BackwardPass:
 
 
 def backward_pass(
-    lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int, qp_fixed: bool = False, timed=None
+    lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int, qp_fixed: bool = False, timed=None,
+    unroll: int = 1, branch_free: bool = False,
 ) -> BackwardPass:
     """Riccati recursion with projected-Newton box-QP gains.
 
@@ -143,6 +144,10 @@ def backward_pass(
         mission's horizon padding) is the identity with no cost, so (Vx, Vxx) pass through it
         unchanged: it gets no Vxx regularization, and a padded problem takes exactly the
         iterates of the unpadded one (tests/test_solver_lqr.py, test_padding_is_neutral).
+      unroll: nodes per iteration of the compiled loop (``lax.scan``'s ``unroll``).
+      branch_free: compute both the unconstrained and the box-QP gains and select, instead
+        of a ``lax.cond`` (on a GPU a conditional reads its predicate on the host: a
+        synchronisation per node).
     """
     c = lin.costs
     ndx = lin.Fx.shape[-1]
@@ -181,7 +186,10 @@ def backward_pass(
             qp = solve_box_qp(Quu, Qu, lb, ub, k_free, qp_iterations, fixed=qp_fixed)
             return qp.x, -linalg.cho_solve(qp.chol, Qxu.T * qp.free[:, None]), qp.free
 
-        k, K, free = jax.lax.cond(inside, unconstrained, constrained)
+        if branch_free:
+            k, K, free = jax.tree_util.tree_map(lambda a, b: jnp.where(inside, a, b), unconstrained(), constrained())
+        else:
+            k, K, free = jax.lax.cond(inside, unconstrained, constrained)
         Qu_c = Qu * free
         Vx_new = Qx + K.T @ Qu_c
         Vxx_new = Qxx + linalg.small_matmul(Qxu, K)
@@ -194,7 +202,8 @@ def backward_pass(
     if timed is None:
         timed = jnp.ones(lin.Fx.shape[0], bool)
     inputs = (lin.Fx, lin.Fu, c.lx, c.lu, c.lxx, c.lxu, c.luu, fs[:-1], du_lb, du_ub, timed)
-    _, (k, K, Vx, Vxx, Qu, free, dg_k, dq_k) = jax.lax.scan(node, (VxN, VxxN), inputs, reverse=True)
+    _, (k, K, Vx, Vxx, Qu, free, dg_k, dq_k) = jax.lax.scan(node, (VxN, VxxN), inputs, reverse=True,
+                                                                 unroll=unroll)
     Vx = jnp.concatenate([Vx, VxN[None]], axis=0)
     Vxx = jnp.concatenate([Vxx, VxxN[None]], axis=0)
     gap_g = -jnp.sum(Vx * fs)

@@ -74,6 +74,11 @@ class FDDP:
       node_loop: :class:`~borinot_jax.solvers.NodeLoop` ``"auto"`` (sequential on CPU,
         vectorized elsewhere), ``"sequential"`` or ``"vectorized"``: how the linearization
         visits the nodes (static; same results to rounding).
+      sweep_unroll: nodes per iteration of the compiled loops of the backward pass and the
+        rollouts (``lax.scan``'s ``unroll``; a value >= N unrolls them completely) (static).
+      branch_free: the backward pass computes both the unconstrained and the box-QP gains at
+        every node and selects, instead of branching (a GPU reads a branch's predicate on the
+        host, a synchronisation per node; under ``vmap`` a branch is a select anyway) (static).
       verbose: print one line per iteration (cost, stop, step, reg, gap) from inside the
         compiled loop, through ``jax.debug.callback`` (static).
       unrolled: fixed-count loops only (parallel line search, fixed box-QP iterations, no
@@ -101,6 +106,8 @@ class FDDP:
     n_alphas: int = static_field(default=10)
     qp_fixed: bool = static_field(default=False)
     node_loop: NodeLoop = static_field(default=NodeLoop.AUTO)
+    sweep_unroll: int = static_field(default=1)
+    branch_free: bool = static_field(default=False)
     unrolled: bool = static_field(default=False)
     verbose: bool = static_field(default=False)
 
@@ -108,6 +115,8 @@ class FDDP:
         object.__setattr__(self, "line_search", parse(LineSearch, self.line_search))
         object.__setattr__(self, "hessian", parse(Hessian, self.hessian))
         object.__setattr__(self, "node_loop", parse(NodeLoop, self.node_loop))
+        if isinstance(self.sweep_unroll, bool) or not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
+            raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
 
 
 def BoxFDDP(**options) -> FDDP:
@@ -163,7 +172,7 @@ def _direction(problem: Problem, solver: FDDP, s: SolverState, lin: Linearizatio
 
     def attempt(reg):
         return backward_pass(lin, fs, du_lb, du_ub, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled,
-                             problem.dt > 0)
+                             problem.dt > 0, unroll=solver.sweep_unroll, branch_free=solver.branch_free)
 
     if solver.unrolled:
         return s.reg, attempt(s.reg)
@@ -210,7 +219,8 @@ def _line_search(problem: Problem, solver: FDDP, s: SolverState, fs, bw: Backwar
     """Returns (accepted, alpha, trial, d0, d1) for the first accepted alpha (or the last tried)."""
 
     def try_alpha(alpha):
-        trial = forward_pass(problem, s.xs, s.us, bw.k, bw.K, fs, bw.Vxx, alpha, solver.box, solver.multiple_shooting)
+        trial = forward_pass(problem, s.xs, s.us, bw.k, bw.K, fs, bw.Vxx, alpha, solver.box, solver.multiple_shooting,
+                             solver.sweep_unroll)
         d0, d1, dVexp = _improvement(solver, bw, trial, alpha)
         return _accept(solver, s, trial, d0, dVexp), trial, d0, d1
 

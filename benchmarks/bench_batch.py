@@ -1,0 +1,290 @@
+"""Benchmark: batched box-FDDP (issue 15) — loop variants, batch schedules, float32 vs float64.
+
+Three parts, each a separate call so that one fits a device call's 10 minutes:
+
+    python benchmarks/bench_batch.py loops      # time per iteration of the solver's loop variants
+    python benchmarks/bench_batch.py schedules  # fused vmap vs the pool, problems/s
+    python benchmarks/bench_batch.py dtypes     # float32 against float64 on the same batch
+    python benchmarks/bench_batch.py scan       # parallel-in-time (associative) vs sequential scan
+
+``loops`` runs exactly ``--iterations`` iterations from the cold start (``terminate=False``)
+for one problem (B = 1, ``solve``) and a fused batch (``solve_batch(schedule="fused")``), for
+each variant: ``base`` (the CPU defaults: sequential line search, early-exit box-QP, a branch
+per node), ``parallel_ls`` (every step length at once), ``sync_free`` (parallel line search,
+fixed box-QP iterations, no branch in the sweeps: no host synchronisation inside the sweeps
+on a GPU) and ``sync_free_uK`` (the same with the sweeps unrolled K nodes per loop
+iteration). ``schedules`` solves until convergence. Compile time (the first call) is
+reported apart from the median run time. Problems: ``tracking_35`` (the 35-node MPC-size
+problem, x0 varied N(0, 5 cm)) and ``bench_sagittal`` (255 nodes, hold waypoint varied
+N(0, 0.3 m)), as in ``bench_solver.py``.
+
+On a host without Pinocchio (the GPU machine), ``--model-npz`` loads the robot saved by a CPU
+run; ``--crocoddyl-reference`` (a CPU ``bench_solver.py`` JSON) gives Crocoddyl's one-core
+solve time per problem, so throughput is also reported as a multiple of it (measured on that
+CPU, not alongside). Output: a table per part, and JSON (written after every case, so a run
+stopped at its time limit keeps what it measured).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import _common
+import problems as bench_problems
+
+MAX_ITER = 200
+
+
+def build(args, dtype):
+    import jax.numpy as jnp
+    import numpy as np
+
+    from borinot_jax import dynamics as bd
+    from tests.crocoddyl_reference import bench_sagittal
+
+    if args.model_npz:
+        model = bd.load_model_file(args.model_npz, dtype)
+    else:
+        model = bd.build_model(bd.load_description("borinot"), dtype)
+    mission, xs0, us0 = bench_sagittal.ours(model)
+    return model, mission, jnp.asarray(xs0, dtype), jnp.asarray(us0, dtype), np.asarray(us0[0])
+
+
+def tracking_reference(args, model, mission, xs0, us0):
+    """The bench_sagittal optimum the tracking problem follows (solved once, or read from a file)."""
+    import numpy as np
+
+    from borinot_jax import solvers
+
+    sol = solvers.solve(mission, solvers.BoxFDDP(max_iter=MAX_ITER), xs0, us0)
+    return np.asarray(sol.xs, float)
+
+
+def batch(name, base, xs_b, us_b, B, dtype):
+    """B problems of ``base``'s structure (see the module docstring) and their warm starts."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    if name == "bench_sagittal":
+        probs = bench_problems.batch_of_bench(base, B)
+    else:
+        probs = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), base)
+        rng = np.random.default_rng(B)
+        x0 = np.asarray(probs.x0).copy()
+        x0[:, :3] += rng.normal(scale=0.05, size=(B, 3))
+        probs = probs.replace(x0=jnp.asarray(x0, dtype))
+    xs = jnp.broadcast_to(jnp.asarray(xs_b, dtype), (B,) + np.shape(xs_b))
+    us = jnp.broadcast_to(jnp.asarray(us_b, dtype), (B,) + np.shape(us_b))
+    return probs, xs, us
+
+
+VARIANTS = {
+    "base": {},
+    "parallel_ls": dict(line_search="parallel"),
+    "sync_free": dict(line_search="parallel", qp_fixed=True, branch_free=True),
+}
+
+
+def variant_options(name: str) -> dict:
+    if name in VARIANTS:
+        return VARIANTS[name]
+    if name.startswith("sync_free_u"):
+        return dict(VARIANTS["sync_free"], sweep_unroll=int(name[len("sync_free_u"):]))
+    raise SystemExit(f"unknown variant {name!r}: one of {sorted(VARIANTS)} or sync_free_uK")
+
+
+def timed_calls(fn, repeats: int):
+    """(first call [s], median of the next ``repeats`` [s], last result)."""
+    import jax
+
+    t = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    first = time.perf_counter() - t
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        ts.append(time.perf_counter() - t)
+    return first, _common.median(ts), out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("part", choices=["loops", "schedules", "dtypes", "scan"])
+    ap.add_argument("--gpu", action="store_true")
+    ap.add_argument("--model-npz", default=None)
+    ap.add_argument("--problems", nargs="+", default=["tracking_35", "bench_sagittal"])
+    ap.add_argument("--batch", type=int, nargs="+", default=[1, 1024], help="batch sizes (loops, schedules, dtypes)")
+    ap.add_argument("--batch-mission", type=int, nargs="+", default=None, help="batch sizes for bench_sagittal")
+    ap.add_argument("--variants", nargs="+", default=["base", "parallel_ls", "sync_free", "sync_free_u8"])
+    ap.add_argument("--variant", default="base", help="solver variant of schedules / dtypes")
+    ap.add_argument("--schedules", nargs="+", default=["fused", "pool"],
+                    help="fused | pool | pool:W (W slots; pool: the default width)")
+    ap.add_argument("--iterations", type=int, default=5, help="loops: iterations per run")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
+    ap.add_argument("--budget-s", type=float, default=None, help="skip the remaining cases after this many seconds")
+    ap.add_argument("--crocoddyl-reference", default=None, help="JSON of a CPU bench_solver.py run")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    _common.setup(gpu=args.gpu)
+    t_start = time.perf_counter()
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from borinot_jax import solvers
+
+    croc = {}
+    if args.crocoddyl_reference:
+        ref = json.loads(open(args.crocoddyl_reference).read())
+        croc = {k: v["crocoddyl"]["solve_ms"] for k, v in ref["problems"].items() if v.get("crocoddyl")}
+    results = {"machine": _common.machine_info(), "part": args.part, "args": vars(args), "rows": []}
+    if croc:
+        results["crocoddyl_reference"] = {"file": args.crocoddyl_reference, "machine": ref["machine"], "solve_ms": croc}
+    name = f"bench_batch_{args.part}" + ("_gpu" if args.gpu else "")
+
+    def over_budget():
+        return args.budget_s is not None and time.perf_counter() - t_start > args.budget_s
+
+    dtypes = ["float64", "float32"] if args.part == "dtypes" else [args.dtype]
+    cases = {}
+    for dt in dtypes if args.part != "scan" else []:
+        dtype = jnp.dtype(dt)
+        model, mission, xs0, us0, u_hover = build(args, dtype)
+        cases[dt] = {"bench_sagittal": (mission, xs0, us0)}
+        if "tracking_35" in args.problems:
+            xs_ref = tracking_reference(args, model, mission, xs0, us0) if dt == dtypes[0] else xs_ref
+            track, txs, tus = bench_problems.tracking_ours(model, xs_ref, u_hover)
+            cases[dt]["tracking_35"] = (track, jnp.asarray(txs, dtype), jnp.asarray(tus, dtype))
+    sizes = {p: (args.batch_mission if p == "bench_sagittal" and args.batch_mission else args.batch) for p in args.problems}
+    rows = results["rows"]
+
+    def record(row):
+        rows.append(row)
+        print("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
+        _common.write_json(name, results, args.out)
+
+    if args.part == "scan":
+        rng = np.random.default_rng(0)
+        ndx = 16
+        for N in (35, 255):
+            for B in args.batch:
+                A = jnp.asarray(np.eye(ndx) + 0.02 * rng.normal(size=(B, N, ndx, ndx)), args.dtype)
+                c = jnp.asarray(rng.normal(size=(B, N, ndx)), args.dtype)
+                x0 = jnp.asarray(rng.normal(size=(B, ndx)), args.dtype)
+
+                def sequential(A, c, x0):
+                    def one(A, c, x0):
+                        return jax.lax.scan(lambda x, ac: (ac[0] @ x + ac[1],) * 2, x0, (A, c))[1]
+                    return jax.vmap(one)(A, c, x0)
+
+                def parallel(A, c, x0):
+                    def combine(first, second):  # x -> A2 (A1 x + c1) + c2
+                        A1, c1 = first
+                        A2, c2 = second
+                        return A2 @ A1, jnp.einsum("...ij,...j->...i", A2, c1) + c2
+                    An, cn = jax.lax.associative_scan(combine, (A, c), axis=1)
+                    return jnp.einsum("bnij,bj->bni", An, x0) + cn
+
+                fns = {"sequential": jax.jit(sequential), "associative": jax.jit(parallel)}
+                ref = None
+                for form, fn in fns.items():
+                    first, run_s, out = timed_calls(lambda: fn(A, c, x0), max(args.repeats, 20))
+                    err = 0.0 if ref is None else float(jnp.max(jnp.abs(out - ref)) / jnp.max(jnp.abs(ref)))
+                    ref = out if ref is None else ref
+                    record({"nodes": N, "batch": B, "form": form, "compile_s": first - run_s, "run_ms": 1e3 * run_s,
+                            "rel_diff": err})
+        cols = [("nodes", "N", "d"), ("batch", "B", "d"), ("form", "form", "s"), ("compile_s", "compile [s]", ".2f"),
+                ("run_ms", "run [ms]", ".3f"), ("rel_diff", "rel. diff", ".1e")]
+    elif args.part == "loops":
+        for prob in args.problems:
+            base, xs_b, us_b = cases[args.dtype][prob]
+            for B in sizes[prob]:
+                probs, xs, us = batch(prob, base, xs_b, us_b, B, jnp.dtype(args.dtype))
+                for v in args.variants:
+                    if over_budget():
+                        record({"problem": prob, "batch": B, "variant": v, "skipped": "time budget"})
+                        continue
+                    solver = solvers.BoxFDDP(max_iter=args.iterations, terminate=False, **variant_options(v))
+                    if B == 1:
+                        p1, x1, u1 = jax.tree_util.tree_map(lambda a: a[0], (probs, xs, us))
+                        fn = lambda: solvers.solve(p1, solver, x1, u1)  # noqa: E731
+                    else:
+                        fn = lambda: solvers.solve_batch(probs, solver, xs, us, schedule="fused")  # noqa: E731
+                    first, run_s, sol = timed_calls(fn, args.repeats)
+                    record({"problem": prob, "batch": B, "variant": v, "compile_s": first - run_s,
+                            "iteration_ms": 1e3 * run_s / args.iterations,
+                            "problem_iteration_us": 1e6 * run_s / args.iterations / B,
+                            "cost_mean": float(np.mean(np.asarray(sol.cost)))})
+        cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("variant", "variant", "s"),
+                ("compile_s", "compile [s]", ".1f"), ("iteration_ms", "iteration [ms]", ".3f"),
+                ("problem_iteration_us", "per problem-iteration [us]", ".2f")]
+    elif args.part == "schedules":
+        opts = variant_options(args.variant)
+        solver = solvers.BoxFDDP(max_iter=MAX_ITER, **opts)
+        for prob in args.problems:
+            base, xs_b, us_b = cases[args.dtype][prob]
+            for B in sizes[prob]:
+                probs, xs, us = batch(prob, base, xs_b, us_b, B, jnp.dtype(args.dtype))
+                for sched in args.schedules:
+                    if over_budget():
+                        record({"problem": prob, "batch": B, "schedule": sched, "skipped": "time budget"})
+                        continue
+                    kind, _, width = sched.partition(":")
+                    kw = dict(schedule=kind) | ({"pool_width": int(width)} if width else {})
+                    first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us, **kw), args.repeats)
+                    it = np.asarray(sol.iterations)
+                    row = {"problem": prob, "batch": B, "schedule": sched, "variant": args.variant,
+                           "compile_s": first - run_s, "solve_s": run_s, "problems_per_s": B / run_s,
+                           "converged": int(np.sum(np.asarray(sol.status) == 0)), "iterations_median": float(np.median(it)),
+                           "iterations_max": int(it.max()), "iterations_total": int(it.sum())}
+                    if prob in croc:
+                        row["x_crocoddyl_1core"] = (B / run_s) / (1e3 / croc[prob])
+                    record(row)
+        cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("schedule", "schedule", "s"),
+                ("compile_s", "compile [s]", ".1f"), ("solve_s", "solve [s]", ".3f"), ("problems_per_s", "problems/s", ".1f"),
+                ("converged", "converged", "d"), ("iterations_median", "iters median", ".0f"), ("iterations_max", "iters max", "d"),
+                ("x_crocoddyl_1core", "x Crocoddyl (1 core)", ".2f")]
+    else:
+        opts = variant_options(args.variant)
+        for prob in args.problems:
+            for B in sizes[prob]:
+                sols = {}
+                for dt in dtypes:
+                    dtype = jnp.dtype(dt)
+                    base, xs_b, us_b = cases[dt][prob]
+                    probs, xs, us = batch(prob, base, xs_b, us_b, B, dtype)
+                    th = 5e-5 if dt == "float64" else 5e-4
+                    solver = solvers.BoxFDDP(max_iter=MAX_ITER, th_stop=th, **opts)
+                    first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us), args.repeats)
+                    sols[dt] = jax.tree_util.tree_map(np.asarray, sol)
+                    record({"problem": prob, "batch": B, "dtype": dt, "th_stop": th, "compile_s": first - run_s, "solve_s": run_s,
+                            "problems_per_s": B / run_s, "converged": int(np.sum(sol.status == 0)),
+                            "iterations_median": float(np.median(np.asarray(sol.iterations)))})
+                a, b = sols["float64"], sols["float32"]
+                both = (a.status == 0) & (b.status == 0)
+                rel = np.abs(b.cost.astype(float) - a.cost) / np.abs(a.cost)
+                du = np.max(np.abs(b.us.astype(float) - a.us), axis=(1, 2)) / np.max(np.abs(a.us), axis=(1, 2))
+                record({"problem": prob, "batch": B, "dtype": "float32 vs float64", "both_converged": int(both.sum()),
+                        "only_float64": int(np.sum((a.status == 0) & (b.status != 0))),
+                        "only_float32": int(np.sum((a.status != 0) & (b.status == 0))),
+                        "cost_rel_median": float(np.median(rel[both])) if both.any() else None,
+                        "cost_rel_max": float(np.max(rel[both])) if both.any() else None,
+                        "us_rel_max": float(np.max(du[both])) if both.any() else None})
+        cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("dtype", "dtype", "s"), ("solve_s", "solve [s]", ".3f"),
+                ("problems_per_s", "problems/s", ".1f"), ("converged", "converged", "d"), ("both_converged", "both converged", "d"),
+                ("only_float64", "only f64", "d"), ("only_float32", "only f32", "d"), ("cost_rel_median", "|dJ|/J median", ".2e"),
+                ("cost_rel_max", "|dJ|/J max", ".2e"), ("us_rel_max", "max |du|/max|u|", ".2e")]
+    print()
+    _common.print_table([r for r in rows if "skipped" not in r], cols)
+    _common.write_json(name, results, args.out)
+    print(f"total {time.perf_counter() - t_start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import types
 
 import _common
 import problems as bench_problems
@@ -122,7 +123,7 @@ def main() -> None:
     ap.add_argument("--variants", nargs="+", default=["base", "parallel_ls", "sync_free", "sync_free_u8"])
     ap.add_argument("--variant", default="base", help="solver variant of schedules / dtypes")
     ap.add_argument("--schedules", nargs="+", default=["fused", "pool"],
-                    help="fused | pool | pool:W (W slots; pool: the default width)")
+                    help="fused | pool | pool:W (W slots; pool: the default width) | serial (solve() one by one)")
     ap.add_argument("--iterations", type=int, default=5, help="loops: iterations per run")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
@@ -236,8 +237,19 @@ def main() -> None:
                         record({"problem": prob, "batch": B, "schedule": sched, "skipped": "time budget"})
                         continue
                     kind, _, width = sched.partition(":")
-                    kw = dict(schedule=kind) | ({"pool_width": int(width)} if width else {})
-                    first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us, **kw), args.repeats)
+                    if kind == "serial":  # the baseline: solve() on each problem in a Python loop
+                        singles = [jax.tree_util.tree_map(lambda a, i=i: a[i], (probs, xs, us)) for i in range(B)]
+
+                        def one_by_one():
+                            return [solvers.solve(p, solver, x, u) for p, x, u in singles]
+
+                        first, run_s, sols = timed_calls(one_by_one, args.repeats)
+                        sol = types.SimpleNamespace(iterations=np.array([int(x.iterations) for x in sols]),
+                                                    status=np.array([int(x.status) for x in sols]))
+                    else:
+                        kw = dict(schedule=kind) | ({"pool_width": int(width)} if width else {})
+                        first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us, **kw),
+                                                        args.repeats)
                     it = np.asarray(sol.iterations)
                     row = {"problem": prob, "batch": B, "schedule": sched, "variant": args.variant,
                            "compile_s": first - run_s, "solve_s": run_s, "problems_per_s": B / run_s,

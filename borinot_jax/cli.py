@@ -563,6 +563,87 @@ def cmd_simulate(args) -> int:
     return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
 
 
+def _study_table(summary: dict) -> list[str]:
+    """The summary table of ``borinot study``: one row per design (sorted by the first mission's cost)."""
+    names = summary["parameters"]
+    rows = summary["designs"]
+    if not rows:
+        return []
+    missions = list(rows[0]["metrics"])
+    metrics = [k for k in rows[0]["metrics"][missions[0]] if not k.endswith("_exact") and k != "converged"]
+    head = [f"{n:>12.12s}" for n in names] + [f"{m[:7]}:{k[:14]:>14s}" for m in missions for k in metrics] + ["  status"]
+    lines = ["  ".join(head)]
+    for r in sorted(rows, key=lambda r: tuple(r["design"][n] for n in names)):
+        cells = [f"{r['design'][n]:12.5g}" for n in names]
+        cells += [f"{r['metrics'][m][k]:22.6g}" for m in missions for k in metrics]
+        cells.append("  " + ",".join(str(r["status"][m]) for m in missions))
+        lines.append("  ".join(cells))
+    return lines
+
+
+def cmd_study(args) -> int:
+    """Run a design study (see borinot_jax.studies)."""
+    import json
+
+    from ._validate import ConfigError
+
+    try:
+        from .studies import load_study
+
+        spec = load_study(args.study)  # the study and its missions validated before any JAX runs
+        out_dir = _output_folder("--out", args.out or spec.name)
+    except (ConfigError, _BadOption) as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    if args.device == "gpu":
+        os.environ.setdefault("BORINOT_NO_PIN", "1")
+    args.no_cache = getattr(args, "no_cache", False)
+    _setup_jax(args)
+    import jax
+
+    if args.device == "gpu" and jax.default_backend() != "gpu":
+        return _fail(f"--device gpu: no GPU is visible to JAX (backend {jax.default_backend()!r})", EXIT_BAD_INPUT)
+    from ._cpu import relax_gc_for_tracing
+    from .studies.run import RESULTS_FILE, run_study
+
+    relax_gc_for_tracing()
+    log = _log(args)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        summary = run_study(spec, out_dir, log)
+    except KeyboardInterrupt:
+        log(f"interrupted: the designs evaluated so far are in {out_dir / RESULTS_FILE}; run again to resume")
+        return EXIT_INTERRUPTED
+    runner = summary.pop("_runner")
+    for line in _study_table(summary):
+        log(line)
+    opt = summary.get("optimise")
+    if opt:
+        log(f"optimise ({opt['method']}): {opt['message']}; {opt['evaluations']} evaluations, objective "
+            f"{opt['objective']:.6g} at {opt['design']}")
+    gc = summary.get("gradient_check")
+    if gc:
+        log(f"gradient check: worst relative error {gc['worst_relative_error']:.2e} over {len(gc['rows'])} gradients")
+    if summary["best"]:
+        log(f"best design: {summary['best']['design']}")
+    if not args.no_plot:
+        from .studies.plots import study_figures
+
+        try:
+            for f in study_figures(summary, runner, out_dir):
+                log(f"wrote {f}")
+        except OSError as err:
+            return _fail(f"--out: cannot write the figures into {out_dir}: {err.strerror or err}", EXIT_BAD_INPUT)
+    from ._atomic import atomic_file
+
+    with atomic_file(out_dir / "summary.json") as f:
+        f.write(json.dumps(summary, indent=1, default=float).encode())
+    log(f"wrote {out_dir / 'summary.json'} ({summary['wall_s']:.1f} s)")
+    if args.json:
+        print(json.dumps({k: summary[k] for k in ("status", "study", "parameters", "designs", "best", "wall_s")}
+                         | {k: summary[k] for k in ("optimise", "gradient_check") if k in summary}, default=float))
+    return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
+
+
 def _add_cache_arguments(p) -> None:
     p.add_argument("--cache-dir", default=None, metavar="DIR",
                    help="XLA compilation cache directory (default: $BORINOT_CACHE_DIR, else ~/.cache/borinot_jax/xla)")
@@ -660,6 +741,25 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
     _add_cache_arguments(m)
     m.set_defaults(func=cmd_simulate, float32=False)
+
+    st = sub.add_parser("study", help="run a design study (sweep / optimise a robot's design through the solver)",
+                        formatter_class=fmt,
+                        description=_wrap("Run a design study file: design parameters of the robot, missions, metrics "
+                                          "of their optima with gradients through the solver (implicit adjoint), a "
+                                          "sweep and/or a gradient-based optimisation. Every evaluated design is "
+                                          "appended to OUT/results.jsonl as it arrives: run the same command again to "
+                                          "resume. See borinot_jax/studies and docs/studies.md."),
+                        epilog=_exit_codes("a feasible best design, every solve converged",
+                                           "some designs did not converge, or none is feasible",
+                                           "; the designs evaluated so far are kept"))
+    st.add_argument("study", help="a study .yaml file or a bundled study name (tail_end_mass, tail_design)")
+    st.add_argument("--out", metavar="DIR", help="output folder (default: ./<study name>): results.jsonl, "
+                                                   "summary.json, figures")
+    st.add_argument("--device", choices=["cpu", "gpu"], default="cpu", help="where JAX runs (default %(default)s)")
+    st.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
+    st.add_argument("--no-plot", action="store_true", help="no figures")
+    _add_cache_arguments(st)
+    st.set_defaults(func=cmd_study)
 
     from borinot_runtime.cli import add_commands  # fly, log: the onboard runtime's commands
 

@@ -6,7 +6,9 @@ J*(m) is a function of the tail's end mass m. One batched program computes, for 
 masses at once, the optimum (box-FDDP, cold start from hover) and dJ*/dm through the solver
 by the implicit adjoint (``jax.vmap(jax.value_and_grad(...))``). The table gives the sweep,
 the mass with the smallest J*, and a central finite difference of J* at one mass as the
-check of the gradient; timing is first call (compilation included) and a median of runs.
+check of the gradient; timing is first call (compilation included) and a median of runs, next
+to the same batch of solves without a gradient (the cost of a gradient relative to its solve)
+and to ``borinot study``'s evaluation (five metrics of the optimum and their Jacobian).
 
     python benchmarks/bench_design.py                      # CPU, one core, B = 1 and 8
     python benchmarks/bench_design.py --gpu --model-npz benchmarks/results/borinot_model.npz --batch 1 64 256
@@ -60,6 +62,21 @@ def main() -> None:
     value_and_grad = jax.value_and_grad(optimal_cost, has_aux=True)
     sweep = jax.jit(jax.vmap(value_and_grad))
     cost_only = jax.jit(lambda m: optimal_cost(m)[0])
+    solve_only = jax.jit(jax.vmap(lambda m: optimal_cost(m)[0]))  # the same solves, no gradient
+
+    from borinot_jax.studies.design import ParameterSpec, apply_design
+    from borinot_jax.studies.metrics import mission_metrics
+
+    tip = (ParameterSpec("tip_mass", "end_mass", 0.0, 1.0, frame="flying_arm_2__ee"),)
+    power = None if args.model_npz else bd.load_description("borinot").power_model
+
+    def study_metrics(m):  # borinot study's evaluation: five metrics of the optimum, one solve
+        pb = apply_design(problem, tip, m[None])
+        sol = solvers.solve(pb, solver, xs0, us0)
+        mets = mission_metrics(pb, sol, power)
+        return jnp.stack([mets[k] for k in ("cost", "energy_j", "peak_power_w", "peak_torque_nm", "peak_tilt_deg")])
+
+    metrics_jac = jax.jit(jax.vmap(jax.jacrev(study_metrics)))
 
     results = {"machine": _common.machine_info(), "problem": "bench_sagittal (255 nodes x 20 ms)",
                "nominal_tail_mass_kg": nominal, "timing": [], "sweep": []}
@@ -70,7 +87,14 @@ def main() -> None:
         first = time.perf_counter() - t0
         runs = [_common.time_call(sweep, masses) for _ in range(args.repeats)]
         run_s = _common.median(runs)
+        jax.block_until_ready(solve_only(masses))
+        solve_s = _common.median([_common.time_call(solve_only, masses) for _ in range(args.repeats)])
+        extra = jnp.zeros_like(masses)  # the tip mass added on top of the tail's
+        jax.block_until_ready(metrics_jac(extra))
+        metrics_s = _common.median([_common.time_call(metrics_jac, extra) for _ in range(args.repeats)])
         row = {"batch": B, "first_call_s": first, "run_s": run_s, "designs_per_s": B / run_s,
+               "solve_only_s": solve_s, "gradient_over_solve": run_s / solve_s,
+               "five_metric_jacobian_s": metrics_s, "jacobian_over_solve": metrics_s / solve_s,
                "converged": int(np.sum(np.asarray(status) == solvers.Status.CONVERGED))}
         results["timing"].append(row)
         print(f"  B={B}: first call {first:.1f} s, run {run_s:.3f} s ({B / run_s:.1f} designs/s)", flush=True)
@@ -98,7 +122,9 @@ def main() -> None:
               f" (relative error {gc['relative_error']:.1e})")
     print("\nbatched design sweep (vmap of value_and_grad through the solver)")
     _common.print_table(results["timing"], [("batch", "B", "d"), ("first_call_s", "first call [s]", ".1f"), ("run_s", "run [s]", ".3f"),
-                                            ("designs_per_s", "designs/s", ".1f"), ("converged", "converged", "d")])
+                                            ("designs_per_s", "designs/s", ".1f"), ("solve_only_s", "solve only [s]", ".3f"),
+                                            ("gradient_over_solve", "J*+grad / solve", ".2f"),
+                                            ("jacobian_over_solve", "5 metrics+jac / solve", ".2f"), ("converged", "converged", "d")])
     _common.write_json("bench_design" + ("_gpu" if args.gpu else ""), results, args.out)
 
 

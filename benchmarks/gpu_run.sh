@@ -3,6 +3,7 @@
 # fit a 10-minute call:
 #   OUT=dir bash benchmarks/gpu_run.sh loops    # issue 15: loop variants per iteration, associative scan
 #   OUT=dir bash benchmarks/gpu_run.sh rows     # issue 15: batch schedules (1024 missions, 1024 / 8192 tracking), float32
+#   OUT=dir bash benchmarks/gpu_run.sh essential  # the most important of loops + rows in one call
 #   OUT=dir bash benchmarks/gpu_run.sh solver   # dynamics + bench_solver.py (float64, float32)
 #   OUT=dir bash benchmarks/gpu_run.sh mpc      # batched closed loops (MJX) + design sweep
 # The GPU host has no Pinocchio/Crocoddyl: the robot comes from benchmarks/results/borinot_model.npz
@@ -38,6 +39,17 @@ rows)
   timeout 110 $B dtypes --gpu --model-npz $M --variant $V --problems tracking_35 --batch 1024 --repeats 1 \
     --out "$OUT/bench_batch_dtypes_gpu.json" 2>&1 | tail -8
   ;;
+essential)  # the rows above that matter most, in one call (when device time is short)
+  V=${VARIANT:-sync_free}
+  timeout 100 $B loops --gpu --model-npz $M --problems tracking_35 --batch 1024 --variants base sync_free --iterations 5 \
+    --out "$OUT/bench_batch_loops_tracking_gpu.json" 2>&1 | tail -6
+  timeout 200 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V --problems tracking_35 \
+    --batch 1024 8192 --schedules fused pool:256 --repeats 1 --budget-s 170 --out "$OUT/bench_batch_schedules_tracking_gpu.json" 2>&1 | tail -8
+  timeout 170 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V --problems bench_sagittal \
+    --batch-mission 1 1024 --schedules pool:256 --repeats 1 --budget-s 140 --out "$OUT/bench_batch_schedules_mission_gpu.json" 2>&1 | tail -8
+  timeout 90 $B dtypes --gpu --model-npz $M --variant $V --problems tracking_35 --batch 1024 --repeats 1 \
+    --out "$OUT/bench_batch_dtypes_gpu.json" 2>&1 | tail -6
+  ;;
 solver)
   timeout 120 python benchmarks/bench_dynamics.py --gpu --model-npz $M --sizes 35 256 4096 65536 --repeats 100 --no-autodiff \
     --out "$OUT/bench_dynamics_gpu.json" 2>&1 | tail -20
@@ -52,5 +64,5 @@ mpc)
   timeout 120 python benchmarks/bench_design.py --gpu --model-npz $M --batch 64 --repeats 1 --no-check \
     --out "$OUT/bench_design_gpu.json" 2>&1 | tail -40
   ;;
-*) echo "unknown part $PART (loops | rows | solver | mpc)"; exit 2 ;;
+*) echo "unknown part $PART (loops | rows | essential | solver | mpc)"; exit 2 ;;
 esac

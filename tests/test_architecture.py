@@ -22,7 +22,7 @@ LAYERS = {
     "solvers": 4,
     "trajectory": 5,
     "missions": 6,
-    "mpc": 7,
+    "mpc": 7, "studies": 7,  # design studies and the MPC: neither imports the other
     "sim": 8,
     "cli": 9,
 }

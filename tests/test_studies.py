@@ -201,3 +201,26 @@ def test_smooth_peaks_bound_the_true_maximum():
         assert float(x.max()) - scale * np.log(200) - 1e-12 <= s <= float(x.max()) + 1e-12
     mask = jnp.arange(200) < 100
     assert float(softmax_peak(x, 1e-3, mask)) == pytest.approx(float(x[:100].max()), abs=1e-2)
+
+
+def test_designs_split_over_two_devices_match_one_device(tiny_study_run, tmp_path):
+    """The same sweep with the designs sharded over two (host) devices: the same optima."""
+    import os
+    import subprocess
+    import sys
+
+    _, _, first, _ = tiny_study_run
+    f = write_study(tmp_path, TINY_STUDY.replace("gradient_check: {at: [[0.1, 0.17]], step: 1.0e-4}\n", ""))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", BORINOT_FULL_EXIT="1")
+    res = subprocess.run([sys.executable, "-m", "borinot_jax.cli", "study", str(f), "--out", str(tmp_path / "out"),
+                          "--json", "--no-plot", "--no-cache"], capture_output=True, text=True, env=env, timeout=800)
+    assert res.returncode in (cli.EXIT_OK, cli.EXIT_NOT_CONVERGED), res.stderr[-2000:]
+    assert "2 devices" in res.stderr, res.stderr[-2000:]
+    two = {json.dumps(d["design"], sort_keys=True): d for d in json.loads(res.stdout.strip().splitlines()[-1])["designs"]}
+    one = {json.dumps(d["design"], sort_keys=True): d for d in first["designs"] if d["phase"] == "sweep"}
+    assert set(two) == set(one) and len(one) == 4
+    for k, d in one.items():
+        for metric, v in d["metrics"]["tiny"].items():
+            assert two[k]["metrics"]["tiny"][metric] == pytest.approx(v, rel=1e-9, abs=1e-12), (k, metric)
+        assert two[k]["gradients"]["tiny"]["cost"]["tip_mass"] == pytest.approx(d["gradients"]["tiny"]["cost"]["tip_mass"],
+                                                                                 rel=1e-7)

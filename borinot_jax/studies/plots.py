@@ -17,7 +17,7 @@ def _metric_vs_parameter(summary: dict, out_dir: Path) -> Path:
     rows = summary["designs"]
     missions = list(rows[0]["metrics"])
     metrics = [k for k in rows[0]["gradients"][missions[0]]]
-    fig, axes = plt.subplots(len(metrics), len(names), figsize=(3.6 * len(names), 2.4 * len(metrics)), squeeze=False)
+    fig, axes = plt.subplots(len(metrics), len(names), figsize=(max(6.0, 3.6 * len(names)), 2.4 * len(metrics)), squeeze=False)
     for i, k in enumerate(metrics):
         for j, p in enumerate(names):
             ax = axes[i, j]

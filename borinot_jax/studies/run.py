@@ -3,7 +3,8 @@ solver), sweeps, gradient-based optimisation, gradient checks, and the results f
 
 One compiled program per mission evaluates a batch of designs: ``vmap`` over designs of
 ``jacrev`` of the metric vector, whose solve (``solvers.solve``, implicit adjoint) is shared by
-every metric's gradient. Every evaluated design is appended to ``results.jsonl`` (one JSON
+every metric's gradient. With several devices visible the batch is split over all of them
+(``jax.sharding``; the batch rounded up to a multiple of the device count). Every evaluated design is appended to ``results.jsonl`` (one JSON
 object per line, flushed and fsynced) as soon as its batch returns; a study run again with
 the same output folder reads it back and evaluates only the designs it lacks, so an
 interrupted study resumes without recomputing (an optimisation replays its path from the
@@ -78,8 +79,29 @@ class StudyRunner:
         self.warm = [(c.xs_init, c.us_init) for c in self.compiled]
         self.path = None if out_dir is None else Path(out_dir) / RESULTS_FILE
         self._jnp = jnp
+        self._shard = self._design_sharding()
         if self.path is not None and self.path.exists():
             self._read_back()
+
+    def _design_sharding(self):
+        """Designs split over every visible device (one device: None, plain placement)."""
+        import jax
+
+        devices = jax.devices()
+        if len(devices) == 1:
+            return None
+        mesh = jax.sharding.Mesh(np.array(devices), ("designs",))
+        return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("designs"))
+
+    def _batch_size(self, single: bool) -> int:
+        """Designs per program call: 1 for an optimisation step, else ``spec.batch`` rounded up
+        to a multiple of the device count (each device solves an equal share)."""
+        import jax
+
+        if single:
+            return 1
+        n = len(jax.devices()) if self._shard is not None else 1
+        return -(-self.spec.batch // n) * n
 
     # -- programs ----------------------------------------------------------------------
     def _program(self, mission):
@@ -139,14 +161,18 @@ class StudyRunner:
         todo = [t for t in dict.fromkeys(_key(t) for t in thetas) if t not in self.cache]
         todo_thetas = np.array([json.loads(k) for k in todo]).reshape(-1, thetas.shape[1])
         # an optimisation asks for one design at a time: a one-design program (no padding work)
-        B = 1 if warm_from is not None else self.spec.batch
+        B = self._batch_size(warm_from is not None)
         t0 = time.perf_counter()
         for start in range(0, len(todo_thetas), B):
             chunk = todo_thetas[start:start + B]
             padded = np.concatenate([chunk, np.repeat(chunk[-1:], B - len(chunk), axis=0)]) if len(chunk) < B else chunk
             per_mission = []
+            th = self._jnp.asarray(padded)
+            if self._shard is not None and B > 1:
+                import jax
+
+                th = jax.device_put(th, self._shard)
             for i, (names, cold, warm) in enumerate(self._programs):
-                th = self._jnp.asarray(padded)
                 if warm_from is not None:
                     xs0, us0 = self.warm[i]
                     out = warm(th, self._jnp.broadcast_to(xs0, (B,) + xs0.shape), self._jnp.broadcast_to(us0, (B,) + us0.shape))
@@ -281,8 +307,12 @@ def run_study(spec: StudySpec, out_dir: Path | None, log=print) -> dict:
     """Sweep, optimise and check as the study asks; returns the summary (see ``borinot study``)."""
     t0 = time.perf_counter()
     runner = StudyRunner(spec, out_dir, log)
+    import jax
+
+    n_dev = len(jax.devices())
     log(f"study {spec.name}: {len(spec.parameters)} parameters ({', '.join(runner.names)}), "
-        f"{len(spec.missions)} mission(s), batch {spec.batch}")
+        f"{len(spec.missions)} mission(s), batch {runner._batch_size(False)}"
+        + (f" over {n_dev} devices ({jax.devices()[0].platform})" if n_dev > 1 else ""))
     summary: dict = {"study": spec.name, "parameters": list(runner.names),
                      "nominal": dict(zip(runner.names, map(float, runner.nominal), strict=True))}
     evaluated: list[Evaluation] = []

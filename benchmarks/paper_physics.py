@@ -17,6 +17,7 @@ first ~5 % of the 2.0 s run (longer when faster); tilt near 60 deg at 1.6 s; ene
 the same for the three durations.
 
     python benchmarks/paper_physics.py [--figures docs/figures]
+    python benchmarks/paper_physics.py --set tail     # the tail-assistance missions -> docs/figures/tail
 """
 
 from __future__ import annotations
@@ -26,12 +27,18 @@ from pathlib import Path
 
 import _common
 
-MISSIONS = ("sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0")
+MISSION_SETS = {
+    "default": ("sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0"),
+    # thrust priced 100x joint torque: the setting of paper_tail_sweep.py that meets the claims
+    "tail": ("sagittal_tail_2.0", "sagittal_tail_1.8", "sagittal_tail_1.6", "coronal_tail_2.0"),
+}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--figures", default=str(_common.ROOT / "docs" / "figures"))
+    ap.add_argument("--set", choices=sorted(MISSION_SETS), default="default",
+                    help="the bundled E1/E2 missions (default) or their tail-assistance variants (tail)")
+    ap.add_argument("--figures", default=None, help="figure folder (default docs/figures, docs/figures/tail for --set tail)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     _common.setup()
@@ -43,6 +50,9 @@ def main() -> None:
 
     model = bd.load_robot("borinot")
     power = bd.load_description("borinot").power_model  # declared in platforms/borinot.yaml
+    MISSIONS = MISSION_SETS[args.set]
+    if args.figures is None:
+        args.figures = str(_common.ROOT / "docs" / "figures" / ("tail" if args.set == "tail" else ""))
     specs = {n: missions.load_mission(n) for n in MISSIONS}
     slots = missions.union_slots(list(specs.values()))
     tau_max = float(np.asarray(model.u_ub)[model.nr])
@@ -64,6 +74,8 @@ def main() -> None:
             "peak_propeller_torque_nm": float(np.max(np.abs(a.propeller_torque[:, axis]))),
             "peak_joint1_torque_nm": float(np.max(np.abs(tau1))),
             "joint1_saturated_first10pct": float(np.mean(np.abs(tau1[first]) >= 0.99 * tau_max)),
+            "joint1_saturated_first5pct": float(np.mean(np.abs(tau1[a.tu < 0.05 * a.tu[-1]]) >= 0.99 * tau_max)),
+            "peak_joint1_rate_radps": float(np.max(np.abs(a.joint_rates[:, 0]))),
             "peak_power_w": float(np.max(a.power)), "energy_j": float(a.energy[-1]),
         })
         series[name] = (a, axis)
@@ -74,13 +86,15 @@ def main() -> None:
                                ("peak_tilt_rate_degps", "peak rate [deg/s]", ".0f"),
                                ("peak_propeller_torque_nm", "peak prop. torque [N m]", ".2f"),
                                ("peak_joint1_torque_nm", "peak |tau1| [N m]", ".2f"),
+                               ("joint1_saturated_first5pct", "tau1 sat. (first 5 %)", ".2f"),
                                ("joint1_saturated_first10pct", "tau1 sat. (first 10 %)", ".2f"),
+                               ("peak_joint1_rate_radps", "peak joint-1 rate [rad/s]", ".2f"),
                                ("peak_power_w", "peak power [W]", ".0f"), ("energy_j", "energy [J]", ".0f")])
 
     fig_dir = Path(args.figures)
     fig_dir.mkdir(parents=True, exist_ok=True)
     deg = np.degrees
-    e1 = {"sagittal_2.0": series["sagittal_2.0"], "coronal_2.0": series["coronal_2.0"]}
+    e1 = {MISSIONS[0]: series[MISSIONS[0]], MISSIONS[3]: series[MISSIONS[3]]}
     plots.comparison_figure({n: (a.t, deg(a.angular_velocity[:, ax])) for n, (a, ax) in e1.items()},
                             "tilt rate [deg/s]", fig_dir / "e1_tilt_rate.png", "E1: platform angular speed in the plane of motion")
     plots.comparison_figure({n: (a.tu, a.propeller_torque[:, ax]) for n, (a, ax) in e1.items()},
@@ -96,7 +110,8 @@ def main() -> None:
         plots.comparison_figure({n: fn(a, ax) for n, (a, ax) in e2.items()}, label, fig_dir / f"e2_{key}.png",
                                 f"E2: {label.split(' [')[0]} (time normalised by the mission)", normalise=True)
     print(f"figures in {fig_dir}")
-    _common.write_json("paper_physics", {"machine": _common.machine_info(), "rows": rows}, args.out)
+    _common.write_json("paper_physics" + ("_tail" if args.set == "tail" else ""),
+                       {"machine": _common.machine_info(), "set": args.set, "rows": rows}, args.out)
 
 
 if __name__ == "__main__":

@@ -596,6 +596,8 @@ def cmd_study(args) -> int:
         return _fail(str(err), EXIT_BAD_INPUT)
     if args.device == "gpu":
         os.environ.setdefault("BORINOT_NO_PIN", "1")
+    else:  # a GPU host runs the study on its CPU when asked to
+        os.environ.setdefault("JAX_PLATFORMS", "cpu")
     args.no_cache = getattr(args, "no_cache", False)
     _setup_jax(args)
     import jax

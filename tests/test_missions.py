@@ -34,7 +34,8 @@ def solved(specs, borinot):
 
 
 def test_library_is_complete(specs):
-    expected = {"hover", "sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0", "ee_hold", "passthrough", "bench_sagittal"}
+    expected = {"hover", "sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0", "ee_hold", "passthrough", "bench_sagittal",
+                "sagittal_tail_2.0", "sagittal_tail_1.8", "sagittal_tail_1.6", "coronal_tail_2.0"}
     assert expected <= set(specs)
     assert specs["bench_sagittal"].n_nodes == 255
     assert [s.nodes for s in specs["bench_sagittal"].stages] == [100, 30, 100, 25]
@@ -235,3 +236,32 @@ def test_trajectory_file_round_trips(solved, tmp_path):
     assert [(name, kind) for name, _, _, kind in meta["stages"]] == [("climb", "navigation"), ("hover", "task")]
     np.testing.assert_allclose([[t0, t1] for _, t0, t1, _ in meta["stages"]], [[0.0, 1.5], [1.5, 2.5]], atol=1e-12)
     json.dumps(meta)
+
+
+def test_tail_missions_reproduce_the_papers_tail_claims(solved):
+    """E1/E2 with thrust priced 100x joint torque (benchmarks/paper_tail_sweep.py): the tail's
+    joint 1 saturates at 2.5 N m within the first 5 % of the 2.0 s run, longer when faster;
+    the sagittal manoeuvre tilts faster than the coronal one with less propeller torque, and
+    the coronal tail stays (nearly) still. The bundled default weights do none of the first
+    three (the control check: the same measures on sagittal_2.0 fail)."""
+    from borinot_jax import analysis
+
+    def measures(name):
+        m, sol = solved[name]
+        xs, us = m.trim(sol.xs, sol.us)
+        a = analysis.analyse(m.model, xs, us, m.spec.dt)
+        axis = 0 if name.startswith("coronal") else 1
+        tau1 = a.torques[:, 0]
+        sat = np.abs(tau1) >= 0.99 * float(m.model.torque_bounds[0, 1])
+        return {"sat5": int(np.sum(sat[a.tu < 0.05 * a.tu[-1]])), "sat10": int(np.sum(sat[a.tu < 0.1 * a.tu[-1]])),
+                "rate": float(np.max(np.abs(a.angular_velocity[:, axis]))),
+                "prop": float(np.max(np.abs(a.propeller_torque[:, axis]))),
+                "joint_rate": float(np.max(np.abs(a.joint_rates[:, 0])))}
+
+    s20, s18, s16, c20 = (measures(n) for n in ("sagittal_tail_2.0", "sagittal_tail_1.8", "sagittal_tail_1.6",
+                                                  "coronal_tail_2.0"))
+    assert s20["sat5"] > 0 and s16["sat10"] >= s18["sat10"] >= s20["sat10"] > 0
+    assert s20["rate"] > c20["rate"] and s20["prop"] < c20["prop"]
+    assert c20["joint_rate"] < 0.2 * s20["joint_rate"]
+    default = measures("sagittal_2.0")
+    assert default["sat10"] == 0, "the default weights should not saturate the tail (the test's control)"

@@ -50,8 +50,23 @@ class Evaluation:
     phase: str
 
     def to_json(self, names) -> dict:
+        """Plain JSON (a metric or gradient that does not exist, e.g. a limit's gradient or the
+        energy of a robot without a power model, is null, not NaN)."""
         return {"design": dict(zip(names, map(float, self.theta), strict=True)), "phase": self.phase,
-                "metrics": self.metrics, "gradients": self.gradients, "status": self.status, "iterations": self.iterations}
+                "metrics": _finite_or_none(self.metrics), "gradients": _finite_or_none(self.gradients),
+                "status": self.status, "iterations": self.iterations}
+
+
+def _finite_or_none(tree):
+    if isinstance(tree, dict):
+        return {k: _finite_or_none(v) for k, v in tree.items()}
+    return tree if tree is None or math.isfinite(tree) else None
+
+
+def _none_to_nan(tree):
+    if isinstance(tree, dict):
+        return {k: _none_to_nan(v) for k, v in tree.items()}
+    return math.nan if tree is None else tree
 
 
 class StudyRunner:
@@ -135,8 +150,8 @@ class StudyRunner:
                 theta = np.array([row["design"][k] for k in self.names])
             except (ValueError, KeyError, TypeError):
                 continue  # a line cut by an interruption, or another study's
-            self.cache[_key(theta)] = Evaluation(theta, row["metrics"], row["gradients"], row["status"], row["iterations"],
-                                                 row.get("phase", "?"))
+            self.cache[_key(theta)] = Evaluation(theta, _none_to_nan(row["metrics"]), _none_to_nan(row["gradients"]),
+                                                 row["status"], row["iterations"], row.get("phase", "?"))
             n += 1
         if n:
             self.log(f"resuming: {n} designs read back from {self.path}")

@@ -63,25 +63,6 @@ def tracking_reference(args, model, mission, xs0, us0):
     return np.asarray(sol.xs, float)
 
 
-def batch(name, base, xs_b, us_b, B, dtype):
-    """B problems of ``base``'s structure (see the module docstring) and their warm starts."""
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    if name == "bench_sagittal":
-        probs = bench_problems.batch_of_bench(base, B)
-    else:
-        probs = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), base)
-        rng = np.random.default_rng(B)
-        x0 = np.asarray(probs.x0).copy()
-        x0[:, :3] += rng.normal(scale=0.05, size=(B, 3))
-        probs = probs.replace(x0=jnp.asarray(x0, dtype))
-    xs = jnp.broadcast_to(jnp.asarray(xs_b, dtype), (B,) + np.shape(xs_b))
-    us = jnp.broadcast_to(jnp.asarray(us_b, dtype), (B,) + np.shape(us_b))
-    return probs, xs, us
-
-
 VARIANTS = {
     "base": {},
     "parallel_ls": dict(line_search="parallel"),
@@ -165,6 +146,13 @@ def main() -> None:
     sizes = {p: (args.batch_mission if p == "bench_sagittal" and args.batch_mission else args.batch) for p in args.problems}
     rows = results["rows"]
 
+    def batches():
+        """(problem name, B, problems, xs, us) of every case of the part."""
+        for prob in args.problems:
+            base, xs_b, us_b = cases[args.dtype][prob]
+            for B in sizes[prob]:
+                yield (prob, B, *bench_problems.batch_of(prob, base, xs_b, us_b, B, jnp.dtype(args.dtype)))
+
     def record(row):
         rows.append(row)
         print("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
@@ -203,61 +191,55 @@ def main() -> None:
         cols = [("nodes", "N", "d"), ("batch", "B", "d"), ("form", "form", "s"), ("compile_s", "compile [s]", ".2f"),
                 ("run_ms", "run [ms]", ".3f"), ("rel_diff", "rel. diff", ".1e")]
     elif args.part == "loops":
-        for prob in args.problems:
-            base, xs_b, us_b = cases[args.dtype][prob]
-            for B in sizes[prob]:
-                probs, xs, us = batch(prob, base, xs_b, us_b, B, jnp.dtype(args.dtype))
-                for v in args.variants:
-                    if over_budget():
-                        record({"problem": prob, "batch": B, "variant": v, "skipped": "time budget"})
-                        continue
-                    solver = solvers.BoxFDDP(max_iter=args.iterations, terminate=False, **variant_options(v))
-                    if B == 1:
-                        p1, x1, u1 = jax.tree_util.tree_map(lambda a: a[0], (probs, xs, us))
-                        fn = lambda: solvers.solve(p1, solver, x1, u1)  # noqa: E731
-                    else:
-                        fn = lambda: solvers.solve_batch(probs, solver, xs, us, schedule="fused")  # noqa: E731
-                    first, run_s, sol = timed_calls(fn, args.repeats)
-                    record({"problem": prob, "batch": B, "variant": v, "compile_s": first - run_s,
-                            "iteration_ms": 1e3 * run_s / args.iterations,
-                            "problem_iteration_us": 1e6 * run_s / args.iterations / B,
-                            "cost_mean": float(np.mean(np.asarray(sol.cost)))})
+        for prob, B, probs, xs, us in batches():
+            for v in args.variants:
+                if over_budget():
+                    record({"problem": prob, "batch": B, "variant": v, "skipped": "time budget"})
+                    continue
+                solver = solvers.BoxFDDP(max_iter=args.iterations, terminate=False, **variant_options(v))
+                if B == 1:
+                    p1, x1, u1 = jax.tree_util.tree_map(lambda a: a[0], (probs, xs, us))
+                    fn = lambda: solvers.solve(p1, solver, x1, u1)  # noqa: E731
+                else:
+                    fn = lambda: solvers.solve_batch(probs, solver, xs, us, schedule="fused")  # noqa: E731
+                first, run_s, sol = timed_calls(fn, args.repeats)
+                record({"problem": prob, "batch": B, "variant": v, "compile_s": first - run_s,
+                        "iteration_ms": 1e3 * run_s / args.iterations,
+                        "problem_iteration_us": 1e6 * run_s / args.iterations / B,
+                        "cost_mean": float(np.mean(np.asarray(sol.cost)))})
         cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("variant", "variant", "s"),
                 ("compile_s", "compile [s]", ".1f"), ("iteration_ms", "iteration [ms]", ".3f"),
                 ("problem_iteration_us", "per problem-iteration [us]", ".2f")]
     elif args.part == "schedules":
         opts = variant_options(args.variant)
         solver = solvers.BoxFDDP(max_iter=MAX_ITER, **opts)
-        for prob in args.problems:
-            base, xs_b, us_b = cases[args.dtype][prob]
-            for B in sizes[prob]:
-                probs, xs, us = batch(prob, base, xs_b, us_b, B, jnp.dtype(args.dtype))
-                for sched in args.schedules:
-                    if over_budget():
-                        record({"problem": prob, "batch": B, "schedule": sched, "skipped": "time budget"})
-                        continue
-                    kind, _, width = sched.partition(":")
-                    if kind == "serial":  # the baseline: solve() on each problem in a Python loop
-                        singles = [jax.tree_util.tree_map(lambda a, i=i: a[i], (probs, xs, us)) for i in range(B)]
+        for prob, B, probs, xs, us in batches():
+            for sched in args.schedules:
+                if over_budget():
+                    record({"problem": prob, "batch": B, "schedule": sched, "skipped": "time budget"})
+                    continue
+                kind, _, width = sched.partition(":")
+                if kind == "serial":  # the baseline: solve() on each problem in a Python loop
+                    singles = [jax.tree_util.tree_map(lambda a, i=i: a[i], (probs, xs, us)) for i in range(B)]
 
-                        def one_by_one():
-                            return [solvers.solve(p, solver, x, u) for p, x, u in singles]
+                    def one_by_one():
+                        return [solvers.solve(p, solver, x, u) for p, x, u in singles]
 
-                        first, run_s, sols = timed_calls(one_by_one, args.repeats)
-                        sol = types.SimpleNamespace(iterations=np.array([int(x.iterations) for x in sols]),
-                                                    status=np.array([int(x.status) for x in sols]))
-                    else:
-                        kw = dict(schedule=kind) | ({"pool_width": int(width)} if width else {})
-                        first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us, **kw),
-                                                        args.repeats)
-                    it = np.asarray(sol.iterations)
-                    row = {"problem": prob, "batch": B, "schedule": sched, "variant": args.variant,
-                           "compile_s": first - run_s, "solve_s": run_s, "problems_per_s": B / run_s,
-                           "converged": int(np.sum(np.asarray(sol.status) == 0)), "iterations_median": float(np.median(it)),
-                           "iterations_max": int(it.max()), "iterations_total": int(it.sum())}
-                    if prob in croc:
-                        row["x_crocoddyl_1core"] = (B / run_s) / (1e3 / croc[prob])
-                    record(row)
+                    first, run_s, sols = timed_calls(one_by_one, args.repeats)
+                    sol = types.SimpleNamespace(iterations=np.array([int(x.iterations) for x in sols]),
+                                                status=np.array([int(x.status) for x in sols]))
+                else:
+                    kw = dict(schedule=kind) | ({"pool_width": int(width)} if width else {})
+                    first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us, **kw),
+                                                    args.repeats)
+                it = np.asarray(sol.iterations)
+                row = {"problem": prob, "batch": B, "schedule": sched, "variant": args.variant,
+                       "compile_s": first - run_s, "solve_s": run_s, "problems_per_s": B / run_s,
+                       "converged": int(np.sum(np.asarray(sol.status) == 0)), "iterations_median": float(np.median(it)),
+                       "iterations_max": int(it.max()), "iterations_total": int(it.sum())}
+                if prob in croc:
+                    row["x_crocoddyl_1core"] = (B / run_s) / (1e3 / croc[prob])
+                record(row)
         cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("schedule", "schedule", "s"),
                 ("compile_s", "compile [s]", ".1f"), ("solve_s", "solve [s]", ".3f"), ("problems_per_s", "problems/s", ".1f"),
                 ("converged", "converged", "d"), ("iterations_median", "iters median", ".0f"), ("iterations_max", "iters max", "d"),
@@ -270,7 +252,7 @@ def main() -> None:
                 for dt in dtypes:
                     dtype = jnp.dtype(dt)
                     base, xs_b, us_b = cases[dt][prob]
-                    probs, xs, us = batch(prob, base, xs_b, us_b, B, dtype)
+                    probs, xs, us = bench_problems.batch_of(prob, base, xs_b, us_b, B, dtype)
                     th = 5e-5 if dt == "float64" else 5e-4
                     solver = solvers.BoxFDDP(max_iter=MAX_ITER, th_stop=th, **opts)
                     first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us), args.repeats)

@@ -178,15 +178,7 @@ def main() -> None:
     batch_rows = []
     for name, base, xs_b, us_b, sizes in (("tracking_35", track, txs0, tus0, args.batch), ("bench_sagittal", mission, xs0, us0, args.batch_mission)):
         for B in sizes:
-            probs = bench_problems.batch_of_bench(base, B) if name == "bench_sagittal" else jax.tree_util.tree_map(
-                lambda a: jnp.broadcast_to(a, (B,) + a.shape), base)
-            if name == "tracking_35":  # vary the initial state instead
-                rng = np.random.default_rng(B)
-                x0 = np.asarray(probs.x0).copy()
-                x0[:, :3] += rng.normal(scale=0.05, size=(B, 3))
-                probs = probs.replace(x0=jnp.asarray(x0, dtype))
-            xs_init = jnp.broadcast_to(jnp.asarray(xs_b, dtype), (B,) + np.shape(xs_b))
-            us_init = jnp.broadcast_to(jnp.asarray(us_b, dtype), (B,) + np.shape(us_b))
+            probs, xs_init, us_init = bench_problems.batch_of(name, base, xs_b, us_b, B, dtype)
             t = time.perf_counter()
             sol = solvers.solve_batch(probs, solver, xs_init, us_init)
             jax.block_until_ready(sol)

@@ -69,3 +69,23 @@ def batch_of_bench(problem, size: int, seed: int = 0):
     stacked = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (size,) + a.shape), problem)
     running = stacked.cost.running.replace(refs=dict(stacked.cost.running.refs, base_placement=jnp.asarray(batch)))
     return stacked.replace(cost=stacked.cost.replace(running=running))
+
+
+def batch_of(name: str, base, xs, us, size: int, dtype, seed: int | None = None):
+    """``size`` problems of ``base``'s structure and their warm starts (leading axis ``size``):
+    bench_sagittal copies with their hold waypoint varied (:func:`batch_of_bench`), or tracking
+    problems whose initial base position is varied by N(0, 5 cm) per axis (seed: ``size``)."""
+    import jax
+    import jax.numpy as jnp
+
+    if name == "bench_sagittal":
+        probs = batch_of_bench(base, size)
+    else:
+        probs = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (size,) + a.shape), base)
+        rng = np.random.default_rng(size if seed is None else seed)
+        x0 = np.asarray(probs.x0).copy()
+        x0[:, :3] += rng.normal(scale=0.05, size=(size, 3))
+        probs = probs.replace(x0=jnp.asarray(x0, dtype))
+    xs_b = jnp.broadcast_to(jnp.asarray(xs, dtype), (size,) + np.shape(xs))
+    us_b = jnp.broadcast_to(jnp.asarray(us, dtype), (size,) + np.shape(us))
+    return probs, xs_b, us_b

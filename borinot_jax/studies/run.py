@@ -250,9 +250,13 @@ class StudyRunner:
 
 
 def design_of(runner: StudyRunner, value, best: Evaluation | None) -> np.ndarray:
+    """A design named in the study file: ``nominal`` (clipped into the bounds), ``best`` (of the
+    sweep; the nominal one when the sweep found no feasible design), or explicit values."""
     if isinstance(value, str):
-        if value == "best":
+        if value == "best" and best is not None:
             return best.theta
+        if value == "best":
+            runner.log("the sweep found no feasible design: starting from the nominal one instead of 'best'")
         return np.clip(runner.nominal, runner.spec.lower, runner.spec.upper)
     return np.asarray(value, float)
 

@@ -32,6 +32,19 @@ from ..costs.cost import node_cost, terminal_cost
 from ..problem import Problem
 
 
+#: How the adjoint's exact stage Hessians are computed (read when tracing): "forward_over_forward"
+#: (jacfwd of jacfwd: n^2 second-order directions of the step per node) or
+#: "forward_over_reverse" (jacfwd of a gradient, jax.hessian: n directions of one reverse pass).
+#: The same matrices (gradients 5e-9 relative apart on bench_sagittal); forward over reverse
+#: runs the adjoint 3.4x faster for 19 % more compile (RESULTS.md, "What a gradient costs").
+#: A benchmark's switch: programs already traced keep the route they were traced with.
+STAGE_HESSIAN = "forward_over_reverse"
+_STAGE_HESSIANS = {
+    "forward_over_forward": lambda f: jax.jacfwd(jax.jacfwd(f)),
+    "forward_over_reverse": lambda f: jax.jacfwd(jax.jacrev(f)),
+}
+
+
 def _stage_lagrangian(problem: Problem, x, u, x_next_bar, lam_next, data, dt):
     """z_k -> dt l_k(x (+) dx, u + du) + lam_{k+1} . (f(x (+) dx, u + du) (-) x_{k+1})."""
     dyn = problem.dynamics
@@ -90,10 +103,8 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     _, lam_run = jax.lax.scan(costate, lxN, (lg[:, :ndx], Fx), reverse=True)
     lam = jnp.concatenate([lam_run, lxN[None]], axis=0)  # lambda_0 .. lambda_N
 
-    # Exact stage Hessians of the Lagrangian, forward over forward: the same matrices as
-    # jax.hessian (forward over reverse) to round-off, and 10 % less XLA compile time on
-    # Borinot (64 s vs 71 s for a 12-node gradient, RESULTS.md).
-    hessian = lambda f: jax.jacfwd(jax.jacfwd(f))  # noqa: E731
+    # Exact stage Hessians of the Lagrangian (STAGE_HESSIAN: which autodiff composition).
+    hessian = _STAGE_HESSIANS[STAGE_HESSIAN]
 
     def stage_hessian(x, u, x_next, lam_next, data, dt):
         return hessian(_stage_lagrangian(problem, x, u, x_next, lam_next, data, dt))(zeros)

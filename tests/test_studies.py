@@ -170,6 +170,14 @@ def test_an_interrupted_study_resumes_without_recomputing(tiny_study_run):
     assert any("sweep: 1/1 new designs" in line for line in lines), lines
     np.testing.assert_allclose([d["metrics"]["tiny"]["cost"] for d in third["designs"]],
                                [d["metrics"]["tiny"]["cost"] for d in first["designs"]], rtol=1e-12)
+    # other solver settings: nothing is reused (the lines stay in the file)
+    import dataclasses
+
+    from borinot_jax.studies.run import StudyRunner
+
+    lines = []
+    other = StudyRunner(dataclasses.replace(spec, th_stop=1e-10), folder / "out", log=lines.append)
+    assert not other.cache and any("ignored 9 designs" in line for line in lines), lines
 
 
 def test_the_command_line_prints_a_json_summary_and_refuses_bad_files(tiny_study_run, tmp_path, capsys):

@@ -49,10 +49,12 @@ class Evaluation:
     iterations: dict
     phase: str
 
-    def to_json(self, names) -> dict:
+    def to_json(self, names, study: str | None = None) -> dict:
         """Plain JSON (a metric or gradient that does not exist, e.g. a limit's gradient or the
-        energy of a robot without a power model, is null, not NaN)."""
-        return {"design": dict(zip(names, map(float, self.theta), strict=True)), "phase": self.phase,
+        energy of a robot without a power model, is null, not NaN); ``study``: the fingerprint
+        of the study that computed it (results files only)."""
+        return {**({"study": study} if study else {}),
+                "design": dict(zip(names, map(float, self.theta), strict=True)), "phase": self.phase,
                 "metrics": _finite_or_none(self.metrics), "gradients": _finite_or_none(self.gradients),
                 "status": self.status, "iterations": self.iterations}
 
@@ -67,6 +69,20 @@ def _none_to_nan(tree):
     if isinstance(tree, dict):
         return {k: _none_to_nan(v) for k, v in tree.items()}
     return math.nan if tree is None else tree
+
+
+def study_fingerprint(spec: StudySpec) -> str:
+    """A hash of everything a design's results depend on: the missions (their files' text and
+    weights), the parameters, the metrics and the solver settings. A results file's lines with
+    another fingerprint are not reused."""
+    import hashlib
+
+    payload = json.dumps({
+        "missions": [[m.name, Path(m.spec.source).read_text(), m.weight] for m in spec.missions],
+        "parameters": [dataclasses.astuple(p) for p in spec.parameters],
+        "metrics": list(spec.metrics), "max_iter": spec.max_iter, "th_stop": spec.th_stop,
+    }, sort_keys=True, default=str)
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
 class StudyRunner:
@@ -92,6 +108,7 @@ class StudyRunner:
         self._programs = [self._program(c) for c in self.compiled]
         self.cache: dict[str, Evaluation] = {}
         self.warm = [(c.xs_init, c.us_init) for c in self.compiled]
+        self.fingerprint = study_fingerprint(spec)
         self.path = None if out_dir is None else Path(out_dir) / RESULTS_FILE
         self._jnp = jnp
         self._shard = self._design_sharding()
@@ -143,26 +160,41 @@ class StudyRunner:
 
     # -- the results file --------------------------------------------------------------
     def _read_back(self) -> None:
-        n = 0
+        n = other = 0
         for line in self.path.read_text().splitlines():
             try:
                 row = json.loads(line)
                 theta = np.array([row["design"][k] for k in self.names])
             except (ValueError, KeyError, TypeError):
                 continue  # a line cut by an interruption, or another study's
+            if row.get("study") != self.fingerprint:
+                other += 1  # computed by another study, or with other missions or settings
+                continue
             self.cache[_key(theta)] = Evaluation(theta, _none_to_nan(row["metrics"]), _none_to_nan(row["gradients"]),
                                                  row["status"], row["iterations"], row.get("phase", "?"))
             n += 1
         if n:
             self.log(f"resuming: {n} designs read back from {self.path}")
+        if other:
+            self.log(f"ignored {other} designs of {self.path} computed by another study or with other missions, "
+                     f"parameters, metrics or solver settings (they are kept in the file)")
 
     def _append(self, evals: list[Evaluation]) -> None:
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "ab+") as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell():
+                f.seek(-1, os.SEEK_END)
+                cut = f.read(1) != b"\n"  # the last line was cut by an interruption: start a new one
+            else:
+                cut = False
         with open(self.path, "a") as f:
+            if cut:
+                f.write("\n")
             for e in evals:
-                f.write(json.dumps(e.to_json(self.names)) + "\n")
+                f.write(json.dumps(e.to_json(self.names, self.fingerprint)) + "\n")
             f.flush()
             os.fsync(f.fileno())
 

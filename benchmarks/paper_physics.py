@@ -34,6 +34,38 @@ MISSION_SETS = {
 }
 
 
+def tilt_axis(mission: str) -> int:
+    """The tilt in the plane of motion: roll (about x) for coronal missions, else pitch (about y)."""
+    return 0 if mission.startswith("coronal") else 1
+
+
+def e1e2_measures(mission: str, a, tau_max: float) -> dict:
+    """The E1/E2 measures of one optimum's analysis ``a`` (``borinot_jax.analysis.analyse``):
+    peaks of tilt, tilt rate, propeller torque, joint-1 torque and rate in the plane of motion,
+    the joint-1 saturation (>= 99 % of ``tau_max``) in the first 5 % / 10 % of the mission (as
+    a fraction of those nodes and as a node count), peak power and energy."""
+    import numpy as np
+
+    axis = tilt_axis(mission)
+    tau1 = a.torques[:, 0]
+    sat = np.abs(tau1) >= 0.99 * tau_max
+    first5, first10 = a.tu < 0.05 * a.tu[-1], a.tu < 0.1 * a.tu[-1]
+    return {
+        "tilt": "roll" if axis == 0 else "pitch",
+        "peak_tilt_deg": float(np.degrees(np.max(np.abs(a.rpy[:, axis])))),
+        "peak_tilt_rate_degps": float(np.degrees(np.max(np.abs(a.angular_velocity[:, axis])))),
+        "peak_propeller_torque_nm": float(np.max(np.abs(a.propeller_torque[:, axis]))),
+        "peak_joint1_torque_nm": float(np.max(np.abs(tau1))),
+        "joint1_saturated_first10pct": float(np.mean(sat[first10])),
+        "joint1_saturated_first5pct": float(np.mean(sat[first5])),
+        "saturated_first5pct": int(np.sum(sat[first5])),
+        "saturated_first10pct": int(np.sum(sat[first10])),
+        "peak_joint1_rate_radps": float(np.max(np.abs(a.joint_rates[:, 0]))),
+        "peak_power_w": float(np.max(a.power)) if a.power is not None else None,
+        "energy_j": float(a.energy[-1]) if a.energy is not None else None,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--set", choices=sorted(MISSION_SETS), default="default",
@@ -62,22 +94,9 @@ def main() -> None:
         sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
         xs, us = m.trim(sol.xs, sol.us)
         a = analysis.analyse(model, xs, us, spec.dt, power)
-        axis = 0 if name.startswith("coronal") else 1  # roll about x / pitch about y
-        tau1 = a.torques[:, 0]
-        first = a.tu < 0.1 * a.tu[-1]
-        rows.append({
-            "mission": name, "status": solvers.Status(int(sol.status)).name, "iterations": int(sol.iterations),
-            "cost": float(sol.cost),
-            "tilt": "roll" if axis == 0 else "pitch",
-            "peak_tilt_deg": float(np.degrees(np.max(np.abs(a.rpy[:, axis])))),
-            "peak_tilt_rate_degps": float(np.degrees(np.max(np.abs(a.angular_velocity[:, axis])))),
-            "peak_propeller_torque_nm": float(np.max(np.abs(a.propeller_torque[:, axis]))),
-            "peak_joint1_torque_nm": float(np.max(np.abs(tau1))),
-            "joint1_saturated_first10pct": float(np.mean(np.abs(tau1[first]) >= 0.99 * tau_max)),
-            "joint1_saturated_first5pct": float(np.mean(np.abs(tau1[a.tu < 0.05 * a.tu[-1]]) >= 0.99 * tau_max)),
-            "peak_joint1_rate_radps": float(np.max(np.abs(a.joint_rates[:, 0]))),
-            "peak_power_w": float(np.max(a.power)), "energy_j": float(a.energy[-1]),
-        })
+        axis = tilt_axis(name)
+        rows.append({"mission": name, "status": solvers.Status(int(sol.status)).name, "iterations": int(sol.iterations),
+                     "cost": float(sol.cost), **e1e2_measures(name, a, tau_max)})
         series[name] = (a, axis)
         print(f"  {name}: {rows[-1]['status']} in {rows[-1]['iterations']} iterations", flush=True)
 

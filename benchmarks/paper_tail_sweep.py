@@ -33,6 +33,7 @@ import tempfile
 from pathlib import Path
 
 import _common
+from paper_physics import e1e2_measures
 
 MISSIONS = ("sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0")
 CLAIMS = ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8")
@@ -46,24 +47,6 @@ def variant_text(text: str, a: float, b: float) -> str:
     if n != 1:
         raise SystemExit("the bundled mission's reg_control line changed; update paper_tail_sweep.py")
     return new
-
-
-def mission_metrics(name, a, model, tau_max, dt):
-    import numpy as np
-
-    axis = 0 if name.startswith("coronal") else 1
-    tau1 = a.torques[:, 0]
-    sat = np.abs(tau1) >= 0.99 * tau_max
-    return {
-        "peak_tilt_deg": float(np.degrees(np.max(np.abs(a.rpy[:, axis])))),
-        "peak_tilt_rate_degps": float(np.degrees(np.max(np.abs(a.angular_velocity[:, axis])))),
-        "peak_propeller_torque_nm": float(np.max(np.abs(a.propeller_torque[:, axis]))),
-        "peak_joint1_torque_nm": float(np.max(np.abs(tau1))),
-        "peak_joint1_rate_radps": float(np.max(np.abs(a.joint_rates[:, 0]))),
-        "saturated_first5pct": int(np.sum(sat[a.tu < 0.05 * a.tu[-1]])),
-        "saturated_first10pct": int(np.sum(sat[a.tu < 0.10 * a.tu[-1]])),
-        "energy_j": float(a.energy[-1]),
-    }
 
 
 def claims(m: dict) -> dict:
@@ -113,7 +96,7 @@ def main() -> None:
                     cm = missions.compile_mission(spec, model, bucket=256, extra_slots=slots)
                     sol = solvers.solve(cm.problem, solvers.BoxFDDP(max_iter=spec.max_iter), cm.xs_init, cm.us_init)
                     xs, us = cm.trim(sol.xs, sol.us)
-                    m[n] = mission_metrics(n, analysis.analyse(model, xs, us, spec.dt, power), model, tau_max, spec.dt)
+                    m[n] = e1e2_measures(n, analysis.analyse(model, xs, us, spec.dt, power), tau_max)
                     status[n], iters[n] = solvers.Status(int(sol.status)).name, int(sol.iterations)
                 c = claims(m)
                 row = {"thrust_weight": a, "torque_weight": b, "claims_met": sum(c.values()), **c,

@@ -158,8 +158,9 @@ def solve_batch(
         sharded over them, padded by repeating its last element). ``"auto"``: the pool for
         concrete inputs on one device, fused otherwise.
       pool_width: slots of the pool; default: 1 on CPU (one core gains nothing from a vmap:
-        64 tracking problems took 0.46 s with one slot, 0.94 / 1.16 s with 4 / 16, 3.0 s fused,
-        0.53 s one by one; RESULTS.md), B on other devices.
+        64 tracking problems took 0.46 s with one slot, 0.94 / 1.16 s with 4 / 16 (earlier
+        probes), 3.3 s fused, 0.48 s one by one in the same process; RESULTS.md), B on other
+        devices (not measured on a GPU yet).
       chunk: the most iterations between two looks of the host at the pool (it looks, and
         refills, as soon as a slot's element stops); default ``solver.max_iter``.
     """

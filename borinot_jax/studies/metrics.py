@@ -32,12 +32,7 @@ import jax
 import jax.numpy as jnp
 
 PEAK_SCALES = {"torque": 0.02, "tilt": 0.2, "power": 5.0}
-BASE_METRICS = ("cost", "energy_j", "peak_power_w", "peak_torque_nm", "peak_tilt_deg", "converged")
-
-
-def metric_names(model) -> tuple[str, ...]:
-    """Every metric available for a robot (the base ones and the per-joint peak torques)."""
-    return BASE_METRICS + tuple(f"peak_torque_{j}_nm" for j in model.joint_names)
+# The metrics' names (validated without JAX): schema.BASE_METRICS, schema.metric_names.
 
 
 def softmax_peak(x, scale, mask=None):

@@ -89,8 +89,6 @@ class StudyRunner:
     """Compiles the study's missions once and evaluates designs in batches."""
 
     def __init__(self, spec: StudySpec, out_dir: Path | None, log=print):
-        import jax.numpy as jnp
-
         from ..dynamics import build_model
         from ..missions import compile_mission
         from ..solvers import BoxFDDP
@@ -110,7 +108,6 @@ class StudyRunner:
         self.warm = [(c.xs_init, c.us_init) for c in self.compiled]
         self.fingerprint = study_fingerprint(spec)
         self.path = None if out_dir is None else Path(out_dir) / RESULTS_FILE
-        self._jnp = jnp
         self._shard = self._design_sharding()
         if self.path is not None and self.path.exists():
             self._read_back()
@@ -183,52 +180,49 @@ class StudyRunner:
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "ab+") as f:
-            f.seek(0, os.SEEK_END)
-            if f.tell():
-                f.seek(-1, os.SEEK_END)
-                cut = f.read(1) != b"\n"  # the last line was cut by an interruption: start a new one
-            else:
-                cut = False
-        with open(self.path, "a") as f:
-            if cut:
-                f.write("\n")
-            for e in evals:
-                f.write(json.dumps(e.to_json(self.names, self.fingerprint)) + "\n")
+        lines = "".join(json.dumps(e.to_json(self.names, self.fingerprint)) + "\n" for e in evals)
+        with open(self.path, "a+b") as f:  # appends go to the end; reads see the last byte
+            end = f.seek(0, os.SEEK_END)
+            if end:
+                f.seek(end - 1)
+                if f.read(1) != b"\n":  # the last line was cut by an interruption: start a new one
+                    lines = "\n" + lines
+            f.write(lines.encode())
             f.flush()
             os.fsync(f.fileno())
 
     # -- evaluation ---------------------------------------------------------------------
-    def evaluate(self, thetas, phase: str, warm_from: int | None = None) -> list[Evaluation]:
+    def evaluate(self, thetas, phase: str, warm: bool = False) -> list[Evaluation]:
         """Evaluations of the designs ``thetas`` (D, P), from the cache where present; the rest in
         batches of ``spec.batch`` (the last one padded by repetition: one program per batch size).
-        ``warm_from`` (not None): one design at a time, every mission warm-started from the last
+        ``warm``: one design at a time, every mission warm-started from the last
         evaluated design's optima (the optimisation's outer iterations)."""
         thetas = np.atleast_2d(np.asarray(thetas, float))
         todo = [t for t in dict.fromkeys(_key(t) for t in thetas) if t not in self.cache]
         todo_thetas = np.array([json.loads(k) for k in todo]).reshape(-1, thetas.shape[1])
+        import jax
+        import jax.numpy as jnp
+
         # an optimisation asks for one design at a time: a one-design program (no padding work)
-        B = self._batch_size(warm_from is not None)
+        B = self._batch_size(warm)
         t0 = time.perf_counter()
         for start in range(0, len(todo_thetas), B):
             chunk = todo_thetas[start:start + B]
             padded = np.concatenate([chunk, np.repeat(chunk[-1:], B - len(chunk), axis=0)]) if len(chunk) < B else chunk
             per_mission = []
-            th = self._jnp.asarray(padded)
+            th = jnp.asarray(padded)
             if self._shard is not None and B > 1:
-                import jax
-
                 th = jax.device_put(th, self._shard)
-            for i, (names, cold, warm) in enumerate(self._programs):
-                if warm_from is not None:
+            for i, (names, cold, warm_program) in enumerate(self._programs):
+                if warm:
                     xs0, us0 = self.warm[i]
-                    out = warm(th, self._jnp.broadcast_to(xs0, (B,) + xs0.shape), self._jnp.broadcast_to(us0, (B,) + us0.shape))
+                    out = warm_program(th, jnp.broadcast_to(xs0, (B,) + xs0.shape), jnp.broadcast_to(us0, (B,) + us0.shape))
                 else:
                     xs0, us0 = self.compiled[i].xs_init, self.compiled[i].us_init
                     out = cold(th, xs0, us0)
                 per_mission.append((names, [np.asarray(a) if not isinstance(a, dict) else {k: np.asarray(v) for k, v in a.items()}
                                            for a in out]))
-                if warm_from is not None or len(chunk) == 1:
+                if warm or len(chunk) == 1:
                     self.warm[i] = (out[4][len(chunk) - 1], out[5][len(chunk) - 1])
             evals = []
             for j, theta in enumerate(chunk):
@@ -304,7 +298,7 @@ def optimise(runner: StudyRunner, start: np.ndarray) -> dict:
 
     def at(z):
         theta = lo + span * np.clip(z, 0.0, 1.0)
-        e = runner.evaluate(theta[None], "optimise", warm_from=0)[0]
+        e = runner.evaluate(theta[None], "optimise", warm=True)[0]
         if not path or _key(path[-1].theta) != _key(e.theta):
             path.append(e)
         return e

@@ -33,7 +33,13 @@ import numpy as np
 from .._validate import MAX_ITERATIONS, ConfigError, Node, did_you_mean, load_yaml
 from .design import DIFFERENTIABLE, KINDS, ParameterSpec
 
+#: The metrics of :func:`borinot_jax.studies.metrics.mission_metrics` (see its module docstring).
 BASE_METRICS = ("cost", "energy_j", "peak_power_w", "peak_torque_nm", "peak_tilt_deg", "converged")
+
+
+def metric_names(joints) -> tuple[str, ...]:
+    """Every metric available for a robot with these joint names (the per-joint peak torques too)."""
+    return BASE_METRICS + tuple(f"peak_torque_{j}_nm" for j in joints)
 SWEEPS = ("grid", "random", "sobol")
 #: A sweep may hold at most this many designs (a typo must not start a week of solves).
 MAX_DESIGNS = 100_000
@@ -109,7 +115,7 @@ class StudySpec:
         return lo + (hi - lo) * u
 
 
-def _joint_or_frame(node: Node, kind: str, robot, key: str) -> str:
+def _joint_or_frame(node: Node, robot, key: str) -> str:
     name = node.string()
     options = robot.joints if key == "joint" else robot.frames
     if name not in options:
@@ -132,7 +138,7 @@ def _parameter(name: str, node: Node, robot) -> ParameterSpec:
         raise keys["bounds"].error(f"a {kind} must stay positive, got a lower bound of {bounds[0]:g}")
     if kind == "end_mass" and bounds[0] < 0:
         raise keys["bounds"].error(f"an added mass is >= 0, got a lower bound of {bounds[0]:g}")
-    refs = {k: _joint_or_frame(keys[k], kind, robot, "joint" if k == "joint" else "frame") for k in ("joint", "frame", "to")
+    refs = {k: _joint_or_frame(keys[k], robot, "joint" if k == "joint" else "frame") for k in ("joint", "frame", "to")
             if k in keys}
     return ParameterSpec(name, kind, bounds[0], bounds[1], **refs)
 
@@ -172,7 +178,7 @@ def load_study_file(file: str | Path) -> StudySpec:
     if not params:
         raise keys["parameters"].error("expected at least one design parameter")
     P = len(params)
-    available = BASE_METRICS + tuple(f"peak_torque_{j}_nm" for j in robot.joints)
+    available = metric_names(robot.joints)
 
     def metric(node: Node) -> str:
         return node.string(available)

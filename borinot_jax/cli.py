@@ -485,6 +485,10 @@ def cmd_simulate(args) -> int:
         from .missions import load_mission
 
         spec = load_mission(args.mission)
+        if args.integrator is not None and args.integrator != spec.integrator:
+            import dataclasses
+
+            spec = dataclasses.replace(spec, integrator=args.integrator)
         out_path = _output_file("--out", args.out, f"{spec.name}_closed_loop.npz")
         plot_dir = _output_folder("--plot", args.plot) if args.plot else None
         if spec.duration_s + args.extra_time > MAX_SIMULATED_S:
@@ -512,11 +516,13 @@ def cmd_simulate(args) -> int:
     mission, xs, us = solved
     kw = dict(iterations=args.iters, horizon=args.horizon)
     if args.controller == "rail":
-        ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, **kw)
+        ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, integrator=spec.integrator, **kw)
     elif args.controller == "weighted":
         ctrl = bm.weighted_mpc(mission, xs, us, **kw)
-    else:
+    elif args.controller == "carrot":
         ctrl = bm.carrot_mpc(mission, xs, us, **kw)
+    else:
+        ctrl = bm.task_mpc(mission, xs, us, **kw)
     plant = MujocoPlant(spec.robot.description, xs[0], opts)
     t0 = time.perf_counter()
     ctrl.compile(xs[0])
@@ -708,10 +714,13 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=_exit_codes("no MPC fallback", "offline solve not converged, or MPC fallbacks (the log "
                                           "is still written)", "; nothing is saved"))
     m.add_argument("mission", help="a bundled mission name (listed above) or a mission .yaml file")
-    m.add_argument("--controller", choices=["rail", "weighted", "carrot"], default="rail",
+    m.add_argument("--controller", choices=["rail", "weighted", "carrot", "task"], default="rail",
                    help="MPC: rail (track the offline trajectory), weighted (the mission's own costs, task "
-                        "stages weighted in time) or carrot (track the reference in task stages and at the horizon "
-                        "end) (default %(default)s)")
+                        "stages weighted in time), carrot (track the reference in task stages and at the horizon "
+                        "end) or task (rail plus the mission's task terms as they enter the horizon) "
+                        "(default %(default)s)")
+    m.add_argument("--integrator", choices=["euler", "rk4"], default=None,
+                   help="integrator of the offline plan and the MPC horizon (default: the mission's)")
     m.add_argument("--iters", type=_int_range(1, 1000), default=1, metavar="N",
                    help="solver iterations per MPC tick, 1 to 1000 (default %(default)s)")
     m.add_argument("--horizon", type=_int_range(2, 1000), default=35, metavar="N",

@@ -252,6 +252,9 @@ def test_warm_start_of_the_initial_guess_is_padded_and_within_bounds(tmp_path, b
     (dict(disturbances=(Disturbance(1.0, -0.5, (1.0, 0.0, 0.0)),)), "disturbances[0].duration_s"),
     (dict(disturbances=(Disturbance(1.0, 0.5, (1.0, 0.0)),)), "disturbances[0].force_n"),
     (dict(seed=-1), "seed"),
+    (dict(inertia_scale=0.0), "inertia_scale"),
+    (dict(rotor_efficiency=(1.0, 1.0, -0.8)), "rotor_efficiency[2]"),
+    (dict(rotor_efficiency=(1.0, math.inf)), "rotor_efficiency[1]"),
 ])
 def test_bad_plant_options(options, field):
     with pytest.raises(PlantOptionError) as err:

@@ -273,3 +273,133 @@ def test_rail_mpc_on_other_robots(robot):
     assert np.linalg.norm(err[:3]) < 0.01, err  # from 3 cm
     assert np.abs(err[3:nq]).max() < 0.02, err  # level, limb at its reference
     assert np.abs(err[nq:]).max() < 0.05, err  # nearly at rest
+
+
+# ---------------------------------------------------------------------------------------
+# Task-in-the-loop MPC (borinot_jax/mpc/task.py)
+# ---------------------------------------------------------------------------------------
+
+
+def test_task_coverage_slides_a_one_node_task_between_nodes_and_the_ramp_grows_smoothly():
+    from borinot_jax.mpc.task import task_coverage, task_ramp
+
+    dt = 0.02
+    start, end = jnp.array([2.0, 3.0]), jnp.array([2.02, 3.5])  # a one-node gate, a 0.5 s hold
+    on_node = task_coverage(1.9 + dt * jnp.arange(36), dt, start, end)
+    np.testing.assert_allclose(on_node[:, 0], (np.arange(36) == 5).astype(float), atol=1e-12)
+    between = task_coverage(1.91 + dt * jnp.arange(36), dt, start, end)  # the gate halfway between two nodes
+    np.testing.assert_allclose(between[4:6, 0], [0.5, 0.5], atol=1e-9)
+    assert float(between[:, 0].sum()) == pytest.approx(1.0)
+    assert float(task_coverage(2.99 + dt * jnp.arange(60), dt, start, end)[:, 1].sum()) == pytest.approx(25.0)
+    r = np.array([task_ramp(t, 0.7, start, 0.3)[1] for t in np.linspace(2.0, 3.0, 101)])
+    assert r[0] == 0.0 and r[-1] == 1.0 and np.all(np.diff(r) >= -1e-15)
+    assert float(task_ramp(2.45, 0.7, start, 0.3)[1]) == pytest.approx(0.5)  # halfway through the ramp
+
+
+@pytest.fixture(scope="module")
+def ee_hold(borinot):
+    m, sol, xs, us = solve_bundled("ee_hold", borinot)
+    assert int(sol.status) == 0
+    return m, xs, us
+
+
+def test_task_mpc_puts_the_missions_task_terms_where_the_task_is_and_is_rail_elsewhere(ee_hold, borinot):
+    m, xs, us = ee_hold
+    task = bm.task_mpc(m, xs, us)
+    rail = bm.rail_mpc(borinot, xs, us, 0.02, m.u_hover)
+    cfg, p = task.config, task.params
+    names = task.template.cost.residual.names
+    assert names[:2] == ("track", "reg_control") and "frame_translation@flying_arm_2__ee#0" in names
+    assert not any(n.startswith(("state#", "control#", "joint_position#0")) for n in names[2:])  # defaults are not tasks
+    sl = task.template.cost.residual.slices(borinot)
+
+    def data(t):
+        times = bm.tick.node_times(cfg, t)
+        return p.node_data(cfg, times, bm.resample(p.reference, times)), times
+
+    # before the hold enters the horizon: exactly Rail's cost, every task weight 0
+    (run, term), _ = data(0.3)
+    (rail_run, rail_term) = rail.params.node_data(rail.config, bm.tick.node_times(cfg, 0.3),
+                                                  bm.resample(rail.params.reference, bm.tick.node_times(cfg, 0.3)))
+    nr = rail_run.weights.shape[1]
+    np.testing.assert_allclose(run.weights[:, :nr], rail_run.weights, atol=1e-12)
+    np.testing.assert_allclose(run.weights[:, nr:], 0.0)
+    np.testing.assert_allclose(run.refs["track"], rail_run.refs["track"], atol=1e-12)
+    # the hold (1.2-1.7 s) fully ramped in at t = 1.0: the mission's weights on hold nodes only
+    (run, term), times = data(1.0)
+    in_hold = (np.asarray(times[:-1]) >= 1.2 - 1e-9) & (np.asarray(times[:-1]) < 1.7 - 1e-9)
+    ee = np.asarray(run.weights[:, sl["frame_translation@flying_arm_2__ee#0"]])
+    np.testing.assert_allclose(ee[in_hold], 5000.0, rtol=1e-12)
+    np.testing.assert_allclose(ee[~in_hold], 0.0)
+    np.testing.assert_allclose(run.refs["frame_translation@flying_arm_2__ee#0"][in_hold], np.tile([0.8, -0.0593, 0.4], (in_hold.sum(), 1)))
+    joints = np.asarray(run.weights[:, sl["track"]][:, 6:8])  # tangent: position 3, orientation 3, joints 2
+    np.testing.assert_allclose(joints[in_hold], 0.0, atol=1e-9)
+    np.testing.assert_allclose(joints[~in_hold], np.asarray(rail_run.weights[:, 6:8])[~in_hold])
+    # halfway through the ramp, half the weight
+    (run, _), times = data(1.2 - 0.7 + 0.15)
+    ee = np.asarray(run.weights[:, sl["frame_translation@flying_arm_2__ee#0"]])
+    assert ee.max() == pytest.approx(2500.0)
+
+
+def test_task_mpc_data_changes_do_not_retrace_and_bad_options_are_refused(ee_hold):
+    m, xs, us = ee_hold
+    ctrl = bm.task_mpc(m, xs, us, horizon=10)
+    state = ctrl.init(xs[0])
+    out = ctrl.step(state, xs[0], 0.0)
+    ctrl.params = ctrl.params.replace(ramp_s=ctrl.params.ramp_s * 2, task_w=3 * ctrl.params.task_w)
+    ctrl.step(out.state, xs[50], 1.0)
+    assert ctrl._step._cache_size() == 1
+    with pytest.raises(ValueError, match="ramp_s"):
+        bm.task_mpc(m, xs, us, ramp_s=0.0)
+    with pytest.raises(ValueError, match="tangent groups"):
+        bm.task_mpc(m, xs, us, track_in_task={"elbow": 0.0})
+
+
+def test_task_mpc_holds_the_end_effector_under_mismatch_where_rail_cannot(borinot, borinot_desc):
+    """ee_hold, RK4 plan and horizon, +5 % mass and 5 ms rotor lag, 1 iteration per tick: the
+    task in the loop holds the end effector to about a centimetre while the base stays on the
+    plan (benchmarks/paper_e3_task.py measures Rail at several centimetres in the same setup)."""
+    import dataclasses
+
+    from borinot_jax import missions, solvers
+    from borinot_jax.analysis import frame_translation_errors
+
+    spec = dataclasses.replace(missions.load_mission("ee_hold"), integrator="rk4")
+    m = missions.compile_mission(spec, borinot)
+    sol = solvers.solve(m.problem, missions.make_solver(spec), m.xs_init, m.us_init)
+    assert int(sol.status) == 0
+    xs, us = m.trim(sol.xs, sol.us)
+    ctrl = bm.task_mpc(m, xs, us).compile(xs[0])
+    assert ctrl.config.integrator == "rk4"
+    plant = MujocoPlant(borinot_desc, xs[0], PlantOptions(mass_scale=1.05, rotor_time_constant_s=0.005))
+    res = run_closed_loop(ctrl, plant, spec.duration_s + 0.5)
+    s = res.summary()
+    ee_rms, ee_max = frame_translation_errors(m, res.t, res.xs)
+    assert ee_rms < 0.015 and ee_max < 0.03, (ee_rms, ee_max)
+    assert s["pos_rms_m"] < 0.03 and s["fallbacks"] == 0, s
+
+
+def test_a_weak_rotor_and_scaled_inertia_change_the_plant_as_declared(borinot_desc):
+    """rotor_efficiency scales what a rotor makes of its command (thrust and drag moment):
+    the plant with rotor 3 at 80 % responds to its command like the nominal plant to 0.8 of
+    it; inertia_scale scales the rotational inertias only."""
+    x0 = np.asarray(bd.zero_state(2))
+    u = np.array([4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 0.3, -0.2])
+    weak = MujocoPlant(borinot_desc, x0, PlantOptions(rotor_efficiency=(1, 1, 0.8, 1, 1, 1)))
+    nominal = MujocoPlant(borinot_desc, x0)
+    applied = weak.step(u)
+    np.testing.assert_allclose(applied, u)  # the log keeps the command
+    nominal.step(u * np.array([1, 1, 0.8, 1, 1, 1, 1, 1]))
+    np.testing.assert_allclose(weak.state(), nominal.state(), atol=1e-15)
+    assert np.abs(weak.state() - _after_one_step(borinot_desc, x0, u)).max() > 1e-9  # and differs from the full command's
+    heavy = MujocoPlant(borinot_desc, x0, PlantOptions(inertia_scale=1.2))
+    np.testing.assert_allclose(heavy.model.body_mass, nominal.model.body_mass)
+    np.testing.assert_allclose(heavy.model.body_inertia, 1.2 * nominal.model.body_inertia, rtol=1e-12)
+    with pytest.raises(ValueError, match="one per rotor"):
+        MujocoPlant(borinot_desc, x0, PlantOptions(rotor_efficiency=(1.0, 0.8)))
+
+
+def _after_one_step(desc, x0, u):
+    plant = MujocoPlant(desc, x0)
+    plant.step(u)
+    return plant.state()

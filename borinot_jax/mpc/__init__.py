@@ -1,10 +1,10 @@
-"""Real-time MPC: Rail / Weighted / Carrot controllers and the 400 Hz tracking controller.
+"""Real-time MPC: Rail / Weighted / Carrot / task-in-the-loop controllers and the 400 Hz tracking controller.
 
 - :mod:`.tick`: the shared tick (warm start, fixed iterations, finiteness check, fallback),
   :class:`MPC` (init / compile / step), :class:`MPCConfig`, :class:`ControllerKind`;
-- :mod:`.rail`, :mod:`.weighted`, :mod:`.carrot`: one controller each, with its own traced
-  params (:class:`RailParams`, :class:`WeightedParams`, :class:`CarrotParams`, all
-  :class:`MPCParams`), per-node cost data and constructor;
+- :mod:`.rail`, :mod:`.weighted`, :mod:`.carrot`, :mod:`.task`: one controller each, with its
+  own traced params (:class:`RailParams`, :class:`WeightedParams`, :class:`CarrotParams`,
+  :class:`TaskParams`, all :class:`MPCParams`), per-node cost data and constructor;
 - :mod:`.reference`: the offline trajectory sampled on the manifold at any time;
 - :mod:`.tracking`: the controller that runs between MPC ticks.
 """
@@ -24,12 +24,13 @@ from .tick import (
     StageSchedule,
     mpc_step,
 )
+from .task import TASK_TRACK_GROUPS, TaskParams, task_mpc
 from .tracking import MODES, tracking_control
 from .weighted import WeightedParams, weighted_mpc
 
 __all__ = [
     "KINDS", "MODES", "MPC", "RAIL_CONTROL_WEIGHT", "RAIL_STATE_GROUP_WEIGHTS", "CarrotParams", "ControllerKind",
     "MPCConfig", "MPCOutput", "MPCParams", "MPCState", "MPCStats", "RailParams", "Reference", "StageSchedule",
-    "WeightedParams", "carrot_mpc", "control_at", "hover_hold", "mpc_step", "rail_mpc", "rail_state_weights", "resample", "shift_plan",
-    "state_at", "tracking_control", "weighted_mpc",
+    "TASK_TRACK_GROUPS", "TaskParams", "WeightedParams", "carrot_mpc", "control_at", "hover_hold", "mpc_step", "rail_mpc", "rail_state_weights", "resample", "shift_plan",
+    "state_at", "task_mpc", "tracking_control", "weighted_mpc",
 ]

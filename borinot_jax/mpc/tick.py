@@ -50,6 +50,7 @@ class ControllerKind(enum.StrEnum):
     RAIL = "rail"  # track an offline trajectory (the paper's)
     WEIGHTED = "weighted"  # the mission's own stage costs, time-weighted (eagle-mpc's WeightedMpc)
     CARROT = "carrot"  # track the reference in task stages and at the horizon end (eagle-mpc's CarrotMpc)
+    TASK = "task"  # Rail's reference plus the mission's task terms as they enter the horizon (ours)
 
 
 KINDS = tuple(k.value for k in ControllerKind)

@@ -1,9 +1,9 @@
 """The simulated robot: C MuJoCo, stepped at 1 kHz, with the imperfections of a real one.
 
 Options (all off by default): mass/inertia mismatch (the plant's bodies scaled), a
-first-order rotor lag (5 ms on Borinot's F90 motors), actuator saturation (MuJoCo's
-control ranges), state-estimate noise (on the tangent space) and delay, and external
-force/torque pulses on the base (world frame).
+first-order rotor lag (5 ms on Borinot's F90 motors), weak rotors (a thrust efficiency per
+rotor), actuator saturation (MuJoCo's control ranges), state-estimate noise (on the tangent
+space) and delay, and external force/torque pulses on the base (world frame).
 """
 
 from __future__ import annotations
@@ -39,7 +39,10 @@ class PlantOptions:
     Attributes:
       timestep_s: MuJoCo step (1 kHz default).
       mass_scale: plant masses and inertias = model's x this (1.05: +5 % mismatch).
+      inertia_scale: the plant's rotational inertias x this, on top of mass_scale.
       rotor_time_constant_s: first-order lag of the rotor thrusts (0: ideal).
+      rotor_efficiency: per rotor, the fraction of the commanded thrust (and drag moment) it
+        produces (None: all 1; (1, 1, 0.8, 1, 1, 1): the third rotor at 80 %).
       noise_std: standard deviations per group (see NOISE_GROUPS), tangent-space Gaussian.
       delay_s: the state estimate is this old.
       disturbances: force pulses on the base.
@@ -48,7 +51,9 @@ class PlantOptions:
 
     timestep_s: float = 1e-3
     mass_scale: float = 1.0
+    inertia_scale: float = 1.0
     rotor_time_constant_s: float = 0.0
+    rotor_efficiency: tuple[float, ...] | None = None
     noise_std: dict | None = None
     delay_s: float = 0.0
     disturbances: tuple[Disturbance, ...] = ()
@@ -66,6 +71,9 @@ class PlantOptions:
 
         number("timestep_s", self.timestep_s, positive=True)
         number("mass_scale", self.mass_scale, positive=True)
+        number("inertia_scale", self.inertia_scale, positive=True)
+        for i, e in enumerate(self.rotor_efficiency or ()):
+            number(f"rotor_efficiency[{i}]", e)
         number("rotor_time_constant_s", self.rotor_time_constant_s)
         number("delay_s", self.delay_s)
         for group, std in (self.noise_std or {}).items():
@@ -106,9 +114,14 @@ class MujocoPlant:
         self._mujoco = mujoco
         self.options = options
         self.model = build_mujoco(desc, timestep=options.timestep_s, mass_scale=options.mass_scale)
+        self.model.body_inertia[:] *= options.inertia_scale
         self.data = mujoco.MjData(self.model)
         self.nj = desc.pin_model.nv - 6
         self.nr = len(desc.rotors)
+        eff = options.rotor_efficiency
+        if eff is not None and len(eff) != self.nr:
+            raise PlantOptionError("rotor_efficiency", f"expected {self.nr} numbers (one per rotor), got {len(eff)}")
+        self._efficiency = None if eff is None else np.asarray(eff, float)
         self.base = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "base")
         self.ctrl_range = self.model.actuator_ctrlrange.copy()
         self._rng = np.random.default_rng(options.seed)
@@ -119,6 +132,7 @@ class MujocoPlant:
         nj = self.nj
         sizes = dict(zip(NOISE_GROUPS, (3, 3, nj, 3, 3, nj)))
         self._noise = np.concatenate([np.full(sizes[g], float(std.get(g, 0.0))) for g in NOISE_GROUPS])
+        self._integrate = None
         self.reset(x0)
 
     def reset(self, x0) -> None:
@@ -144,10 +158,14 @@ class MujocoPlant:
         x = self._history[0]
         if not np.any(self._noise):
             return x.copy()
-        from ..dynamics.state import integrate
+        if self._integrate is None:  # one compiled call (22 µs a sample), not dozens of eager ops
+            import jax
 
+            from ..dynamics.state import integrate
+
+            self._integrate = jax.jit(integrate)
         dx = self._rng.normal(size=self._noise.shape) * self._noise
-        return np.asarray(integrate(np.asarray(x), dx))
+        return np.asarray(self._integrate(np.asarray(x), dx))
 
     def step(self, u) -> np.ndarray:
         """Apply controls u (nu,) for one step; returns the control actually applied."""
@@ -159,6 +177,8 @@ class MujocoPlant:
             self.thrust += (1.0 - np.exp(-self.options.timestep_s / tau)) * (u[: self.nr] - self.thrust)
             u = np.concatenate([self.thrust, u[self.nr :]])
         self.data.ctrl[:] = u
+        if self._efficiency is not None:  # what the rotors make of it (u stays what was applied)
+            self.data.ctrl[: self.nr] = u[: self.nr] * self._efficiency
         wrench = np.zeros(6)
         for d in self.options.disturbances:
             if d.active(self.t):

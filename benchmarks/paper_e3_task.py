@@ -16,6 +16,8 @@ error against the offline plan over the whole run (RMS, max), and the tick's sol
   plan's gate time, and the roll there, Rail vs task-in-the-loop.
 
     python benchmarks/paper_e3_task.py [--parts ee_hold sweep passthrough] [--figures docs/figures]
+    python benchmarks/paper_e3_task.py --parts ee_hold --plans rk4 --controllers rail task --iterations \
+        --out results/paper_e3_task_ticks.json      # tick times alone (nothing else running)
 
 Prints tables, writes ``results/paper_e3_task.json`` (after every row) and
 ``e3_task_ee_error.png``.
@@ -110,6 +112,12 @@ def gate_measures(m, xs_plan, res):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--parts", nargs="+", default=["ee_hold", "sweep", "passthrough"], choices=["ee_hold", "sweep", "passthrough"])
+    ap.add_argument("--plans", nargs="+", default=["euler", "rk4"], choices=["euler", "rk4"],
+                    help="ee_hold part: the plans/horizons to run")
+    ap.add_argument("--controllers", nargs="+", default=["rail", "weighted", "carrot", "task"],
+                    choices=["rail", "weighted", "carrot", "task"], help="ee_hold part: the controllers to run")
+    ap.add_argument("--iterations", nargs="*", type=int, default=[2, 3],
+                    help="ee_hold part: the task-in-the-loop's further iterations per tick (RK4 plan)")
     ap.add_argument("--figures", default=str(_common.ROOT / "docs" / "figures"))
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -133,11 +141,11 @@ def main() -> None:
 
     curves = {}
     if "ee_hold" in args.parts or "sweep" in args.parts:
-        plans = {p: offline("ee_hold", p) for p in ("euler", "rk4")}
+        plans = {p: offline("ee_hold", p) for p in {*args.plans, "rk4"}}
     if "ee_hold" in args.parts:
         print("ee_hold under +5 % mass, 5 ms rotor lag: EE during the hold, base vs the plan, tick", flush=True)
-        runs = [(p, k, 1) for p in ("euler", "rk4") for k in ("rail", "weighted", "carrot", "task")]
-        runs += [("rk4", "task", 2), ("rk4", "task", 3)]
+        runs = [(p, k, 1) for p in args.plans for k in args.controllers]
+        runs += [("rk4", "task", i) for i in args.iterations if "rk4" in args.plans and "task" in args.controllers]
         for plan, kind, iters in runs:
             m, xs, us = plans[plan]
             ctrl = controller(kind, m, xs, us, iters, plan)
@@ -164,7 +172,7 @@ def main() -> None:
             for kind in ("rail", "task"):
                 ctrl = controller(kind, m, xs, us, 1, plan).compile(xs[0])
                 report("passthrough", {"plan": plan, "controller": kind, **gate_measures(m, xs, closed_loop(ctrl, m, opts))})
-    if curves:
+    if curves and set(args.controllers) == {"rail", "weighted", "carrot", "task"}:
         fig_dir = Path(args.figures)
         fig_dir.mkdir(parents=True, exist_ok=True)
         path = plots.comparison_figure(curves, "EE position error [cm]", fig_dir / "e3_task_ee_error.png",

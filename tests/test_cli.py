@@ -207,6 +207,8 @@ def test_bad_output_paths_exit_2_before_solving(no_jax, tmp_path, capsys):
     (["--extra-time", "5000"], "--extra-time: expected the closed loop"),
     (["--horizon", "1"], "argument --horizon: expected an integer from 2 to 1000, got 1"),
     (["--iters", "0"], "argument --iters: expected an integer from 1 to 1000, got 0"),
+    (["--integrator", "rk2"], "argument --integrator: invalid choice: 'rk2'"),
+    (["--controller", "tasks"], "argument --controller: invalid choice: 'tasks'"),
 ])
 def test_bad_plant_and_mpc_options_exit_2_before_solving(no_jax, capsys, options, message):
     assert cli.main(["simulate", "hover", *options]) == cli.EXIT_BAD_INPUT

@@ -403,3 +403,23 @@ def _after_one_step(desc, x0, u):
     plant = MujocoPlant(desc, x0)
     plant.step(u)
     return plant.state()
+
+
+def test_task_mpc_of_a_mission_without_tasks_is_a_rail_mpc(borinot, tmp_path):
+    from borinot_jax import missions
+
+    path = tmp_path / "glide.yaml"
+    path.write_text("name: glide\nrobot: borinot\ndt_s: 0.02\ninitial_state: {}\n"
+                    "defaults:\n  reg_state: {kind: state, weight: 0.1, ref: initial}\n"
+                    "  reg_control: {kind: control, weight: 0.1, ref: hover}\n"
+                    "stages:\n  - {name: glide, duration_s: 0.4, kind: navigation}\n")
+    m = missions.compile_mission(missions.load_mission(path), borinot)
+    xs, us = m.trim(m.xs_init, m.us_init)
+    task = bm.task_mpc(m, xs, us, horizon=10)
+    rail = bm.rail_mpc(borinot, xs, us, 0.02, m.u_hover, horizon=10)
+    assert task.template.cost.residual.names == ("track", "reg_control")
+    times = bm.tick.node_times(task.config, 0.1)
+    (run, term) = task.params.node_data(task.config, times, bm.resample(task.params.reference, times))
+    (rrun, rterm) = rail.params.node_data(rail.config, times, bm.resample(rail.params.reference, times))
+    np.testing.assert_allclose(run.weights, rrun.weights, atol=1e-12)
+    np.testing.assert_allclose(term.weights, rterm.weights, atol=1e-12)

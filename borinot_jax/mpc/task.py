@@ -16,7 +16,7 @@ This controller has both. Per running node k at time t_k = t + k dt [s]::
 - **ramp** r_j(t) = smoothstep(((t + N dt) - start_j) / ramp_s): a task's weight grows from
   0, when its start first enters the horizon's end, to its full weight ramp_s seconds later
   (the paper reports iteration spikes and divergence when a task enters a horizon at full
-  weight; see ``benchmarks/paper_e3.py --task`` for the measured ramp sweep).
+  weight; ``benchmarks/paper_e3_task.py`` measures a ramp sweep).
   c_k = a_{j_k k} r_{j_k}(t).
 - **tracking relaxed during tasks**: Wx,k = Wx * (1 - c_k (1 - track_in_task)), with
   ``track_in_task`` (ndx,) multipliers per tangent group (default: the attitude, the joints
@@ -28,6 +28,11 @@ node N, without control terms. Which terms are task terms and their data per sta
 :meth:`~borinot_jax.missions.compile.CompiledMission.stage_tables` (a stage's own terms, not
 the mission's ``defaults``). Only the task terms' residuals enter the cost structure: a
 navigation-only mission has a Rail-MPC's cost plus nothing.
+
+Measured (``benchmarks/RESULTS.md``, "Beyond the paper" and "Robustness"): on ``ee_hold``
+under +5 % mass and a 5 ms rotor lag, with an RK4 plan and horizon, the end effector is held
+to 0.78 cm RMS with the base 1.0 cm RMS from the plan (the paper's Rail-MPC: 8.6 cm); but 5 of
+50 random plants (a strong gust just before the hold) diverge, where Rail-MPC tracks them all.
 """
 
 from __future__ import annotations
@@ -126,13 +131,15 @@ def task_data(cfg: MPCConfig, p: TaskParams, times, ref_samples):
 
 
 def task_slots(mission) -> tuple[str, ...]:
-    """The mission's running slots that hold some task stage's own terms, in cost order.
+    """The mission's running slots that hold some task stage's own terms, in cost order (a
+    navigation stage's own terms are not tasks: Rail's reference covers them).
 
     Task terms on the control (a ``control`` term in a task stage) are left out: the Rail
     part already regularises the control toward hover, and the terminal node has none."""
     tables = mission.stage_tables()
     stack = mission.problem.cost.residual
-    used = set().union(*tables.task_slots) if tables.task_slots else set()
+    own = [slots for kind, slots in zip(tables.kinds, tables.task_slots, strict=True) if kind == "task"]
+    used = set().union(*own)
     return tuple(n for n, r in zip(stack.names, stack.residuals, strict=True) if n in used and not r.uses_control)
 
 
@@ -198,6 +205,7 @@ def task_mpc(mission, xs_ref, us_ref, *, horizon: int = 35, dt: float = 0.02, it
     refs = {n: tables.refs[n][jj] for n in names}
     if jj.size == 0:  # no task: one that never comes (keeps every shape >= 1)
         start, end = np.full(1, np.inf), np.full(1, np.inf)
+        refs = {n: np.zeros((1,) + tables.refs[n].shape[1:]) for n in names}
         weights, lb, ub = np.zeros((1, cols.size)), np.zeros((1, cols.size)), np.zeros((1, cols.size))
     a = lambda v: jnp.asarray(v, dtype)  # noqa: E731
     params = TaskParams(

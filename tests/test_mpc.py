@@ -216,7 +216,7 @@ def test_zero_control_ref_falls_back_to_hover_on_the_first_tick(rail, sagittal, 
 
 
 def test_controller_kinds_and_default_weights():
-    assert bm.KINDS == ("rail", "weighted", "carrot") and tuple(bm.ControllerKind) == bm.KINDS
+    assert bm.KINDS == ("rail", "weighted", "carrot", "task") and tuple(bm.ControllerKind) == bm.KINDS
     assert bm.MPCConfig("carrot").kind is bm.ControllerKind.CARROT
     with pytest.raises(ValueError, match="controller kind"):
         bm.MPCConfig("rails")

@@ -100,10 +100,10 @@ def gate_measures(m, xs_plan, res):
     spec = m.spec
     (tg, _), = [tt for st, tt in zip(spec.stages, spec.stage_times(), strict=True) if st.name == "gate"]
     term = next(t for st in spec.stages if st.name == "gate" for t in st.terms if t.kind == "frame_placement")
-    gate = np.asarray(term.ref)[:3] if np.asarray(term.ref).size >= 3 else np.asarray(term.ref)
-    d = np.linalg.norm(res.xs[:, :3] - gate[:3], axis=1)
+    gate = np.asarray(term.ref)[:3]  # a placement's reference: position (3), then quaternion
+    d = np.linalg.norm(res.xs[:, :3] - gate, axis=1)
     k = int(np.argmin(d))
-    d_plan = np.linalg.norm(np.asarray(xs_plan)[:, :3] - gate[:3], axis=1)
+    d_plan = np.linalg.norm(np.asarray(xs_plan)[:, :3] - gate, axis=1)
     roll = float(np.degrees(quat_to_rpy(res.xs[k:k + 1, 3:7])[0, 0]))
     return {"gate_miss_cm": 100 * float(d[k]), "gate_plan_miss_cm": 100 * float(d_plan.min()),
             "gate_time_offset_ms": 1e3 * (float(res.t[k]) - tg), "gate_roll_deg": roll, **_base_and_ticks(res.summary())}

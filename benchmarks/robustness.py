@@ -88,15 +88,22 @@ def judge(m, res) -> dict:
         run = run + 1 if f else 0
         longest = max(longest, run)
     finite = bool(np.all(np.isfinite(res.xs)))
-    crash = diverged(s["pos_max_m"] if finite else None)
     storm = longest > MAX_CONSECUTIVE_FALLBACKS or s["fallbacks"] > MAX_FALLBACK_FRACTION * max(s["ticks"], 1)
     ee = frame_translation_errors(m, res.t, res.xs) if finite else None
     out = {"base_rms_cm": 100 * s["pos_rms_m"] if finite else None, "base_max_cm": 100 * s["pos_max_m"] if finite else None,
-           "fallbacks": s["fallbacks"], "longest_fallback_run": longest, "crash": crash, "storm": storm,
+           "fallbacks": s["fallbacks"], "longest_fallback_run": longest, "storm": storm,
            "solve_p99_ms": s["solve_ms"]["p99"], "ee_rms_cm": None if ee is None else 100 * ee[0]}
-    out["tracked"] = (not crash) and (not storm) and s["pos_rms_m"] <= BASE_RMS_OK_M
-    out["task_held"] = None if ee is None else bool(out["tracked"] and ee[0] <= EE_RMS_OK_M)
-    return out
+    return classify(out)
+
+
+def classify(r: dict) -> dict:
+    """Set a run's ``crash``, ``tracked`` and ``task_held`` from its measures and the bounds
+    above (also applied again to stored runs by :func:`summarize`); returns r."""
+    r["crash"] = diverged(None if r["base_max_cm"] is None else r["base_max_cm"] / 100)
+    r["tracked"] = (not r["crash"]) and (not r["storm"]) and r["base_rms_cm"] is not None \
+        and r["base_rms_cm"] <= 100 * BASE_RMS_OK_M
+    r["task_held"] = None if r["ee_rms_cm"] is None else bool(r["tracked"] and r["ee_rms_cm"] <= 100 * EE_RMS_OK_M)
+    return r
 
 
 def main() -> None:
@@ -166,11 +173,7 @@ def summarize(runs) -> list[dict]:
 
     rows = []
     for r in runs:  # the current bounds, whatever those of the run were
-        r["crash"] = diverged(None if r["base_max_cm"] is None else r["base_max_cm"] / 100)
-        r["tracked"] = (not r["crash"]) and (not r["storm"]) and r["base_rms_cm"] is not None \
-            and r["base_rms_cm"] <= 100 * BASE_RMS_OK_M
-        if r["ee_rms_cm"] is not None:
-            r["task_held"] = bool(r["tracked"] and r["ee_rms_cm"] <= 100 * EE_RMS_OK_M)
+        classify(r)
     for key in sorted({(r["mission"], r["controller"]) for r in runs}):
         rs = [r for r in runs if (r["mission"], r["controller"]) == key]
         val = lambda k, rs=rs: np.array([r[k] for r in rs if r[k] is not None], float)  # noqa: E731

@@ -36,14 +36,19 @@ RAIL_STATE_GROUP_WEIGHTS = {
 RAIL_CONTROL_WEIGHT = 0.1
 
 
-def rail_state_weights(nj: int, **overrides: float) -> np.ndarray:
-    """(ndx,) state weights of a robot with nj joints: :data:`RAIL_STATE_GROUP_WEIGHTS` per
-    tangent group, with ``overrides`` (group name -> weight)."""
-    groups = {**RAIL_STATE_GROUP_WEIGHTS, **overrides}
+def tangent_group_vector(nj: int, groups: dict[str, float]) -> np.ndarray:
+    """(ndx,) one value per tangent component of a robot with nj joints, from a value per
+    tangent group (every group of :data:`~borinot_jax.dynamics.state.TANGENT_GROUPS`)."""
     unknown = set(groups) - set(st.TANGENT_GROUPS)
     if unknown:
         raise ValueError(f"unknown tangent groups {sorted(unknown)}; expected {', '.join(st.TANGENT_GROUPS)}")
     return np.concatenate([np.full(n, groups[g]) for g, n in st.tangent_groups(nj).items()])
+
+
+def rail_state_weights(nj: int, **overrides: float) -> np.ndarray:
+    """(ndx,) state weights of a robot with nj joints: :data:`RAIL_STATE_GROUP_WEIGHTS` per
+    tangent group, with ``overrides`` (group name -> weight)."""
+    return tangent_group_vector(nj, {**RAIL_STATE_GROUP_WEIGHTS, **overrides})
 
 
 @struct

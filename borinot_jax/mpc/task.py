@@ -45,8 +45,7 @@ import numpy as np
 
 from .._struct import struct
 from ..costs import CostData, CostStack, make_residual
-from ..dynamics import state as st
-from .rail import RAIL_CONTROL_WEIGHT, rail_state_weights
+from .rail import RAIL_CONTROL_WEIGHT, rail_state_weights, tangent_group_vector
 from .tick import MPC, ControllerKind, MPCConfig, MPCParams, actuator_bounds, make_reference, template_problem
 
 # Tracking-weight multipliers inside a task (per tangent group; see the module docstring).
@@ -188,11 +187,10 @@ def task_mpc(mission, xs_ref, us_ref, *, horizon: int = 35, dt: float = 0.02, it
     if state_weights is None:
         state_weights = rail_state_weights(nj)
     if track_in_task is None or isinstance(track_in_task, dict):
-        groups = {**TASK_TRACK_GROUPS, **(track_in_task or {})}
-        unknown = set(groups) - set(st.TANGENT_GROUPS)
-        if unknown:
-            raise ValueError(f"track_in_task: unknown tangent groups {sorted(unknown)}; expected {', '.join(st.TANGENT_GROUPS)}")
-        track_in_task = np.concatenate([np.full(n, groups[g]) for g, n in st.tangent_groups(nj).items()])
+        try:
+            track_in_task = tangent_group_vector(nj, {**TASK_TRACK_GROUPS, **(track_in_task or {})})
+        except ValueError as err:
+            raise ValueError(f"track_in_task: {err}") from None
     sl = tables.slices
     cols = np.concatenate([np.arange(sl[n].start, sl[n].stop) for n in names] or [np.zeros(0, int)])
     # a stage's weight on a task slot it does not own is 0 (its defaults' weight, if any, is not a task)

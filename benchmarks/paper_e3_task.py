@@ -12,10 +12,14 @@ error against the offline plan over the whole run (RMS, max), and the tick's sol
   Euler steps (the paper's) or RK4 (the same 20 ms nodes; the 1 kHz plant is the truth);
 - 1, 2 and 3 solver iterations per tick (task-in-the-loop);
 - the task-weight ramp ``ramp_s`` and a task-weight scale (one compiled tick, new data);
+- ``integral``: the integral action on the measured EE error (``integral_gain`` [1/s] x
+  ``integral_limit`` [m], :func:`~borinot_jax.mpc.task.task_integral`; one compiled tick, new
+  data), under the mismatch and with the nominal plant, with the time of the largest error;
 - ``passthrough``: the base's closest approach to the gate point, the time of it against the
   plan's gate time, and the roll there, Rail vs task-in-the-loop.
 
-    python benchmarks/paper_e3_task.py [--parts ee_hold sweep passthrough] [--figures docs/figures]
+    python benchmarks/paper_e3_task.py [--parts ee_hold sweep integral passthrough] [--figures docs/figures]
+    python benchmarks/paper_e3_task.py --parts integral --out results/paper_e3_task_integral.json
     python benchmarks/paper_e3_task.py --parts ee_hold --plans rk4 --controllers rail task --iterations \
         --out results/paper_e3_task_ticks.json      # tick times alone (nothing else running)
 
@@ -51,7 +55,9 @@ def offline(name: str, integrator: str | None):
     return m, xs, us
 
 
-def controller(kind: str, m, xs, us, iterations: int, integrator: str):
+def controller(kind: str, m, xs, us, iterations: int, integrator: str, **task_options):
+    """A controller of ``kind`` on the plan; ``task_options``: further keywords of
+    :func:`~borinot_jax.mpc.task_mpc` (the task-in-the-loop MPC only)."""
     from borinot_jax import mpc
 
     if kind == "rail":
@@ -60,14 +66,15 @@ def controller(kind: str, m, xs, us, iterations: int, integrator: str):
         return mpc.weighted_mpc(m, xs, us, iterations=iterations)
     if kind == "carrot":
         return mpc.carrot_mpc(m, xs, us, iterations=iterations)
-    return mpc.task_mpc(m, xs, us, iterations=iterations, integrator=integrator)
+    return mpc.task_mpc(m, xs, us, iterations=iterations, integrator=integrator, **task_options)
 
 
 def closed_loop(ctrl, m, plant_options):
     from borinot_jax.sim.closed_loop import run_closed_loop
     from borinot_jax.sim.plant import MujocoPlant
 
-    return run_closed_loop(ctrl, MujocoPlant(m.spec.robot.description, m.xs_init[0], plant_options), m.spec.duration_s + 0.5)
+    plant = MujocoPlant(m.spec.robot.description, m.xs_init[0], plant_options)
+    return run_closed_loop(ctrl, plant, m.spec.duration_s + 0.5)
 
 
 def hold_measures(m, res):
@@ -85,9 +92,16 @@ def hold_measures(m, res):
             **_base_and_ticks(s)}, (tt, 100 * err)
 
 
+def hold_mask(m, tt):
+    """The times tt (K,) [s] inside the hold stage."""
+    (t0, t1), = [t for st, t in zip(m.spec.stages, m.spec.stage_times(), strict=True) if st.name == HOLD_STAGE]
+    return (tt >= t0) & (tt < t1)
+
+
 def _base_and_ticks(s):
-    return {"base_rms_cm": 100 * s["pos_rms_m"], "base_max_cm": 100 * s["pos_max_m"], "solve_median_ms": s["solve_ms"]["median"],
-            "solve_p99_ms": s["solve_ms"]["p99"], "solve_max_ms": s["solve_ms"]["max"], "fallbacks": s["fallbacks"],
+    return {"base_rms_cm": 100 * s["pos_rms_m"], "base_max_cm": 100 * s["pos_max_m"],
+            "solve_median_ms": s["solve_ms"]["median"], "solve_p99_ms": s["solve_ms"]["p99"],
+            "solve_max_ms": s["solve_ms"]["max"], "fallbacks": s["fallbacks"],
             "saturated_pct": 100 * s["saturation_fraction"]}
 
 
@@ -106,18 +120,24 @@ def gate_measures(m, xs_plan, res):
     d_plan = np.linalg.norm(np.asarray(xs_plan)[:, :3] - gate, axis=1)
     roll = float(np.degrees(quat_to_rpy(res.xs[k:k + 1, 3:7])[0, 0]))
     return {"gate_miss_cm": 100 * float(d[k]), "gate_plan_miss_cm": 100 * float(d_plan.min()),
-            "gate_time_offset_ms": 1e3 * (float(res.t[k]) - tg), "gate_roll_deg": roll, **_base_and_ticks(res.summary())}
+            "gate_time_offset_ms": 1e3 * (float(res.t[k]) - tg), "gate_roll_deg": roll,
+            **_base_and_ticks(res.summary())}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--parts", nargs="+", default=["ee_hold", "sweep", "passthrough"], choices=["ee_hold", "sweep", "passthrough"])
+    parts = ["ee_hold", "sweep", "integral", "passthrough"]
+    ap.add_argument("--parts", nargs="+", default=parts, choices=parts)
     ap.add_argument("--plans", nargs="+", default=["euler", "rk4"], choices=["euler", "rk4"],
                     help="ee_hold part: the plans/horizons to run")
     ap.add_argument("--controllers", nargs="+", default=["rail", "weighted", "carrot", "task"],
                     choices=["rail", "weighted", "carrot", "task"], help="ee_hold part: the controllers to run")
     ap.add_argument("--iterations", nargs="*", type=int, default=[2, 3],
                     help="ee_hold part: the task-in-the-loop's further iterations per tick (RK4 plan)")
+    ap.add_argument("--integral-gains", nargs="+", type=float, default=[0, 10, 20, 40, 80, 160],
+                    help="integral part: integral_gain values [1/s]")
+    ap.add_argument("--integral-limits", nargs="+", type=float, default=[0.005, 0.01, 0.02],
+                    help="integral part: integral_limit values [m]")
     ap.add_argument("--figures", default=str(_common.ROOT / "docs" / "figures"))
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -129,7 +149,8 @@ def main() -> None:
     from borinot_jax.sim.plant import PlantOptions
 
     opts = PlantOptions(**MISMATCH)
-    payload = {"machine": _common.machine_info(), "mismatch": MISMATCH, "ee_hold": [], "sweep": [], "passthrough": []}
+    payload = {"machine": _common.machine_info(), "mismatch": MISMATCH, "ee_hold": [], "sweep": [], "integral": [],
+               "passthrough": []}
 
     def save():
         _common.write_json("paper_e3_task", payload, args.out)
@@ -137,10 +158,11 @@ def main() -> None:
     def report(key, row):
         payload[key].append(row)
         save()
-        print("  " + ", ".join(f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()), flush=True)
+        cells = (f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items())
+        print("  " + ", ".join(cells), flush=True)
 
     curves = {}
-    if "ee_hold" in args.parts or "sweep" in args.parts:
+    if {"ee_hold", "sweep", "integral"} & set(args.parts):
         plans = {p: offline("ee_hold", p) for p in {*args.plans, "rk4"}}
     if "ee_hold" in args.parts:
         print("ee_hold under +5 % mass, 5 ms rotor lag: EE during the hold, base vs the plan, tick", flush=True)
@@ -165,13 +187,28 @@ def main() -> None:
             ctrl.params = base.replace(ramp_s=jnp.asarray(ramp_s, base.ramp_s.dtype), task_w=base.task_w * scale)
             row, _ = hold_measures(m, closed_loop(ctrl, m, opts))
             report("sweep", {"ramp_s": ramp_s, "task_scale": scale, **row})
+    if "integral" in args.parts:
+        print("task-in-the-loop, rk4, 1 iteration: integral action on the EE error (one compiled tick)", flush=True)
+        m, xs, us = plans["rk4"]
+        ctrl = controller("task", m, xs, us, 1, "rk4").compile(xs[0])
+        base = ctrl.params
+        a = lambda v: jnp.asarray(v, base.integral_gain.dtype)  # noqa: E731
+        for plant, popts in (("mismatch", opts), ("nominal", PlantOptions())):
+            for gain in args.integral_gains:
+                for limit in args.integral_limits if gain > 0 else args.integral_limits[:1]:
+                    ctrl.params = base.replace(integral_gain=a(gain), integral_limit=a(limit))
+                    row, (tt, err) = hold_measures(m, closed_loop(ctrl, m, popts))
+                    report("integral", {"plant": plant, "integral_gain": gain, "integral_limit_cm": 100 * limit, **row,
+                                        "ee_max_at_s": float(tt[hold_mask(m, tt)][err[hold_mask(m, tt)].argmax()])})
+        ctrl.params = base
     if "passthrough" in args.parts:
         print("passthrough under the same mismatch: the gate", flush=True)
         for plan in ("euler", "rk4"):
             m, xs, us = offline("passthrough", plan)
             for kind in ("rail", "task"):
                 ctrl = controller(kind, m, xs, us, 1, plan).compile(xs[0])
-                report("passthrough", {"plan": plan, "controller": kind, **gate_measures(m, xs, closed_loop(ctrl, m, opts))})
+                gate = gate_measures(m, xs, closed_loop(ctrl, m, opts))
+                report("passthrough", {"plan": plan, "controller": kind, **gate})
     if curves and set(args.controllers) == {"rail", "weighted", "carrot", "task"}:
         fig_dir = Path(args.figures)
         fig_dir.mkdir(parents=True, exist_ok=True)

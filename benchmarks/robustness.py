@@ -29,6 +29,8 @@ measure), written after every run; ``--resume`` skips the runs already there.
 
     python benchmarks/robustness.py --missions ee_hold --runs 50 [--controllers rail task] [--resume]
     python benchmarks/robustness.py --summarize results/robustness_*.json   # the table only
+    python benchmarks/robustness.py --missions ee_hold --controllers task --seeds 1008 1010 \
+        --integral-gain 40 --out results/robustness_ee_hold_integral.json   # chosen plants, a task option
 """
 
 from __future__ import annotations
@@ -113,6 +115,11 @@ def main() -> None:
                     choices=["rail", "weighted", "carrot", "task"])
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--seeds", nargs="+", type=int, default=None, help="these seeds instead of --seed + 0..runs-1")
+    ap.add_argument("--integral-gain", type=float, default=None,
+                    help="task controller: integral_gain [1/s] (default task_mpc's)")
+    ap.add_argument("--integral-limit", type=float, default=None,
+                    help="task controller: integral_limit [m] (default task_mpc's)")
     ap.add_argument("--resume", action="store_true", help="skip the runs already in the output file")
     ap.add_argument("--out", default=None)
     ap.add_argument("--summarize", nargs="+", metavar="JSON", help="only print the table of these results files")
@@ -143,14 +150,18 @@ def main() -> None:
         except (OSError, ValueError, KeyError):
             pass
     done = {(r["mission"], r["controller"], r["seed"]) for r in payload["runs"]}
+    task_options = {k: v for k, v in (("integral_gain", args.integral_gain), ("integral_limit", args.integral_limit))
+                    if v is not None}
+    payload["task_options"] = task_options
     for mission in args.missions:
         m, xs, us = offline(mission, "rk4")
         nr = m.model.nr
         for kind in args.controllers:
-            todo = [args.seed + i for i in range(args.runs) if (mission, kind, args.seed + i) not in done]
+            seeds = args.seeds if args.seeds is not None else [args.seed + i for i in range(args.runs)]
+            todo = [s for s in seeds if (mission, kind, s) not in done]
             if not todo:
                 continue
-            ctrl = controller(kind, m, xs, us, 1, "rk4").compile(xs[0])
+            ctrl = controller(kind, m, xs, us, 1, "rk4", **(task_options if kind == "task" else {})).compile(xs[0])
             t0 = time.perf_counter()
             for i, seed in enumerate(todo):
                 d = draw(seed, nr, m.spec.duration_s)

@@ -355,10 +355,49 @@ def test_task_mpc_data_changes_do_not_retrace_and_bad_options_are_refused(ee_hol
         bm.task_mpc(m, xs, us, track_in_task={"elbow": 0.0})
 
 
+def test_task_integral_shifts_the_held_frames_reference_by_the_integrated_error_and_resets(ee_hold, borinot):
+    """Integral action (mpc/task.task_integral): inside the hold, z += gain * elapsed * e with e
+    the measured EE error, clipped at the limit; the hold's reference is shifted by -z (the
+    hover stage's is not); outside a task z is 0; a non-finite measurement integrates nothing."""
+    from borinot_jax.dynamics import frame_placement
+
+    m, xs, us = ee_hold
+    slot = "frame_translation@flying_arm_2__ee#0"
+    ctrl = bm.task_mpc(m, xs, us, horizon=5, integral_gain=40.0, integral_limit=0.01)
+    p, tpl = ctrl.params, ctrl.template
+    target = np.array([0.8, -0.0593, 0.4])
+    x = np.asarray(xs[65]).copy()
+    x[2] += 0.002  # the base (and the EE) 2 mm high
+    ee = frame_placement(borinot, jnp.asarray(x[:borinot.nq]), borinot.frame_id("flying_arm_2__ee"))[1]
+    e = np.asarray(ee) - target
+    step = jax.jit(lambda mem, x, t, elapsed: p.observe(tpl, mem, x, t, elapsed))
+    obs = lambda mem, x, t, elapsed: step(mem, jnp.asarray(x), jnp.asarray(t), jnp.asarray(elapsed))  # noqa: E731
+    mem = p.init_memory(tpl)
+    np.testing.assert_array_equal(mem[0][slot], 0.0)
+    _, mem = obs(mem, x, 1.30, 0.0)  # entering the hold: the stage is noted, nothing integrated yet
+    assert int(mem[1]) == 0
+    q, mem = obs(mem, x, 1.31, 0.01)
+    np.testing.assert_allclose(mem[0][slot], 40.0 * 0.01 * e, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(q.task_refs[slot][0], target - 0.4 * e, rtol=1e-9)
+    np.testing.assert_array_equal(q.task_refs[slot][1], p.task_refs[slot][1])  # the hover stage's reference
+    q, same = obs(mem, np.full_like(x, np.nan), 1.32, 0.01)  # a non-finite measurement
+    np.testing.assert_array_equal(same[0][slot], mem[0][slot])
+    for k in range(20):  # anti-windup: |z| <= limit per component
+        q, mem = obs(mem, x, 1.32 + 0.01 * k, 0.01)
+    np.testing.assert_allclose(np.abs(mem[0][slot]), np.minimum(40.0 * 0.21 * np.abs(e), 0.01), rtol=1e-9)
+    q, mem = obs(mem, x, 1.8, 0.01)  # after the hold: reset, reference as the mission's
+    assert int(mem[1]) == -1
+    np.testing.assert_array_equal(mem[0][slot], 0.0)
+    np.testing.assert_array_equal(q.task_refs[slot], p.task_refs[slot])
+    with pytest.raises(ValueError, match="integral_limit"):
+        bm.task_mpc(m, xs, us, integral_limit=0.0)
+
+
 def test_task_mpc_holds_the_end_effector_under_mismatch_where_rail_cannot(borinot, borinot_desc):
     """ee_hold, RK4 plan and horizon, +5 % mass and 5 ms rotor lag, 1 iteration per tick: the
-    task in the loop holds the end effector to about a centimetre while the base stays on the
-    plan (benchmarks/paper_e3_task.py measures Rail at several centimetres in the same setup)."""
+    task in the loop holds the end effector to well under a centimetre RMS while the base stays
+    on the plan (benchmarks/paper_e3_task.py measures Rail at several centimetres in the same
+    setup), and its integral action on the EE error (the default) beats none by > 10 %."""
     import dataclasses
 
     from borinot_jax import missions, solvers
@@ -370,13 +409,19 @@ def test_task_mpc_holds_the_end_effector_under_mismatch_where_rail_cannot(borino
     assert int(sol.status) == 0
     xs, us = m.trim(sol.xs, sol.us)
     ctrl = bm.task_mpc(m, xs, us).compile(xs[0])
-    assert ctrl.config.integrator == "rk4"
-    plant = MujocoPlant(borinot_desc, xs[0], PlantOptions(mass_scale=1.05, rotor_time_constant_s=0.005))
-    res = run_closed_loop(ctrl, plant, spec.duration_s + 0.5)
-    s = res.summary()
-    ee_rms, ee_max = frame_translation_errors(m, res.t, res.xs)
-    assert ee_rms < 0.015 and ee_max < 0.03, (ee_rms, ee_max)
+    assert ctrl.config.integrator == "rk4" and float(ctrl.params.integral_gain) > 0  # integral action on by default
+
+    def run():
+        plant = MujocoPlant(borinot_desc, xs[0], PlantOptions(mass_scale=1.05, rotor_time_constant_s=0.005))
+        res = run_closed_loop(ctrl, plant, spec.duration_s + 0.5)
+        return res.summary(), frame_translation_errors(m, res.t, res.xs)
+
+    s, (ee_rms, ee_max) = run()
+    assert ee_rms < 0.0072 and ee_max < 0.02, (ee_rms, ee_max)  # measured 0.64 / 1.57 cm (0.78 / 1.58 without)
     assert s["pos_rms_m"] < 0.03 and s["fallbacks"] == 0, s
+    ctrl.params = ctrl.params.replace(integral_gain=0.0 * ctrl.params.integral_gain)  # data: no recompile
+    _, (ee_rms_p, _) = run()
+    assert ee_rms < 0.9 * ee_rms_p, (ee_rms, ee_rms_p)  # the integral action removes part of the offset
 
 
 def test_a_weak_rotor_and_scaled_inertia_change_the_plant_as_declared(borinot_desc):

@@ -7,7 +7,9 @@ nodes of ``dt`` seconds starting at the measured state x (nx,) at time t [s]:
    (once per tick: the same samples feed the cost data and the warm start);
 2. the controller's per-node cost data at those times (:meth:`MPCParams.node_data`; the
    only part that differs between Rail-, Weighted- and Carrot-MPC, see :mod:`.rail`,
-   :mod:`.weighted`, :mod:`.carrot`);
+   :mod:`.weighted`, :mod:`.carrot`), after :meth:`MPCParams.observe` has updated the
+   controller's own memory from the measurement (nothing but the task-in-the-loop MPC's
+   integral action, :mod:`.task`, uses it);
 3. warm start: the previous plan shifted by the elapsed time on the manifold (the
    reference beyond its end, :func:`~borinot_jax.mpc.reference.shift_plan`);
 4. a fixed number of box-FDDP iterations (``terminate=False``: constant latency);
@@ -29,7 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -81,16 +83,27 @@ class MPCParams:
         """
         raise NotImplementedError
 
+    def init_memory(self, template: Problem) -> Any:
+        """The controller's own memory before the first tick (a pytree; default none)."""
+        return ()
+
+    def observe(self, template: Problem, memory, x_meas, t, elapsed) -> tuple[MPCParams, Any]:
+        """(this tick's params, the new memory) from the measured state x_meas (nx,) at t [s],
+        ``elapsed`` [s] after the previous tick (0 at the first). Default: unchanged."""
+        return self, memory
+
 
 @struct
 class MPCState:
-    """The controller's memory: the last plan (xs (N+1, nx), us (N, nu), K) started at t [s]."""
+    """The controller's memory: the last plan (xs (N+1, nx), us (N, nu), K) started at t [s],
+    and the controller's own ``memory`` (:meth:`MPCParams.observe`; () for most)."""
 
     xs: jax.Array
     us: jax.Array
     K: jax.Array
     t: jax.Array
     ticks: jax.Array
+    memory: Any = ()
 
 
 @struct
@@ -155,6 +168,7 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     non-finite control, the previous plan shifted to t is kept and its first control is
     output (the hover controls if there is none yet); ``stats.fallback`` says so.
     """
+    params, memory = params.observe(template, state.memory, x_meas, t, jnp.where(state.ticks > 0, t - state.t, 0.0))
     times = node_times(cfg, t)
     ref_samples = resample(params.reference, times)  # once per tick: node data and warm start
     running, terminal = params.node_data(cfg, times, ref_samples)
@@ -171,7 +185,7 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     us = jnp.where(ok, sol.us, us_ws)
     K = jnp.where(ok, sol.K, state.K)
     u0 = jnp.clip(jnp.where(ok, sol.us[0], fallback_u), params.u_lb, params.u_ub)
-    new_state = MPCState(xs, us, K, jnp.asarray(t, xs.dtype), state.ticks + 1)
+    new_state = MPCState(xs, us, K, jnp.asarray(t, xs.dtype), state.ticks + 1, memory)
     stats = MPCStats(sol.cost, sol.iterations, sol.status, sol.stop, sol.gap, ~ok)
     return MPCOutput(u0, xs, us, K, new_state, stats)
 
@@ -213,7 +227,8 @@ class MPC:
         dtype = self.params.reference.xs.dtype
         xs, us = self._initial_plan(self.params, jnp.asarray(t, dtype))
         nu, ndx = us.shape[-1], xs.shape[-1] - 1
-        return MPCState(xs, us[:-1], jnp.zeros((cfg.horizon, nu, ndx), dtype), jnp.asarray(t, dtype), jnp.asarray(0))
+        return MPCState(xs, us[:-1], jnp.zeros((cfg.horizon, nu, ndx), dtype), jnp.asarray(t, dtype), jnp.asarray(0),
+                        self.params.init_memory(self.template))
 
     def compile(self, x, t: float = 0.0):
         """Compile the tick ahead of time for this params structure; returns self."""
@@ -253,7 +268,8 @@ def template_problem(model, cfg: MPCConfig, running: CostStack, terminal: CostSt
     nt = terminal.dim(model)
 
     def zero_refs(stack, lead):
-        return {n: jnp.zeros(lead + (r.ref_size(model),), dtype) for n, r in zip(stack.names, stack.residuals)}
+        pairs = zip(stack.names, stack.residuals, strict=True)
+        return {n: jnp.zeros(lead + (r.ref_size(model),), dtype) for n, r in pairs}
 
     z = lambda *s: jnp.zeros(s, dtype)  # noqa: E731
     return Problem(

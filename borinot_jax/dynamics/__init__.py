@@ -10,6 +10,9 @@ from .._lazy import lazy_exports
 # Public names and the submodule that owns each, imported on first use (so that reading a
 # platform file needs no JAX): ``from borinot_jax.dynamics import load_description``.
 _EXPORTS = {
+    "ContactFrame": "contact",
+    "ContactModel": "contact",
+    "ContactState": "contact",
     "INTEGRATORS": "integrators",
     "Integrator": "integrators",
     "JacobianMethod": "derivatives",
@@ -26,6 +29,9 @@ _EXPORTS = {
     "bundled_platforms": "description",
     "center_of_mass": "rigid_body",
     "centroidal_momentum": "rigid_body",
+    "contact_dynamics": "contact",
+    "contact_state": "contact",
+    "contact_step": "contact",
     "crba": "rigid_body",
     "description_from_pinocchio": "description",
     "difference": "state",
@@ -37,6 +43,7 @@ _EXPORTS = {
     "frame_velocity_world_aligned": "kinematics",
     "generalized_force": "actuation",
     "hover_controls": "actuation",
+    "impulse_step": "contact",
     "integrate": "state",
     "jdifference": "state",
     "jintegrate": "state",

@@ -52,19 +52,31 @@ def state_derivative(model: RobotModel, x, u):
     return jnp.concatenate([x[model.nq :], acceleration(model, x, u)])
 
 
+def explicit_step(acceleration_of, x, dt, nq: int, integrator: Integrator = Integrator.EULER):
+    """One step of the given :class:`Integrator` for an acceleration function ``x -> a (nv,)``
+    (the control, and any contact state, held over the step)."""
+
+    def rate(y):
+        return jnp.concatenate([y[nq:], acceleration_of(y)])
+
+    if parse(Integrator, integrator) is Integrator.EULER:
+        v = x[nq:]
+        a = acceleration_of(x)
+        return integrate(x, jnp.concatenate([(v + a * dt) * dt, a * dt]))
+    k = [rate(x)]
+    for c in RK4_C[1:]:
+        k.append(rate(integrate(x, c * dt * k[-1])))
+    return integrate(x, dt / 6.0 * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3]))
+
+
 def euler_step(model: RobotModel, x, u, dt):
     """Semi-implicit Euler step (Crocoddyl's): v' = v + a dt, q' = q (+) v' dt."""
-    v = x[model.nq :]
-    a = acceleration(model, x, u)
-    return integrate(x, jnp.concatenate([(v + a * dt) * dt, a * dt]))
+    return explicit_step(lambda y: acceleration(model, y, u), x, dt, model.nq, Integrator.EULER)
 
 
 def rk4_step(model: RobotModel, x, u, dt):
     """Fourth-order Runge-Kutta step on the manifold (Crocoddyl's RK4 scheme)."""
-    k = [state_derivative(model, x, u)]
-    for c in RK4_C[1:]:
-        k.append(state_derivative(model, integrate(x, c * dt * k[-1]), u))
-    return integrate(x, dt / 6.0 * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3]))
+    return explicit_step(lambda y: acceleration(model, y, u), x, dt, model.nq, Integrator.RK4)
 
 
 def step(model: RobotModel, x, u, dt, integrator: Integrator = Integrator.EULER):

@@ -34,24 +34,32 @@ def frame_velocity_world_aligned(model: RobotModel, q, v, frame: int):
 
 
 def frame_jacobian_local(model: RobotModel, q, frame: int):
-    """LOCAL frame Jacobian J (6, nv): the frame's twist is J v (Pinocchio ``LOCAL``).
+    """LOCAL frame Jacobian J (6, nv): the frame's twist is J v (Pinocchio ``LOCAL``)."""
+    b = model.frame_bodies[frame]
+    chain = _chain(model, b)
+    world = {chain[0]: base_placement(q)}
+    for parent, i in zip(chain[:-1], chain[1:], strict=True):
+        world[i] = sp.se3_compose(*world[parent], *joint_placement(model, i, q[6 + i]))
+    return frame_jacobian_from_placements(model, world, frame)
+
+
+def frame_jacobian_from_placements(model: RobotModel, world, frame: int):
+    """LOCAL frame Jacobian from the world placements ``world[b]`` (R, p) of (at least) the
+    bodies on the frame's chain.
 
     Column blocks: the base tangent maps through Ad(bMf)^-1 (bMf: frame in the base frame);
     an ancestor joint j contributes Ad(oMf^-1 oMj) S_j; other joints do not move the frame.
     """
     b = model.frame_bodies[frame]
     chain = _chain(model, b)
-    world = [base_placement(q)]
-    for i in chain[1:]:
-        world.append(sp.se3_compose(*world[-1], *joint_placement(model, i, q[6 + i])))
-    Rf, pf = sp.se3_compose(*world[-1], model.frame_rotation[frame], model.frame_translation[frame])
+    Rf, pf = sp.se3_compose(*world[b], model.frame_rotation[frame], model.frame_translation[frame])
+    dtype = Rf.dtype
     cols = [sp.adjoint(*sp.se3_inv_compose(Rf, pf, *world[0]))]
     for j in range(1, model.nb):
         if j in chain:
             S_l, S_a = joint_subspace(model, j)
-            Rj, pj = world[chain.index(j)]
-            X = sp.adjoint(*sp.se3_inv_compose(Rf, pf, Rj, pj))
+            X = sp.adjoint(*sp.se3_inv_compose(Rf, pf, *world[j]))
             cols.append((X @ jnp.concatenate([S_l, S_a]))[:, None])
         else:
-            cols.append(jnp.zeros((6, 1), q.dtype))
+            cols.append(jnp.zeros((6, 1), dtype))
     return jnp.concatenate(cols, axis=1)

@@ -1,0 +1,377 @@
+"""Rigid contacts: constrained forward dynamics, contact forces and the impact map.
+
+A :class:`ContactModel` (static: part of the compiled program) declares the frames that may
+touch something and how (:class:`ContactFrame`): a *point* contact holds the frame's origin
+(3 rows: a foot, a gripper tip on a wall) and a *placement* contact holds the whole frame
+(6 rows: a clamped end effector, a base on a rail). Which rows hold at a given node, and
+where, is traced data (:class:`ContactState`), so a change of contact schedule never
+recompiles: a released row is dropped from the constraint with a unit pivot (its force is
+exactly 0 and the dynamics is the free one), so every problem keeps the shapes of its
+declared contacts. A prismatic rail is a placement contact with the row along the rail
+released (see :func:`rail_state`).
+
+Conventions follow Pinocchio/Crocoddyl (``ContactModel3D/6D``, ``ImpulseModel3D/6D``):
+
+- rows per contact, in the order declared: point ``(f_x, f_y, f_z)`` [N]; placement
+  ``(f, n)`` (force [N], moment [N m]) — the wrench the environment applies to the robot at
+  the frame, with the frame's axes (``axes="local"``, Pinocchio ``LOCAL``) or world-aligned
+  axes at the frame's origin (``axes="world"``, ``LOCAL_WORLD_ALIGNED``);
+- J (nc, nv): the rows' Jacobian, J v the frame's velocity in those axes; the constraint is
+  J a + a0 = 0 with the drift a0 = J' v plus Baumgarte stabilisation
+  ``a0 += Kp e + Kd (J v)`` (e: the frame's position error in its own axes for a point
+  contact, log6(ref^-1 oMf) for a placement; Kp [1/s^2], Kd [1/s]); a point contact's
+  drift is the classical acceleration of the frame's origin (Crocoddyl's 3D), a placement's
+  the spatial one (Crocoddyl's 6D);
+- forward dynamics (Pinocchio ``forwardDynamics``): M a = tau - b + J^T f, J a = -a0, with
+  f = (J M^-1 J^T + damping I)^-1 (-a0 - J M^-1 (tau - b));
+- impact (Pinocchio ``impulseDynamics``): M v+ = M v + J^T F, J v+ = -r J v, the impulse
+  F [N s] and a restitution r in [0, 1]; the configuration does not move.
+
+Derivatives (steps and forces) are forward-mode automatic differentiation on the tangent
+space: :func:`contact_step_jacobians`, :func:`contact_dynamics_jacobians`,
+:func:`impulse_step_jacobians`; ``tests/test_contact_dynamics.py`` checks values and
+derivatives against Crocoddyl's ``DifferentialActionModelContactFwdDynamics``,
+``IntegratedActionModelEuler`` and ``ActionModelImpulseFwdDynamics``, against Pinocchio's
+constrained dynamics for a rail, and against central differences.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import linalg
+from .._choices import Integrator, parse
+from .._struct import struct
+from . import spatial as sp
+from .actuation import actuation_matrix
+from .integrators import explicit_step
+from .kinematics import frame_jacobian_from_placements, frame_placement
+from .model import RobotModel
+from .rigid_body import crba, forward_kinematics, joint_subspace, local_placements, nonlinear_effects
+from .state import difference, integrate
+
+
+class ContactType(enum.StrEnum):
+    """``point``: the frame's origin is held (3 rows); ``placement``: the frame (6 rows)."""
+
+    POINT = "point"
+    PLACEMENT = "placement"
+
+
+class ContactAxes(enum.StrEnum):
+    """Axes of a contact's rows and forces: ``local`` (the frame's) or ``world`` (world-aligned
+    axes at the frame's origin; Pinocchio ``LOCAL_WORLD_ALIGNED``)."""
+
+    LOCAL = "local"
+    WORLD = "world"
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactFrame:
+    """One declared contact: a label, the model's frame index, its type and axes."""
+
+    name: str
+    frame: int
+    type: ContactType = ContactType.POINT
+    axes: ContactAxes = ContactAxes.LOCAL
+
+    def __post_init__(self):
+        object.__setattr__(self, "type", parse(ContactType, self.type))
+        object.__setattr__(self, "axes", parse(ContactAxes, self.axes))
+
+    @property
+    def dim(self) -> int:
+        return 3 if self.type is ContactType.POINT else 6
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactModel:
+    """The contacts a problem may use (static, hashable).
+
+    Attributes:
+      contacts: the declared :class:`ContactFrame` s, in row order.
+      damping: added to the diagonal of the Delassus matrix J M^-1 J^T (Pinocchio's
+        ``JMinvJt_damping``); 0 needs linearly independent active rows.
+    """
+
+    contacts: tuple[ContactFrame, ...]
+    damping: float = 0.0
+
+    def __post_init__(self):
+        names = [c.name for c in self.contacts]
+        if len(set(names)) != len(names):
+            raise ValueError(f"contact names must be unique, got {names}")
+        if self.damping < 0:
+            raise ValueError(f"the Delassus damping must be >= 0, got {self.damping}")
+
+    @classmethod
+    def of(cls, model: RobotModel, *specs, damping: float = 0.0) -> ContactModel:
+        """From ``(frame_name, type[, axes])`` tuples; the label is the frame's name."""
+        frames = []
+        for spec in specs:
+            name, *rest = spec
+            frames.append(ContactFrame(name, model.frame_id(name), *rest))
+        return cls(tuple(frames), damping)
+
+    @property
+    def nc(self) -> int:
+        """Number of constraint rows."""
+        return sum(c.dim for c in self.contacts)
+
+    def rows(self, name: str) -> slice:
+        """The rows (of J, a0, forces) of the contact called ``name``."""
+        start = 0
+        for c in self.contacts:
+            if c.name == name:
+                return slice(start, start + c.dim)
+            start += c.dim
+        raise KeyError(f"no contact {name!r}; declared: {[c.name for c in self.contacts]}")
+
+
+@struct
+class ContactState:
+    """Traced per-node contact data of a :class:`ContactModel` with n contacts, nc rows.
+
+    Attributes:
+      active: (nc,) 1 where a row holds, 0 where it is released.
+      position: (n, 3) reference position of each contact frame [m], world.
+      rotation: (n, 3, 3) reference orientation (placement contacts), world.
+      gains: (n, 2) Baumgarte gains (Kp [1/s^2], Kd [1/s]) of each contact.
+    """
+
+    active: jax.Array
+    position: jax.Array
+    rotation: jax.Array
+    gains: jax.Array
+
+
+def contact_state(contacts: ContactModel, active=True, position=None, rotation=None, gains=(0.0, 0.0),
+                  dtype=jnp.float64):
+    """A :class:`ContactState`; ``active`` a bool / (n,) per contact / (nc,) per row."""
+    n, nc = len(contacts.contacts), contacts.nc
+    act = np.asarray(active, float)
+    if act.ndim == 0:
+        act = np.full(nc, float(act))
+    elif act.shape == (n,) and n != nc:
+        act = np.concatenate([np.full(c.dim, a) for c, a in zip(contacts.contacts, act, strict=True)])
+    if act.shape != (nc,):
+        raise ValueError(f"active: expected a scalar, ({n},) or ({nc},), got shape {act.shape}")
+    pos = np.zeros((n, 3)) if position is None else np.broadcast_to(np.asarray(position, float), (n, 3))
+    rot = np.tile(np.eye(3), (n, 1, 1)) if rotation is None else np.broadcast_to(np.asarray(rotation, float), (n, 3, 3))
+    g = np.broadcast_to(np.asarray(gains, float), (n, 2))
+    return ContactState(*(jnp.asarray(a, dtype) for a in (act, pos, rot, g)))
+
+
+def contact_state_at(model: RobotModel, contacts: ContactModel, q, active=True, gains=(0.0, 0.0)):
+    """A :class:`ContactState` whose references are the contact frames' placements at q."""
+    placements = [frame_placement(model, q, c.frame) for c in contacts.contacts]
+    st = contact_state(contacts, active, gains=gains, dtype=q.dtype)
+    return st.replace(position=jnp.stack([p for _, p in placements]), rotation=jnp.stack([R for R, _ in placements]))
+
+
+def rail_state(contacts: ContactModel, name: str, axis: int, state: ContactState) -> ContactState:
+    """``state`` with the translation row ``axis`` (0, 1, 2) of placement contact ``name``
+    released: a prismatic rail along that axis (world axis with ``axes="world"``)."""
+    rows = contacts.rows(name)
+    if rows.stop - rows.start != 6:
+        raise ValueError(f"a rail needs a placement contact; {name!r} is a point contact")
+    return state.replace(active=state.active.at[rows.start + axis].set(0.0))
+
+
+# ---------------------------------------------------------------------------------------
+# Kinematics of the constraint
+# ---------------------------------------------------------------------------------------
+
+
+def _bias_motion(model: RobotModel, q, v):
+    """Per body b, from one forward pass: world placement (R, p), LOCAL twist (lin, ang) and
+    LOCAL spatial acceleration at zero generalized acceleration, gravity left out (the
+    drift J' v of the body's Jacobian; the forward pass of Pinocchio's RNEA at a = 0)."""
+    local = local_placements(model, q)
+    zero = jnp.zeros(3, q.dtype)
+    world, vel, acc = [local[0]], [(v[:3], v[3:6])], [(zero, zero)]
+    for b in range(1, model.nb):
+        R, p = local[b]
+        par = model.parents[b]
+        world.append(sp.se3_compose(*world[par], R, p))
+        vl, va = sp.motion_to_child(R, p, *vel[par])
+        al, aa = sp.motion_to_child(R, p, *acc[par])
+        S_l, S_a = joint_subspace(model, b)
+        dq = v[5 + b]
+        vl, va = vl + S_l * dq, va + S_a * dq
+        cl, ca = sp.motion_cross_motion(vl, va, S_l * dq, S_a * dq)
+        vel.append((vl, va))
+        acc.append((al + cl, aa + ca))
+    return world, vel, acc
+
+
+def _frame_motion(model: RobotModel, motion, frame: int):
+    """(R, p, J (6, nv) LOCAL, twist J v (6,), drift J' v (6,)) of a frame from _bias_motion."""
+    world, vel, acc = motion
+    b = model.frame_bodies[frame]
+    Rf, pf = model.frame_rotation[frame], model.frame_translation[frame]
+    R, p = sp.se3_compose(*world[b], Rf, pf)
+    twist = jnp.concatenate(sp.motion_to_child(Rf, pf, *vel[b]))
+    drift = jnp.concatenate(sp.motion_to_child(Rf, pf, *acc[b]))
+    return R, p, frame_jacobian_from_placements(model, world, frame), twist, drift
+
+
+def contact_jacobian(model: RobotModel, contacts: ContactModel, q):
+    """J (nc, nv): the declared rows' Jacobian (see the module docstring for axes)."""
+    world = forward_kinematics(model, q)
+    rows = []
+    for c in contacts.contacts:
+        R, _ = sp.se3_compose(*world[model.frame_bodies[c.frame]], model.frame_rotation[c.frame],
+                              model.frame_translation[c.frame])
+        rows.append(_rotate_rows(c, R, frame_jacobian_from_placements(model, world, c.frame)))
+    return jnp.concatenate(rows, axis=0)
+
+
+def _rotate_rows(c: ContactFrame, R, rows_local):
+    """Rows (dim, ...) of contact c from its LOCAL 6-row quantity (or its 3 linear rows)."""
+    if c.type is ContactType.POINT:
+        lin = rows_local[:3]
+        return lin if c.axes is ContactAxes.LOCAL else R @ lin
+    if c.axes is ContactAxes.LOCAL:
+        return rows_local
+    return jnp.concatenate([R @ rows_local[:3], R @ rows_local[3:]], axis=0)
+
+
+def contact_kinematics(model: RobotModel, contacts: ContactModel, state: ContactState, q, v):
+    """(J (nc, nv), a0 (nc,)): the constraint J a + a0 = 0 of every declared row."""
+    motion = _bias_motion(model, q, v)
+    Js, a0s = [], []
+    for i, c in enumerate(contacts.contacts):
+        R, p, J, twist, drift = _frame_motion(model, motion, c.frame)
+        kp, kd = state.gains[i, 0], state.gains[i, 1]
+        if c.type is ContactType.POINT:
+            a0 = drift[:3] + sp.cross(twist[3:], twist[:3])  # classical acceleration of the origin
+            a0 = a0 + kp * sp.mtv(R, p - state.position[i]) + kd * twist[:3]
+        else:
+            Rr, pr = sp.se3_inv_compose(state.rotation[i], state.position[i], R, p)
+            a0 = drift + kp * sp.log6(Rr, pr) + kd * twist
+        Js.append(_rotate_rows(c, R, J))
+        a0s.append(_rotate_rows(c, R, a0))
+    return jnp.concatenate(Js, axis=0), jnp.concatenate(a0s)
+
+
+# ---------------------------------------------------------------------------------------
+# Dynamics
+# ---------------------------------------------------------------------------------------
+
+
+def _delassus_solve(contacts: ContactModel, state: ContactState, J, MinvJt, rhs):
+    """f with (J M^-1 J^T + damping I + diag(1 - active)) f = active * rhs (released rows: 0)."""
+    act = state.active
+    D = (act[:, None] * (J @ MinvJt)) * act[None, :]
+    D = D + jnp.diag(contacts.damping + (1.0 - act))
+    return linalg.cho_solve(linalg.cholesky(D), act * rhs)
+
+
+def constrained_forward_dynamics(model: RobotModel, contacts: ContactModel, state: ContactState, q, v, tau):
+    """(a (nv,), f (nc,)): the acceleration and contact forces under the active rows.
+
+    tau: (nv,) generalized force (base wrench in the base frame, joint torques)."""
+    M = crba(model, q)
+    L = linalg.cholesky(M)
+    J, a0 = contact_kinematics(model, contacts, state, q, v)
+    a_free = linalg.cho_solve(L, tau - nonlinear_effects(model, q, v))
+    MinvJt = linalg.cho_solve(L, J.T)
+    f = _delassus_solve(contacts, state, J, MinvJt, -a0 - J @ a_free)
+    return a_free + MinvJt @ f, f
+
+
+def contact_dynamics(model: RobotModel, contacts: ContactModel, state: ContactState, x, u):
+    """(a (nv,), f (nc,)) at state x (nx,) under controls u (nu,) (rotor thrusts, torques)."""
+    q, v = x[: model.nq], x[model.nq :]
+    return constrained_forward_dynamics(model, contacts, state, q, v, actuation_matrix(model) @ u)
+
+
+def contact_step(model: RobotModel, contacts: ContactModel, state: ContactState, x, u, dt,
+                 integrator: Integrator = Integrator.EULER):
+    """One discrete step of the constrained dynamics (the integrators of
+    :mod:`~borinot_jax.dynamics.integrators`, the contact state held over the step)."""
+    return explicit_step(lambda y: contact_dynamics(model, contacts, state, y, u)[0], x, dt, model.nq, integrator)
+
+
+def contact_forces(model: RobotModel, contacts: ContactModel, state: ContactState, x, u):
+    """f (nc,): the contact forces at (x, u) (the forces of an Euler step's node)."""
+    return contact_dynamics(model, contacts, state, x, u)[1]
+
+
+def impulse_dynamics(model: RobotModel, contacts: ContactModel, state: ContactState, q, v, restitution=0.0):
+    """(v+ (nv,), F (nc,)): the velocity after an impact on the active rows and the impulse
+    [N s] (the contact state's references and gains are not used)."""
+    M = crba(model, q)
+    L = linalg.cholesky(M)
+    J = contact_jacobian(model, contacts, q)
+    MinvJt = linalg.cho_solve(L, J.T)
+    F = _delassus_solve(contacts, state, J, MinvJt, -(1.0 + restitution) * (J @ v))
+    return v + MinvJt @ F, F
+
+
+def impulse_step(model: RobotModel, contacts: ContactModel, state: ContactState, x, restitution=0.0):
+    """x+ = (q, v+): the impact map of a touch-down (Crocoddyl's impulse node)."""
+    q, v = x[: model.nq], x[model.nq :]
+    v_plus, _ = impulse_dynamics(model, contacts, state, q, v, restitution)
+    return jnp.concatenate([q, v_plus])
+
+
+# ---------------------------------------------------------------------------------------
+# Derivatives (forward-mode, on the tangent space)
+# ---------------------------------------------------------------------------------------
+
+
+def contact_step_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, u, dt,
+                           integrator: Integrator = Integrator.EULER):
+    """(x' (nx,), Fx (ndx, ndx), Fu (ndx, nu)) of :func:`contact_step`."""
+    x_next = contact_step(model, contacts, state, x, u, dt, integrator)
+
+    def perturbed(dx, du):
+        return difference(x_next, contact_step(model, contacts, state, integrate(x, dx), u + du, dt, integrator))
+
+    Fx, Fu = jax.jacfwd(perturbed, argnums=(0, 1))(jnp.zeros(model.ndx, x.dtype), jnp.zeros(model.nu, x.dtype))
+    return x_next, Fx, Fu
+
+
+def contact_dynamics_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, u):
+    """(a, f, da/dx (nv, ndx), da/du (nv, nu), df/dx (nc, ndx), df/du (nc, nu)) at (x, u):
+    Crocoddyl's differential model's ``xout``, ``Fx``, ``Fu``, ``df_dx``, ``df_du``."""
+
+    def both(dx, du):
+        return contact_dynamics(model, contacts, state, integrate(x, dx), u + du)
+
+    zx, zu = jnp.zeros(model.ndx, x.dtype), jnp.zeros(model.nu, x.dtype)
+    (da_dx, da_du), (df_dx, df_du) = jax.jacfwd(both, argnums=(0, 1))(zx, zu)
+    a, f = both(zx, zu)
+    return a, f, da_dx, da_du, df_dx, df_du
+
+
+def contact_force_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, u):
+    """(f (nc,), df/dx (nc, ndx), df/du (nc, nu)) (Crocoddyl's ``df_dx``, ``df_du``)."""
+    _, f, _, _, df_dx, df_du = contact_dynamics_jacobians(model, contacts, state, x, u)
+    return f, df_dx, df_du
+
+
+def impulse_step_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, restitution=0.0):
+    """(x+ (nx,), Fx (ndx, ndx), F (nc,), dF/dx (nc, ndx)) of the impact map."""
+    nq = model.nq
+
+    def both(dx):
+        y = integrate(x, dx)
+        v_plus, F = impulse_dynamics(model, contacts, state, y[:nq], y[nq:], restitution)
+        return jnp.concatenate([y[:nq], v_plus]), F
+
+    x_plus, F = both(jnp.zeros(model.ndx, x.dtype))
+
+    def tangent(dx):
+        y, F = both(dx)
+        return difference(x_plus, y), F
+
+    Fx, dF = jax.jacfwd(tangent)(jnp.zeros(model.ndx, x.dtype))
+    return x_plus, Fx, F, dF

@@ -35,6 +35,7 @@ from ._struct import static_field, struct
 from .costs.cost import Cost, CostData
 from .costs.cost import total_cost as _total_cost
 from .costs.stack import CostStack, TermValues, node_arrays
+from .dynamics import contact as _contact
 from .dynamics import derivatives as _derivs
 from .dynamics import integrators as _integrators
 from .dynamics import state as _state
@@ -65,11 +66,60 @@ class RobotDynamics:
         object.__setattr__(self, "integrator", parse(Integrator, self.integrator))
         object.__setattr__(self, "derivatives", parse(JacobianMethod, self.derivatives))
 
-    def step(self, params, x, u, dt):
+    def step(self, params, x, u, dt, mode=None):
         return _integrators.step(params, x, u, dt, self.integrator)
 
-    def step_jacobians(self, params, x, u, dt):
+    def step_jacobians(self, params, x, u, dt, mode=None):
         return _derivs.step_jacobians(params, x, u, dt, self.integrator, self.derivatives)
+
+    def integrate(self, x, dx):
+        return _state.integrate(x, dx)
+
+    def difference(self, x0, x1):
+        return _state.difference(x0, x1)
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactDynamics:
+    """Floating-base robot dynamics with rigid contacts (:mod:`borinot_jax.dynamics.contact`).
+
+    Every node carries a :class:`~borinot_jax.dynamics.contact.ContactMode` in the problem's
+    ``modes`` (traced: which rows hold, their references and Baumgarte gains, and the rows
+    an impact hits at the end of the node's step), so a change of contact schedule does not
+    recompile; the declared contacts, the integrator and whether impacts exist are static.
+
+    Attributes:
+      contacts: the declared :class:`~borinot_jax.dynamics.contact.ContactModel`.
+      integrator: :class:`~borinot_jax.dynamics.Integrator` of the constrained dynamics.
+      impacts: whether a node's step ends with the impact map of its mode's ``impact`` rows
+        (x' = impact(step(x, u)); a node without impact rows is unchanged by it, exactly).
+        False leaves the map out of the program.
+    """
+
+    contacts: _contact.ContactModel
+    integrator: Integrator = Integrator.EULER
+    impacts: bool = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "integrator", parse(Integrator, self.integrator))
+
+    def step(self, params, x, u, dt, mode):
+        x1 = _contact.contact_step(params, self.contacts, mode.state, x, u, dt, self.integrator)
+        if self.impacts:
+            x1 = _contact.impulse_step(params, self.contacts, mode.state.replace(active=mode.impact), x1,
+                                       mode.restitution)
+        return x1
+
+    def step_jacobians(self, params, x, u, dt, mode):
+        """x', Fx, Fu by forward mode on the tangent space."""
+        x_next = self.step(params, x, u, dt, mode)
+
+        def perturbed(dx, du):
+            return _state.difference(x_next, self.step(params, _state.integrate(x, dx), u + du, dt, mode))
+
+        zx, zu = jnp.zeros(params.ndx, x.dtype), jnp.zeros(params.nu, x.dtype)
+        Fx, Fu = jax.jacfwd(perturbed, argnums=(0, 1))(zx, zu)
+        return x_next, Fx, Fu
 
     def integrate(self, x, dx):
         return _state.integrate(x, dx)
@@ -84,10 +134,10 @@ class EuclideanDynamics:
 
     fn: Callable
 
-    def step(self, params, x, u, dt):
+    def step(self, params, x, u, dt, mode=None):
         return self.fn(params, x, u, dt)
 
-    def step_jacobians(self, params, x, u, dt):
+    def step_jacobians(self, params, x, u, dt, mode=None):
         Fx, Fu = jax.jacfwd(self.fn, argnums=(1, 2))(params, x, u, dt)
         return self.fn(params, x, u, dt), Fx, Fu
 
@@ -113,8 +163,11 @@ class Problem:
       dt: (N,) time step of each running node [s].
       cost: the :class:`~borinot_jax.costs.Cost` (per-node data + static residual stacks).
       u_lb, u_ub: (N, nu) control bounds (use +-inf for none).
-      dynamics: static dynamics object (``step``, ``step_jacobians``, ``integrate``,
-        ``difference``): :class:`RobotDynamics` or :class:`EuclideanDynamics`.
+      dynamics: static dynamics object (``step(params, x, u, dt, mode)``,
+        ``step_jacobians``, ``integrate``, ``difference``): :class:`RobotDynamics`,
+        :class:`ContactDynamics` or :class:`EuclideanDynamics`.
+      modes: per-node dynamics data with leading dimension N, passed to the step as
+        ``mode`` (:class:`ContactDynamics`: a ContactMode); None for the others.
     """
 
     x0: jax.Array
@@ -124,6 +177,7 @@ class Problem:
     u_lb: jax.Array
     u_ub: jax.Array
     dynamics: Any = static_field()
+    modes: Any = None
 
     @property
     def horizon(self) -> int:
@@ -148,17 +202,18 @@ def rollout(problem: Problem, us):
     """States (N+1, nx) obtained by integrating the dynamics from x0 under controls us."""
 
     def body(x, inputs):
-        u, dt = inputs
-        x1 = problem.dynamics.step(problem.params, x, u, dt)
+        u, dt, mode = inputs
+        x1 = problem.dynamics.step(problem.params, x, u, dt, mode)
         return x1, x1
 
-    _, xs = jax.lax.scan(body, problem.x0, (us, problem.dt))
+    _, xs = jax.lax.scan(body, problem.x0, (us, problem.dt, problem.modes))
     return jnp.concatenate([problem.x0[None], xs], axis=0)
 
 
 def gaps(problem: Problem, xs, us):
     """Dynamic defects (N+1, ndx): fs_0 = x0 (-) xs_0, fs_{k+1} = f(xs_k, us_k) (-) xs_{k+1}."""
-    nxt = jax.vmap(lambda x, u, dt: problem.dynamics.step(problem.params, x, u, dt))(xs[:-1], us, problem.dt)
+    nxt = jax.vmap(lambda x, u, dt, mode: problem.dynamics.step(problem.params, x, u, dt, mode))(
+        xs[:-1], us, problem.dt, problem.modes)
     f0 = problem.dynamics.difference(xs[0], problem.x0)
     fk = jax.vmap(problem.dynamics.difference)(xs[1:], nxt)
     return jnp.concatenate([f0[None], fk], axis=0)
@@ -180,6 +235,7 @@ def assemble_problem(
     dynamics=None,
     u_lb=None,
     u_ub=None,
+    modes=None,
 ) -> Problem:
     """Stack per-node term values into a Problem with the cost stacks' analytic Jacobians.
 
@@ -191,6 +247,8 @@ def assemble_problem(
       terminal_values: the terminal node's term values.
       dynamics: default ``RobotDynamics("euler")``.
       u_lb, u_ub: (nu,) or (N, nu) control bounds; default the robot's.
+      modes: per-node dynamics data (leading dimension N) for ``dynamics`` (e.g. the
+        ContactModes of :class:`ContactDynamics`, :func:`~borinot_jax.dynamics.contact.contact_modes`).
     """
     if not terminal.terminal:
         raise ValueError("the terminal cost stack must be built with terminal=True")
@@ -218,4 +276,5 @@ def assemble_problem(
         u_lb=cast(np.broadcast_to(lb, (N, model.nu))),
         u_ub=cast(np.broadcast_to(ub, (N, model.nu))),
         dynamics=RobotDynamics() if dynamics is None else dynamics,
+        modes=modes,
     )

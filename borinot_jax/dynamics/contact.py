@@ -150,6 +150,51 @@ class ContactState:
     gains: jax.Array
 
 
+@struct
+class ContactMode:
+    """Per-node data of a contact-dynamics step (``problem.ContactDynamics``).
+
+    Attributes:
+      state: the :class:`ContactState` held over the node's step.
+      impact: (nc,) 1 on the rows an impact hits at the end of the step (touch-down), else 0.
+      restitution: () the impact's restitution coefficient r in [0, 1].
+    """
+
+    state: ContactState
+    impact: jax.Array
+    restitution: jax.Array
+
+
+def contact_modes(contacts: ContactModel, active, position=None, rotation=None, gains=(0.0, 0.0), impact=None,
+                  restitution=0.0, dtype=jnp.float64) -> ContactMode:
+    """N stacked :class:`ContactMode` s: ``active`` (N, nc) per row or (N, n) per contact;
+    ``position`` (N, n, 3) or (n, 3), ``rotation`` (N, n, 3, 3) or (n, 3, 3) [world]; ``gains``
+    (n, 2) or (2,); ``impact`` (N, nc) (default: the rows that become active at the next node,
+    on every row active there — a touch-down stops all held rows)."""
+    act = np.asarray(active, float)
+    N = act.shape[0]
+    n, nc = len(contacts.contacts), contacts.nc
+    if act.ndim != 2 or act.shape[1] not in (n, nc):
+        raise ValueError(f"active: expected (N, {n}) or (N, {nc}), got shape {act.shape}")
+    if act.shape[1] != nc:
+        act = np.concatenate([np.repeat(act[:, [i]], c.dim, axis=1) for i, c in enumerate(contacts.contacts)], axis=1)
+    pos = np.zeros((n, 3)) if position is None else np.asarray(position, float)
+    rot = np.tile(np.eye(3), (n, 1, 1)) if rotation is None else np.asarray(rotation, float)
+    pos = np.broadcast_to(pos, (N, n, 3))
+    rot = np.broadcast_to(rot, (N, n, 3, 3))
+    g = np.broadcast_to(np.asarray(gains, float), (N, n, 2))
+    if impact is None:
+        nxt = np.concatenate([act[1:], act[-1:]], axis=0)
+        touch = np.any((nxt > 0) & (act == 0), axis=1, keepdims=True)
+        impact = np.where(touch, nxt, 0.0)
+    imp = np.asarray(impact, float)
+    if imp.shape != (N, nc):
+        raise ValueError(f"impact: expected ({N}, {nc}), got shape {imp.shape}")
+    cast = lambda a: jnp.asarray(a, dtype)  # noqa: E731
+    return ContactMode(ContactState(cast(act), cast(pos), cast(rot), cast(g)), cast(imp),
+                       cast(np.full(N, float(restitution))))
+
+
 def contact_state(contacts: ContactModel, active=True, position=None, rotation=None, gains=(0.0, 0.0),
                   dtype=jnp.float64):
     """A :class:`ContactState`; ``active`` a bool / (n,) per contact / (nc,) per row."""

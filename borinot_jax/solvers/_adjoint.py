@@ -45,7 +45,7 @@ _STAGE_HESSIANS = {
 }
 
 
-def _stage_lagrangian(problem: Problem, x, u, x_next_bar, lam_next, data, dt):
+def _stage_lagrangian(problem: Problem, x, u, x_next_bar, lam_next, data, dt, mode):
     """z_k -> dt l_k(x (+) dx, u + du) + lam_{k+1} . (f(x (+) dx, u + du) (-) x_{k+1})."""
     dyn = problem.dynamics
     ndx = lam_next.shape[-1]
@@ -53,7 +53,7 @@ def _stage_lagrangian(problem: Problem, x, u, x_next_bar, lam_next, data, dt):
     def fn(z):
         xx = dyn.integrate(x, z[:ndx])
         uu = u + z[ndx:]
-        x1 = dyn.step(problem.params, xx, uu, dt)
+        x1 = dyn.step(problem.params, xx, uu, dt, mode)
         return node_cost(problem.cost, problem.params, xx, uu, data, dt) + lam_next @ dyn.difference(x_next_bar, x1)
 
     return fn
@@ -85,7 +85,8 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     gx = jax.vmap(lambda x, g: jax.vjp(lambda d: dyn.integrate(x, d), jnp.zeros(ndx, dtype))[1](g)[0])(xs, g_xs)
 
     # Dynamics Jacobians and cost gradients at the solution, then the costates.
-    _, Fx, Fu = jax.vmap(lambda x, u, dt: dyn.step_jacobians(problem.params, x, u, dt))(xs[:-1], us, problem.dt)
+    _, Fx, Fu = jax.vmap(lambda x, u, dt, mode: dyn.step_jacobians(problem.params, x, u, dt, mode))(
+        xs[:-1], us, problem.dt, problem.modes)
 
     def cost_grad(x, u, data, dt):
         return jax.grad(lambda z: node_cost(problem.cost, problem.params, dyn.integrate(x, z[:ndx]), u + z[ndx:], data, dt))(
@@ -106,10 +107,10 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     # Exact stage Hessians of the Lagrangian (STAGE_HESSIAN: which autodiff composition).
     hessian = _STAGE_HESSIANS[STAGE_HESSIAN]
 
-    def stage_hessian(x, u, x_next, lam_next, data, dt):
-        return hessian(_stage_lagrangian(problem, x, u, x_next, lam_next, data, dt))(zeros)
+    def stage_hessian(x, u, x_next, lam_next, data, dt, mode):
+        return hessian(_stage_lagrangian(problem, x, u, x_next, lam_next, data, dt, mode))(zeros)
 
-    H = jax.vmap(stage_hessian)(xs[:-1], us, xs[1:], lam[1:], problem.cost.running, problem.dt)
+    H = jax.vmap(stage_hessian)(xs[:-1], us, xs[1:], lam[1:], problem.cost.running, problem.dt, problem.modes)
     HN = hessian(_terminal_fn(problem, xs[-1]))(jnp.zeros(ndx, dtype))
 
     # Controls on an active bound are fixed in the sensitivity problem.
@@ -166,13 +167,13 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     nu_c = mu - g_cost * lam
 
     def phi(pb: Problem):
-        def stage(x, u, x_next, lam_next, mu_next, w_k, data, dt):
-            fn = _stage_lagrangian(pb, x, u, x_next, lam_next, data, dt)
+        def stage(x, u, x_next, lam_next, mu_next, w_k, data, dt, mode):
+            fn = _stage_lagrangian(pb, x, u, x_next, lam_next, data, dt, mode)
             jvp = jax.jvp(fn, (zeros,), (w_k,))[1]
-            defect = dyn.difference(x_next, dyn.step(pb.params, x, u, dt))
+            defect = dyn.difference(x_next, dyn.step(pb.params, x, u, dt, mode))
             return jvp + mu_next @ defect - g_cost * node_cost(pb.cost, pb.params, x, u, data, dt)
 
-        total = jnp.sum(jax.vmap(stage)(xs[:-1], us, xs[1:], lam[1:], nu_c[1:], w, pb.cost.running, pb.dt))
+        total = jnp.sum(jax.vmap(stage)(xs[:-1], us, xs[1:], lam[1:], nu_c[1:], w, pb.cost.running, pb.dt, pb.modes))
         total += jax.jvp(_terminal_fn(pb, xs[-1]), (jnp.zeros(ndx, dtype),), (dxN,))[1]
         total -= g_cost * terminal_cost(pb.cost, pb.params, xs[-1])
         total += nu_c[0] @ dyn.difference(xs[0], pb.x0)

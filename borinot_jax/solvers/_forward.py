@@ -45,14 +45,14 @@ def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, cl
         return dyn.integrate(x, close * f) if close_gaps else x
 
     def node(x_next, inp):
-        x_bar, u_bar, kk, KK, f, lb, ub, dt = inp
+        x_bar, u_bar, kk, KK, f, lb, ub, dt, mode = inp
         x_try = shift(x_next, f)
         u_try = u_bar + alpha * kk + KK @ dyn.difference(x_bar, x_try)
         if clamp:
             u_try = jnp.clip(u_try, lb, ub)
-        return dyn.step(problem.params, x_try, u_try, dt), (x_try, u_try)
+        return dyn.step(problem.params, x_try, u_try, dt, mode), (x_try, u_try)
 
-    inputs = (xs[:-1], us, k, K, fs[:-1], problem.u_lb, problem.u_ub, problem.dt)
+    inputs = (xs[:-1], us, k, K, fs[:-1], problem.u_lb, problem.u_ub, problem.dt, problem.modes)
     x_last, (x_try, u_try) = jax.lax.scan(node, problem.x0, inputs, unroll=unroll)
     xs_try = jnp.concatenate([x_try, shift(x_last, fs[-1])[None]], axis=0)
     cost = total_cost(problem, xs_try, u_try)

@@ -80,12 +80,12 @@ def linearize(problem: Problem, xs, us, hessian: Hessian = Hessian.GAUSS_NEWTON,
     """Dynamics and cost derivatives at (xs (N+1, nx), us (N, nu)); ``node_loop``: :class:`NodeLoop`."""
     dyn, cost, params = problem.dynamics, problem.cost, problem.params
 
-    def node(x, u, dt, data, x_following):
-        x_next, Fx, Fu = dyn.step_jacobians(params, x, u, dt)
+    def node(x, u, dt, data, x_following, mode):
+        x_next, Fx, Fu = dyn.step_jacobians(params, x, u, dt, mode)
         return (x_next, Fx, Fu, dyn.difference(x_following, x_next),
                 node_cost_derivatives(cost, params, dyn, x, u, data, dt, hessian))
 
-    nodes = (xs[:-1], us, problem.dt, cost.running, xs[1:])
+    nodes = (xs[:-1], us, problem.dt, cost.running, xs[1:], problem.modes)
     if resolve_node_loop(node_loop) is NodeLoop.SEQUENTIAL:
         x_next, Fx, Fu, f, running = jax.lax.map(lambda a: node(*a), nodes)
     else:

@@ -94,14 +94,18 @@ class ContactDynamics:
       impacts: whether a node's step ends with the impact map of its mode's ``impact`` rows
         (x' = impact(step(x, u)); a node without impact rows is unchanged by it, exactly).
         False leaves the map out of the program.
+      derivatives: :class:`~borinot_jax.dynamics.JacobianMethod` of the contact step
+        (``structured``: implicit KKT derivatives with the analytical RNEA ones; ``autodiff``).
     """
 
     contacts: _contact.ContactModel
     integrator: Integrator = Integrator.EULER
     impacts: bool = False
+    derivatives: JacobianMethod = JacobianMethod.STRUCTURED
 
     def __post_init__(self):
         object.__setattr__(self, "integrator", parse(Integrator, self.integrator))
+        object.__setattr__(self, "derivatives", parse(JacobianMethod, self.derivatives))
 
     def step(self, params, x, u, dt, mode):
         x1 = _contact.contact_step(params, self.contacts, mode.state, x, u, dt, self.integrator)
@@ -111,15 +115,15 @@ class ContactDynamics:
         return x1
 
     def step_jacobians(self, params, x, u, dt, mode):
-        """x', Fx, Fu by forward mode on the tangent space."""
-        x_next = self.step(params, x, u, dt, mode)
-
-        def perturbed(dx, du):
-            return _state.difference(x_next, self.step(params, _state.integrate(x, dx), u + du, dt, mode))
-
-        zx, zu = jnp.zeros(params.ndx, x.dtype), jnp.zeros(params.nu, x.dtype)
-        Fx, Fu = jax.jacfwd(perturbed, argnums=(0, 1))(zx, zu)
-        return x_next, Fx, Fu
+        """x', Fx, Fu: the contact step's (``derivatives``: structured or autodiff), then the
+        impact map's Jacobian (forward mode) by the chain rule."""
+        x1, Fx, Fu = _contact.contact_step_jacobians(params, self.contacts, mode.state, x, u, dt, self.integrator,
+                                                     self.derivatives)
+        if not self.impacts:
+            return x1, Fx, Fu
+        x2, G, _, _ = _contact.impulse_step_jacobians(params, self.contacts, mode.state.replace(active=mode.impact), x1,
+                                                      mode.restitution)
+        return x2, G @ Fx, G @ Fu
 
     def integrate(self, x, dx):
         return _state.integrate(x, dx)

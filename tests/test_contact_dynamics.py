@@ -91,7 +91,8 @@ def evaluated(borinot, batch):
             J, a0 = bc.contact_kinematics(borinot, contacts, s, x[: borinot.nq], x[borinot.nq :])
             out = dict(J=J, a0=a0, dynamics=bc.contact_dynamics_jacobians(borinot, contacts, s, x, u),
                        impulse=bc.impulse_step_jacobians(borinot, contacts, s, x, r))
-            if case in STEP_CASES:  # the Euler step's Jacobians (compile time: two cases only)
+            if case in STEP_CASES:  # the reference derivatives and the Euler step's (two cases)
+                out["autodiff"] = bc.contact_dynamics_jacobians(borinot, contacts, s, x, u, "autodiff")
                 out["step_jac"] = bc.contact_step_jacobians(borinot, contacts, s, x, u, DT)
             return out
 
@@ -102,8 +103,9 @@ def evaluated(borinot, batch):
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_constrained_dynamics_and_forces_match_crocoddyl(borinot_desc, batch, evaluated, case):
-    """Acceleration, forces and their derivatives vs the differential contact model; the
-    Euler step and its Jacobians vs Crocoddyl's integrated model of it."""
+    """Acceleration, forces and their (structured) derivatives vs the differential contact
+    model; the Euler step and its Jacobians vs Crocoddyl's integrated model of it; the
+    structured derivatives vs forward mode through the solve."""
     spec = CASES[case]
     _, _, res, _ = evaluated[case]
     X, U = batch
@@ -111,6 +113,9 @@ def test_constrained_dynamics_and_forces_match_crocoddyl(borinot_desc, batch, ev
     iam = crocoddyl.IntegratedActionModelEuler(dam, DT)
     data, idata = dam.createData(), iam.createData()
     a, f, Fa_x, Fa_u, dfx, dfu = res["dynamics"]
+    if case in STEP_CASES:  # structured (default) = forward mode through the whole KKT solve
+        for ours_, ref in zip(res["dynamics"], res["autodiff"], strict=True):
+            assert rel_err(ours_, ref) < 1e-10, case
     for k, (x, u) in enumerate(zip(X, U, strict=True)):
         dam.calc(data, x, u)
         dam.calcDiff(data, x, u)
@@ -205,9 +210,9 @@ def test_released_contacts_give_the_free_dynamics(borinot, batch):
     a_free = jax.jit(jax.vmap(lambda x, u: bd.acceleration(borinot, x, u)))(X, U)
     assert rel_err(a, a_free) < 1e-12
     assert np.all(f == 0.0)
-    rk4 = jax.jit(jax.vmap(lambda x, u: (bc.contact_step(borinot, contacts, state, x, u, DT, "rk4"),
-                                         bd.rk4_step(borinot, x, u, DT))))
-    x_c, x_free = rk4(X, U)
+    steps = jax.jit(jax.vmap(lambda x, u: (bc.contact_step(borinot, contacts, state, x, u, DT),
+                                           bd.euler_step(borinot, x, u, DT))))
+    x_c, x_free = steps(X, U)
     assert np.abs(jax.vmap(bd.difference)(x_free, x_c)).max() < 1e-12
     # a per-contact schedule: the EE held, LINK1 released
     st = bc.contact_state(contacts, active=[1.0, 0.0])
@@ -215,9 +220,8 @@ def test_released_contacts_give_the_free_dynamics(borinot, batch):
 
 
 def test_contact_derivatives_match_central_differences(tree):
-    """On the random tree (every joint type), a contact step with Baumgarte terms: its Fx, Fu
-    and the force Jacobians vs central differences on the tangent space (Euler: RK4 shares
-    ``integrators.explicit_step`` with the free dynamics, checked against Crocoddyl there)."""
+    """On the random tree (every joint type), an RK4 contact step with Baumgarte terms: its
+    structured Fx, Fu and force Jacobians vs central differences on the tangent space."""
     leaf = tree.frame_names[-1]
     contacts = bc.ContactModel.of(tree, (leaf, "point", "world"))
     rng = np.random.default_rng(9)
@@ -225,15 +229,16 @@ def test_contact_derivatives_match_central_differences(tree):
     u = jnp.asarray(rng.uniform(1.0, 8.0, tree.nu))
     state = bc.contact_state_at(tree, contacts, x[: tree.nq], gains=(25.0, 4.0))
     state = state.replace(position=state.position + 0.01)  # a position error for Baumgarte
-    xn = bc.contact_step(tree, contacts, state, x, u, DT)
+    xn = bc.contact_step(tree, contacts, state, x, u, DT, "rk4")
 
     def step_and_force(dx, du):
         y = bd.integrate(x, dx)
-        return (bd.difference(xn, bc.contact_step(tree, contacts, state, y, u + du, DT)),
+        return (bd.difference(xn, bc.contact_step(tree, contacts, state, y, u + du, DT, "rk4")),
                 bc.contact_forces(tree, contacts, state, y, u + du))
 
     zx, zu = jnp.zeros(tree.ndx), jnp.zeros(tree.nu)
-    (Fx, Fu), (dfx, dfu) = jax.jit(jax.jacfwd(step_and_force, argnums=(0, 1)))(zx, zu)
+    _, Fx, Fu = jax.jit(lambda: bc.contact_step_jacobians(tree, contacts, state, x, u, DT, "rk4"))()
+    _, dfx, dfu = jax.jit(lambda: bc.contact_force_jacobians(tree, contacts, state, x, u))()
     eps = 1e-6
     fd = jax.jit(lambda dx, du: jax.tree_util.tree_map(lambda a, b: (a - b) / (2 * eps),
                                                        step_and_force(dx, du), step_and_force(-dx, -du)))

@@ -49,10 +49,12 @@ from .._choices import Integrator, parse
 from .._struct import struct
 from . import spatial as sp
 from .actuation import actuation_matrix
+from .derivatives import JacobianMethod, euler_step_jacobians_of, rk4_step_jacobians_of
 from .integrators import explicit_step
 from .kinematics import frame_jacobian_from_placements, frame_placement
 from .model import RobotModel
 from .rigid_body import crba, forward_kinematics, joint_subspace, local_placements, nonlinear_effects
+from .rnea_derivatives import inverse_dynamics, rnea_derivatives, world_kinematics
 from .state import difference, integrate
 
 
@@ -373,8 +375,18 @@ def impulse_step(model: RobotModel, contacts: ContactModel, state: ContactState,
 
 
 def contact_step_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, u, dt,
-                           integrator: Integrator = Integrator.EULER):
-    """(x' (nx,), Fx (ndx, ndx), Fu (ndx, nu)) of :func:`contact_step`."""
+                           integrator: Integrator = Integrator.EULER,
+                           method: JacobianMethod = JacobianMethod.STRUCTURED):
+    """(x' (nx,), Fx (ndx, ndx), Fu (ndx, nu)) of :func:`contact_step`; ``method``
+    ``structured`` (the chain rule of the step through :func:`contact_dynamics_jacobians`'s
+    implicit derivatives) or ``autodiff`` (forward mode through everything, the reference)."""
+    if parse(JacobianMethod, method) is JacobianMethod.STRUCTURED:
+        def derivs(y):
+            a, _, a_x, a_u, _, _ = contact_dynamics_jacobians(model, contacts, state, y, u)
+            return a, a_x, a_u
+        if parse(Integrator, integrator) is Integrator.EULER:
+            return euler_step_jacobians_of(derivs, x, dt, model.nq)
+        return rk4_step_jacobians_of(derivs, x, dt, model.nq)
     x_next = contact_step(model, contacts, state, x, u, dt, integrator)
 
     def perturbed(dx, du):
@@ -384,9 +396,24 @@ def contact_step_jacobians(model: RobotModel, contacts: ContactModel, state: Con
     return x_next, Fx, Fu
 
 
-def contact_dynamics_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, u):
+def contact_dynamics_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, u,
+                               method: JacobianMethod = JacobianMethod.STRUCTURED):
     """(a, f, da/dx (nv, ndx), da/du (nv, nu), df/dx (nc, ndx), df/du (nc, nu)) at (x, u):
-    Crocoddyl's differential model's ``xout``, ``Fx``, ``Fu``, ``df_dx``, ``df_du``."""
+    Crocoddyl's differential model's ``xout``, ``Fx``, ``Fu``, ``df_dx``, ``df_du``.
+
+    ``structured``: implicit differentiation of the KKT conditions at the solution (a, f),
+    with J_m = diag(active) J and E = diag(damping + 1 - active)::
+
+        r1 = ID(q, v, a) - B u - J_m(q)^T f = 0,   r2 = J_m(q) a + a0_m(q, v) + E f = 0,
+        [[M, -J_m^T], [J_m, E]] d(a, f) = -(dr1, dr2)
+
+    with the analytical RNEA derivatives for dID (:mod:`.rnea_derivatives`), forward mode for
+    the constraint's own terms (d(J^T f)/dq, d(J a + a0)/dx at fixed a and f: kinematics only)
+    and the system solved by the Cholesky factors of M and of the Delassus matrix.
+    ``autodiff``: forward mode through the whole solve (the reference).
+    """
+    if parse(JacobianMethod, method) is JacobianMethod.STRUCTURED:
+        return _contact_dynamics_jacobians_structured(model, contacts, state, x, u)
 
     def both(dx, du):
         return contact_dynamics(model, contacts, state, integrate(x, dx), u + du)
@@ -395,6 +422,39 @@ def contact_dynamics_jacobians(model: RobotModel, contacts: ContactModel, state:
     (da_dx, da_du), (df_dx, df_du) = jax.jacfwd(both, argnums=(0, 1))(zx, zu)
     a, f = both(zx, zu)
     return a, f, da_dx, da_du, df_dx, df_du
+
+
+def _contact_dynamics_jacobians_structured(model, contacts, state, x, u):
+    nq, nv = model.nq, model.nv
+    q, v = x[:nq], x[nq:]
+    B = actuation_matrix(model)
+    wk = world_kinematics(model, q, v)
+    L = linalg.cholesky(wk.M)
+    act = state.active
+    J, a0 = contact_kinematics(model, contacts, state, q, v)
+    Jm = act[:, None] * J
+    a_free = linalg.cho_solve(L, B @ u - inverse_dynamics(model, wk, v, jnp.zeros_like(v)))
+    MinvJt = linalg.cho_solve(L, Jm.T)
+    LD = linalg.cholesky(Jm @ MinvJt + jnp.diag(contacts.damping + (1.0 - act)))
+    f = linalg.cho_solve(LD, act * (-a0 - J @ a_free))
+    a = a_free + MinvJt @ f
+    _, dID_dq, dID_dv = rnea_derivatives(model, wk, v, a)
+
+    def constraint_terms(dq, dv):  # at fixed (a, f), on the tangent at x
+        y = integrate(x, jnp.concatenate([dq, dv]))
+        Jy, a0y = contact_kinematics(model, contacts, state, y[:nq], y[nq:])
+        return Jy.T @ (act * f), act * (Jy @ a + a0y)
+
+    zeros = jnp.zeros(nv, x.dtype)
+    (JTf_q, _), (c_q, c_v) = jax.jacfwd(constraint_terms, argnums=(0, 1))(zeros, zeros)
+    nc = J.shape[0]
+    R1 = jnp.concatenate([JTf_q - dID_dq, -dID_dv, B], axis=1)  # -(dr1/dx, dr1/du)
+    R2 = -jnp.concatenate([c_q, c_v, jnp.zeros((nc, model.nu), x.dtype)], axis=1)  # -(dr2/...)
+    MinvR1 = linalg.cho_solve(L, R1)
+    df = linalg.cho_solve(LD, R2 - Jm @ MinvR1)
+    da = MinvR1 + MinvJt @ df
+    ndx = 2 * nv
+    return a, f, da[:, :ndx], da[:, ndx:], df[:, :ndx], df[:, ndx:]
 
 
 def contact_force_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, u):

@@ -82,9 +82,15 @@ def _integrate_x_jacobians(x, dx, nv):
 
 def euler_step_jacobians(model: RobotModel, x, u, dt):
     """Semi-implicit Euler step and its Jacobians (structured). -> (x', Fx, Fu)."""
-    nq, nv = model.nq, model.nv
+    return euler_step_jacobians_of(lambda y: acceleration_derivatives(model, y, u), x, dt, model.nq)
+
+
+def euler_step_jacobians_of(acceleration_derivatives_of, x, dt, nq: int):
+    """(x', Fx, Fu) of a semi-implicit Euler step, given ``y -> (a, da/dy, da/du)`` (any
+    dynamics whose acceleration has tangent-space derivatives, e.g. with contacts)."""
+    nv = x.shape[-1] - nq
     v = x[nq:]
-    a, a_x, a_u = acceleration_derivatives(model, x, u)
+    a, a_x, a_u = acceleration_derivatives_of(x)
     dx = jnp.concatenate([(v + a * dt) * dt, a * dt])
     x_next = integrate(x, dx)
     eye = jnp.eye(2 * nv, dtype=x.dtype)
@@ -99,12 +105,18 @@ def euler_step_jacobians(model: RobotModel, x, u, dt):
 
 def rk4_step_jacobians(model: RobotModel, x, u, dt):
     """RK4 step and its Jacobians (structured chain rule through the 4 stages)."""
-    nq, nv = model.nq, model.nv
+    return rk4_step_jacobians_of(lambda y: acceleration_derivatives(model, y, u), x, dt, model.nq)
+
+
+def rk4_step_jacobians_of(acceleration_derivatives_of, x, dt, nq: int):
+    """(x', Fx, Fu) of an RK4 step, given ``y -> (a, da/dy, da/du)`` (see
+    :func:`euler_step_jacobians_of`)."""
+    nv = x.shape[-1] - nq
     ndx = 2 * nv
     eye = jnp.eye(ndx, dtype=x.dtype)
 
     def stage(y):
-        a, a_y, a_u = acceleration_derivatives(model, y, u)
+        a, a_y, a_u = acceleration_derivatives_of(y)
         k = jnp.concatenate([y[nq:], a])
         # d k / d y (tangent at y) and d k / d u
         k_y = jnp.concatenate([eye[nv:], a_y], axis=0)

@@ -34,6 +34,22 @@ class Integrator(enum.StrEnum):
     RK4 = "rk4"
 
 
+class ContactType(enum.StrEnum):
+    """A rigid contact: ``point`` (the frame's origin is held, 3 rows) or ``placement`` (the
+    frame, 6 rows)."""
+
+    POINT = "point"
+    PLACEMENT = "placement"
+
+
+class ContactAxes(enum.StrEnum):
+    """Axes of a contact's rows and forces: ``local`` (the frame's) or ``world`` (world-aligned
+    axes at the frame's origin; Pinocchio ``LOCAL_WORLD_ALIGNED``)."""
+
+    LOCAL = "local"
+    WORLD = "world"
+
+
 class StageKind(enum.StrEnum):
     """A mission stage: ``navigation`` (getting somewhere) or ``task`` (doing something there)."""
 

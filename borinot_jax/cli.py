@@ -485,6 +485,9 @@ def cmd_simulate(args) -> int:
         from .missions import load_mission
 
         spec = load_mission(args.mission)
+        if spec.contacts:
+            raise ConfigError(spec.source, "contacts", "the closed loop does not follow contact phases yet (MPC and "
+                              "MuJoCo contacts: issue 18); `borinot solve` plans them")
         if args.integrator is not None and args.integrator != spec.integrator:
             import dataclasses
 

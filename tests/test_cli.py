@@ -215,6 +215,12 @@ def test_bad_plant_and_mpc_options_exit_2_before_solving(no_jax, capsys, options
     assert message in one_error_line(capsys.readouterr().err)
 
 
+def test_simulating_a_contact_mission_is_refused_before_solving(no_jax, capsys):
+    assert cli.main(["simulate", "perch"]) == cli.EXIT_BAD_INPUT
+    line = one_error_line(capsys.readouterr().err)
+    assert "contacts: the closed loop does not follow contact phases yet" in line and "perch.yaml" in line
+
+
 # -- a fast stand-in for the solver: output paths, the control bounds -----------------------
 
 def fake_solver(us_offset=0.0):

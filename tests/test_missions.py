@@ -35,7 +35,7 @@ def solved(specs, borinot):
 
 def test_library_is_complete(specs):
     expected = {"hover", "sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0", "ee_hold", "passthrough", "bench_sagittal",
-                "sagittal_tail_2.0", "sagittal_tail_1.8", "sagittal_tail_1.6", "coronal_tail_2.0"}
+                "sagittal_tail_2.0", "sagittal_tail_1.8", "sagittal_tail_1.6", "coronal_tail_2.0", "perch"}
     assert expected <= set(specs)
     assert specs["bench_sagittal"].n_nodes == 255
     assert [s.nodes for s in specs["bench_sagittal"].stages] == [100, 30, 100, 25]
@@ -75,6 +75,26 @@ def test_waypoints_are_reached(solved):
     k0 = m.spec.stages[0].nodes
     p_ee = np.stack([np.asarray(bd.frame_placement(m.model, jnp.asarray(x[:9]), ee)[1]) for x in xs[k0 : k0 + 25]])
     np.testing.assert_allclose(p_ee, np.tile([0.8, -0.0593, 0.4], (25, 1)), atol=0.03)
+
+
+def test_perch_holds_the_tip_through_a_touch_down(solved):
+    """The perch mission (contacts): the tip is still from the touch-down to the release, the
+    contact force is zero off the wall, and the one impact is the touch-down's."""
+    from borinot_jax.dynamics import contact as bc
+
+    m, sol = solved["perch"]
+    dyn, modes = m.problem.dynamics, m.problem.modes
+    assert dyn.impacts and np.nonzero(np.asarray(modes.impact).sum(axis=1))[0].tolist() == [39]
+    xs, _ = m.trim(sol.xs, sol.us)
+    held = np.asarray(modes.state.active[: m.n_nodes, 0]) > 0
+    k = np.nonzero(held)[0]
+    assert k[0] == 40 and k[-1] == 89  # touch (one node, taken from perch by the waypoint rule) + perch
+    tip = np.stack([np.asarray(bd.frame_placement(m.model, jnp.asarray(x[:9]), m.model.frame_id("flying_arm_2__ee"))[1])
+                    for x in xs[k[0] : k[-1] + 2]])
+    assert np.abs(tip - tip[0]).max() < 5e-4  # the drift of the discrete constraint (Kd only): 0.23 mm
+    np.testing.assert_allclose(tip[0], [0.40, -0.0593, -0.30], atol=0.02)  # the soft touch waypoint
+    f = jax.vmap(lambda x, u, s: bc.contact_forces(m.model, dyn.contacts, s, x, u))(sol.xs[:-1], sol.us, modes.state)
+    assert np.all(np.asarray(f)[: m.n_nodes][~held] == 0.0) and np.abs(np.asarray(f)[k]).max() > 1.0
 
 
 def test_bench_sagittal_yaml_equals_crocoddyl(solved, borinot_desc):
@@ -158,6 +178,17 @@ BAD = [
     ("stages not a list", GOOD.split("stages:")[0] + "stages: {go: 1}\n", "stages", "expected a list"),
     ("override changes the kind", GOOD + "  - {name: end, duration_s: 0.2, costs: {reg_state: {kind: control}}}\n",
      "stages[2].costs.reg_state", "cannot change the kind"),
+    ("unknown contact in a stage", GOOD.replace("kind: task", "kind: task\n    contacts: [tip]"), "stages[1].contacts[0]",
+     "unknown contact 'tip'"),
+    ("contact on an unknown frame", GOOD + "contacts:\n  tip: {frame: flying_arm_2__ef}\n", "contacts.tip.frame",
+     "did you mean"),
+    ("unknown contact type", GOOD + "contacts:\n  tip: {frame: flying_arm_2__ee, type: line}\n", "contacts.tip.type",
+     "expected one of"),
+    ("orientation of a point contact", GOOD + "contacts:\n  tip: {frame: flying_arm_2__ee, orientation_rpy_deg: [0, 0, 0]}\n",
+     "contacts.tip.orientation_rpy_deg", "placement contact"),
+    ("negative Baumgarte gain", GOOD + "contacts:\n  tip: {frame: flying_arm_2__ee, baumgarte_gains: [-1, 20]}\n",
+     "contacts.tip.baumgarte_gains", ">= 0"),
+    ("restitution above 1", GOOD + "impact_restitution: 1.5\n", "impact_restitution", "1"),
 ]
 
 

@@ -38,14 +38,13 @@ constrained dynamics for a rail, and against central differences.
 from __future__ import annotations
 
 import dataclasses
-import enum
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import linalg
-from .._choices import Integrator, parse
+from .._choices import ContactAxes, ContactType, Integrator, parse
 from .._struct import struct
 from . import spatial as sp
 from .actuation import actuation_matrix
@@ -56,21 +55,6 @@ from .model import RobotModel
 from .rigid_body import crba, forward_kinematics, joint_subspace, local_placements, nonlinear_effects
 from .rnea_derivatives import inverse_dynamics, rnea_derivatives, world_kinematics
 from .state import difference, integrate
-
-
-class ContactType(enum.StrEnum):
-    """``point``: the frame's origin is held (3 rows); ``placement``: the frame (6 rows)."""
-
-    POINT = "point"
-    PLACEMENT = "placement"
-
-
-class ContactAxes(enum.StrEnum):
-    """Axes of a contact's rows and forces: ``local`` (the frame's) or ``world`` (world-aligned
-    axes at the frame's origin; Pinocchio ``LOCAL_WORLD_ALIGNED``)."""
-
-    LOCAL = "local"
-    WORLD = "world"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,9 +22,12 @@ import numpy as np
 from .._choices import SolverKind, StageKind
 from ..costs import CostStack, TermValues, make_residual
 from ..costs.residuals import KINDS
+from ..dynamics import contact as _contact
 from ..dynamics import hover_controls
+from ..dynamics.kinematics import frame_placement
 from ..dynamics.model import RobotModel, build_model
-from ..problem import Problem, RobotDynamics, assemble_problem
+from ..dynamics.spatial import quat_to_rot
+from ..problem import ContactDynamics, Problem, RobotDynamics, assemble_problem
 from .schema import MissionSpec, TermSpec
 
 DEFAULT_BUCKET = 64
@@ -216,10 +219,47 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
     n_pad = int(np.ceil(n / bucket) * bucket) if bucket > 1 else n
     dt = [spec.dt] * n + [0.0] * (n_pad - n)
     values += [{}] * (n_pad - n)
+    dynamics, modes = contact_schedule(spec, model, n_pad)
     problem = assemble_problem(model, x0, dt, run_stack, values, term_stack, _values(term_slots, u_hover),
-                               dynamics=RobotDynamics(spec.integrator))
+                               dynamics=dynamics, modes=modes)
     xs_init, us_init = warm_start(spec, model, u_hover, n_pad)
     return CompiledMission(spec, problem, model, n, xs_init, us_init, u_hover, slots)
+
+
+def contact_schedule(spec: MissionSpec, model: RobotModel, n_pad: int):
+    """(dynamics, modes) of a mission: free :class:`RobotDynamics` and no modes without
+    ``contacts``; else :class:`ContactDynamics` of the declared contacts and one
+    :class:`~borinot_jax.dynamics.contact.ContactMode` per running node (the stage's held
+    contacts; padding nodes keep the last node's; the step into a stage whose contacts start
+    ends with the impact map on the rows held there, with the mission's restitution).
+
+    What is structure (a change compiles): the declared contacts (frames, types, axes) and
+    whether the mission has a touch-down; what is data: the schedule, references, gains,
+    restitution.
+    """
+    if not spec.contacts:
+        return RobotDynamics(spec.integrator), None
+    contacts = _contact.ContactModel(tuple(_contact.ContactFrame(c.name, model.frame_id(c.frame), c.type, c.axes)
+                                           for c in spec.contacts))
+    q0 = jnp.asarray(spec.x0[: model.nq], model.dtype)
+    positions, rotations = [], []
+    for c in spec.contacts:
+        R, p = frame_placement(model, q0, model.frame_id(c.frame))
+        positions.append(np.asarray(p) if c.position is None else c.position)
+        rotations.append(np.asarray(R) if c.orientation is None else np.asarray(quat_to_rot(jnp.asarray(c.orientation))))
+    names = [c.name for c in spec.contacts]
+    active = np.zeros((n_pad, len(names)))
+    k = 0
+    for st in spec.stages:
+        for name in st.contacts:
+            active[k : k + st.nodes, names.index(name)] = 1.0
+        k += st.nodes
+    active[k:] = active[k - 1]
+    modes = _contact.contact_modes(contacts, active, position=np.stack(positions), rotation=np.stack(rotations),
+                                   gains=np.array([c.gains for c in spec.contacts]), restitution=spec.restitution,
+                                   dtype=model.dtype)
+    impacts = bool(np.any(np.asarray(modes.impact) > 0))
+    return ContactDynamics(contacts, spec.integrator, impacts=impacts), modes
 
 
 def compile_for_store(spec: MissionSpec, solver, store, model: RobotModel | None = None, *,

@@ -47,11 +47,11 @@ from typing import Any
 
 import numpy as np
 
-from .._choices import Activation, Integrator, SolverKind, StageKind
+from .._choices import Activation, ContactAxes, ContactType, Integrator, SolverKind, StageKind
 from .._validate import MAX_ITERATIONS, MAX_RUNNING_NODES, ConfigError, Node, did_you_mean, load_yaml
 from ..costs.residuals import KINDS, REGISTRY, RobotFacts, TermInput, read_state
+from ..costs.residuals.base import orientation as orientation_of
 from ..dynamics.description import RobotDescription, load_description
-
 
 _COMMON_TERM_KEYS = ("kind", "weight", "activation", "activation_weights")
 
@@ -104,6 +104,28 @@ class StageSpec:
     kind: StageKind
     terms: tuple[TermSpec, ...]
     nodes: int  # running nodes this stage contributes (after the waypoint rule)
+    contacts: tuple[str, ...] = ()  # the declared contacts that hold during the stage
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactSpec:
+    """A declared rigid contact (``contacts`` of a mission file), SI units.
+
+    Attributes:
+      name: its label (stages name it in their ``contacts`` list). frame: the robot's frame.
+      type: point (3 rows) or placement (6). axes: of its rows and forces.
+      gains: Baumgarte (Kp [1/s^2], Kd [1/s]).
+      position: (3,) world reference [m], or None: the frame's position at the initial state.
+      orientation: (4,) xyzw reference of a placement, or None: the frame's at the initial state.
+    """
+
+    name: str
+    frame: str
+    type: ContactType
+    axes: ContactAxes
+    gains: tuple[float, float]
+    position: np.ndarray | None
+    orientation: np.ndarray | None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,6 +163,8 @@ class MissionSpec:
     solver_kind: SolverKind = SolverKind.BOX_FDDP
     solver_options: tuple[tuple[str, float], ...] = ()  # further solver settings (reg_init, reg_max)
     initial_guess: InitialGuess = InitialGuess()
+    contacts: tuple[ContactSpec, ...] = ()
+    restitution: float = 0.0  # of the impacts at touch-downs (a stage whose contacts start)
 
     @property
     def n_nodes(self) -> int:
@@ -230,7 +254,38 @@ def _merge_terms(base: dict[str, Node], overrides: Node | None) -> dict[str, Nod
 # ---------------------------------------------------------------------------------------
 
 _TOP_KEYS = ("name", "description", "robot", "dt_s", "integrator", "initial_state", "defaults", "stages", "terminal", "solver",
-             "initial_guess")
+             "initial_guess", "contacts", "impact_restitution")
+_CONTACT_KEYS = ("frame", "type", "axes", "baumgarte_gains", "position_m", "orientation_rpy_deg", "orientation_quat_xyzw")
+DEFAULT_BAUMGARTE_GAINS = (0.0, 20.0)  # Kp [1/s^2], Kd [1/s]: damp the contact velocity
+
+
+def read_contacts(node: Node, robot: RobotInfo) -> tuple[ContactSpec, ...]:
+    """The ``contacts`` block: name -> {frame, type, axes, baumgarte_gains, position_m, ...}."""
+    out = []
+    for name, cn in node.items():
+        ck = cn.mapping(required=("frame",), optional=_CONTACT_KEYS)
+        frame = ck["frame"].string()
+        if frame not in robot.frames:
+            raise ck["frame"].error(f"unknown frame {frame!r}{did_you_mean(frame, robot.frames)}; frames: "
+                                    f"{', '.join(robot.frames)}")
+        ctype = ck["type"].choice(ContactType) if "type" in ck else ContactType.POINT
+        axes = ck["axes"].choice(ContactAxes) if "axes" in ck else ContactAxes.WORLD
+        gains = DEFAULT_BAUMGARTE_GAINS
+        if "baumgarte_gains" in ck:
+            g = ck["baumgarte_gains"].vector(2)
+            if min(g) < 0:
+                raise ck["baumgarte_gains"].error(f"expected gains [Kp 1/s^2, Kd 1/s] >= 0, got {list(g)}")
+            gains = (float(g[0]), float(g[1]))
+        position = np.array(ck["position_m"].vector(3)) if "position_m" in ck else None
+        orientation = None
+        if "orientation_rpy_deg" in ck or "orientation_quat_xyzw" in ck:
+            if ctype is not ContactType.PLACEMENT:
+                key = "orientation_rpy_deg" if "orientation_rpy_deg" in ck else "orientation_quat_xyzw"
+                raise ck[key].error("an orientation is only for a placement contact (type: placement)")
+            orientation = orientation_of(ck, "orientation_rpy_deg", "orientation_quat_xyzw", cn)
+        out.append(ContactSpec(name, frame, ctype, axes, gains, position, orientation))
+    return tuple(out)
+
 _SOLVER_KEYS = ("kind", "max_iter", "th_stop", "reg_init", "reg_max")
 
 
@@ -257,11 +312,14 @@ def load_mission_file(file: str | Path) -> MissionSpec:
     check_hover(robot_node, desc, x0)
 
     defaults = dict(keys["defaults"].items()) if "defaults" in keys else {}
+    contacts = read_contacts(keys["contacts"], robot) if "contacts" in keys else ()
+    declared = tuple(c.name for c in contacts)
+    restitution = keys["impact_restitution"].number(min=0.0, max=1.0) if "impact_restitution" in keys else 0.0
     stage_nodes = keys["stages"].sequence(min_len=1)
     names: set[str] = set()
     raw = []
     for node in stage_nodes:
-        sk = node.mapping(required=("name", "duration_s"), optional=("kind", "costs"))
+        sk = node.mapping(required=("name", "duration_s"), optional=("kind", "costs", "contacts"))
         sname = sk["name"].string()
         if sname in names:
             raise sk["name"].error(f"duplicate stage name {sname!r}")
@@ -276,7 +334,16 @@ def load_mission_file(file: str | Path) -> MissionSpec:
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
             raise sk["duration_s"].error(f"expected a multiple of dt_s = {dt:g} s, got {duration:g}")
         skind = sk["kind"].choice(StageKind) if "kind" in sk else StageKind.NAVIGATION
-        raw.append((sname, duration, int(round(steps)), skind, _merge_terms(defaults, sk.get("costs")), node))
+        held = ()
+        if "contacts" in sk:
+            held = tuple(c.string() for c in sk["contacts"].sequence())
+            for c, cnode in zip(held, sk["contacts"].sequence(), strict=True):
+                if c not in declared:
+                    raise cnode.error(f"unknown contact {c!r}{did_you_mean(c, declared)}; declared in 'contacts': "
+                                      f"{', '.join(declared) or 'none'}")
+            if len(set(held)) != len(held):
+                raise sk["contacts"].error(f"a contact is named twice: {list(held)}")
+        raw.append((sname, duration, int(round(steps)), skind, _merge_terms(defaults, sk.get("costs")), node, held))
 
     # Waypoint rule (eagle-mpc's): a zero-duration stage is one node; the next stage loses one.
     counts = [r[2] for r in raw]
@@ -290,9 +357,9 @@ def load_mission_file(file: str | Path) -> MissionSpec:
         raise keys["stages"].error("the mission has no running node (all durations are 0)")
 
     stages = []
-    for (sname, duration, _, skind, term_nodes, node), n in zip(raw, counts):
+    for (sname, duration, _, skind, term_nodes, node, held), n in zip(raw, counts):
         terms = tuple(read_term(t, tn, robot, x0) for t, tn in term_nodes.items())
-        stages.append(StageSpec(sname, duration, skind, terms, n))
+        stages.append(StageSpec(sname, duration, skind, terms, n, held))
 
     last_terms = raw[-1][4]
     if "terminal" in keys:
@@ -315,7 +382,7 @@ def load_mission_file(file: str | Path) -> MissionSpec:
     name = keys["name"].string() if "name" in keys else file.stem
     description = keys["description"].string() if "description" in keys else ""
     return MissionSpec(name, description, str(file), robot, dt, integrator, x0, tuple(stages), terminal, max_iter, th_stop,
-                       tuple(defaults), kind, options, guess)
+                       tuple(defaults), kind, options, guess, contacts, restitution)
 
 
 # ---------------------------------------------------------------------------------------

@@ -178,6 +178,9 @@ def cmd_fly(args) -> int:
             spec = None
         else:
             spec = load_mission(args.mission)
+            if spec.contacts:
+                raise ConfigError(spec.source, "contacts", "the runtime does not fly contact phases yet (issue 18); "
+                                  "`borinot solve` plans them")
     except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
     from borinot_jax._cpu import configure_cpu_process

@@ -400,8 +400,14 @@ def cmd_solve(args) -> int:
     a = analyse(m, xs, us, spec.dt, power)
     summary = a.summary()
     metadata.update(summary)
+    forces = mission.contact_forces(xs, us)
+    contact_arrays = {}
+    if forces is not None:
+        contact_arrays = dict(contact_forces=forces[0], contact_active=forces[1])
+        metadata["contacts"] = mission.contact_table()
     try:
-        out = trajectory.save_trajectory(out_path, xs, us, spec.dt, t=mission.times, K=K, metadata=metadata)
+        out = trajectory.save_trajectory(out_path, xs, us, spec.dt, t=mission.times, K=K, metadata=metadata,
+                                         **contact_arrays)
     except OSError as err:
         return _fail(f"--out: cannot write {out_path}: {err.strerror or err}", EXIT_BAD_INPUT)
     energy = "" if power is None else (f"energy {summary['energy_kj']:.2f} kJ, "
@@ -415,6 +421,11 @@ def cmd_solve(args) -> int:
         try:
             plots = [str(p) for p in mission_figures(a, stages, plot_dir, spec.name, np.asarray(m.thrust_bounds),
                                                      np.asarray(m.torque_bounds), m.joint_names)]
+            if forces is not None:
+                from .plots import contact_figure
+
+                plots.append(str(contact_figure(mission.times[:-1], *forces, mission.contact_table(), stages,
+                                                plot_dir / "contact_forces.png", spec.name)))
         except OSError as err:
             return _fail(f"--plot: cannot write the figures into {plot_dir}: {err.strerror or err}", EXIT_BAD_INPUT)
         log(f"figures: {', '.join(plots)}")

@@ -122,6 +122,33 @@ def mission_figures(a: TrajectoryAnalysis, stages, out_dir, title: str, thrust_b
     return paths
 
 
+def contact_figure(t, forces, active, contacts, stages, path, title: str) -> Path:
+    """Contact forces of a solved mission, one panel per declared contact, its contact phases
+    shaded.
+
+    Args:
+      t: (N,) node times [s]. forces, active: (N, nc) (``trajectory`` ``contact_forces``,
+        ``contact_active``). contacts: [(name, frame, type, axes, first row, rows)].
+      stages: [(name, t_start, t_end, kind)].
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(contacts), 1, figsize=(8, 2.6 * len(contacts)), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for ax, (name, frame, ctype, axes_kind, start, rows) in zip(axes, contacts, strict=True):
+        held = active[:, start] > 0
+        for k in np.nonzero(held)[0]:
+            ax.axvspan(t[k], t[k] + (t[1] - t[0] if len(t) > 1 else 0.0), color="tab:green", alpha=0.15, lw=0, zorder=1)
+        labels = ("f_x", "f_y", "f_z", "n_x", "n_y", "n_z")[:rows]
+        for j in range(rows):
+            unit = "N" if j < 3 else "N m"
+            ax.step(t, forces[:, start + j], where="post", lw=1, label=f"{labels[j]} [{unit}]")
+        ax.set_ylabel(f"{name} ({ctype}, {axes_kind})")
+        ax.set_title(f"{frame}: contact force (held: green)", fontsize=9)
+        ax.legend(loc="upper right", fontsize=7, ncol=min(rows, 6))
+    fig.suptitle(f"{title}: contact forces")
+    return _finish(fig, axes, stages, path)
+
+
 def comparison_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], ylabel: str, path, title: str, normalise: bool = False):
     """Several labelled (t, y) curves on one axis; optional time normalised to [0, 1]."""
     plt = _pyplot()

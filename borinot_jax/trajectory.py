@@ -23,6 +23,10 @@ us        (N, nu)          controls held over each node, u = [rotor thrusts (nr)
 t         (N+1,)           node times [s]
 dt        ()               node time step [s]
 K         (N, nu, ndx)     optional: feedback gains, u = us[k] + K[k] (x (-) xs[k])
+contact_forces (N, nc)     optional (missions with ``contacts``): the contact forces at
+                           each node [N] (a placement contact's rows: force [N], moment
+                           [N m]), in each contact's axes; 0 on released rows
+contact_active (N, nc)     optional, with contact_forces: 1 where the row holds
 ========= ================ ===========================================================
 
 The metadata that ``borinot solve`` writes (:func:`solution_metadata`, plus the CLI's
@@ -34,7 +38,8 @@ interrupted with Ctrl-C, whose ``status`` is ``INTERRUPTED``):
 ``mission``, ``source`` (mission file), ``robot``, ``status`` (a
 :class:`~borinot_jax.solvers.Status` name), ``cost``, ``iterations``, ``integrator``,
 ``dt_s``, ``state_layout``, ``control_layout``, ``joint_names``, ``rotor_names``, ``stages``
-([name, start [s], end [s], kind] per stage).
+([name, start [s], end [s], kind] per stage); with contacts also ``contacts`` ([name, frame,
+type, axes, first row, rows] per declared contact).
 
 **Closed-loop log** (:func:`save_closed_loop`, :func:`load_closed_loop`), version 1; K plant
 steps, M MPC ticks, L tracking-controller updates:
@@ -104,6 +109,8 @@ class Trajectory:
     dt: float
     metadata: dict
     K: np.ndarray | None = None
+    contact_forces: np.ndarray | None = None
+    contact_active: np.ndarray | None = None
 
     @property
     def n_nodes(self) -> int:
@@ -134,7 +141,8 @@ class ClosedLoopLog:
 # -- trajectories ------------------------------------------------------------------------------
 
 
-def save_trajectory(path, xs, us, dt: float, *, t=None, K=None, metadata: dict | None = None) -> Path:
+def save_trajectory(path, xs, us, dt: float, *, t=None, K=None, metadata: dict | None = None,
+                    contact_forces=None, contact_active=None) -> Path:
     """Write a trajectory file (format in the module docstring); returns its path.
 
     Args:
@@ -142,6 +150,7 @@ def save_trajectory(path, xs, us, dt: float, *, t=None, K=None, metadata: dict |
       xs: (N+1, nx) states; us: (N, nu) controls; dt: node time step [s].
       t: (N+1,) node times [s] (default ``arange(N+1) * dt``).
       K: optional (N, nu, ndx) feedback gains.
+      contact_forces, contact_active: optional (N, nc) contact forces and row activity.
       metadata: JSON-serialisable mapping (e.g. :func:`solution_metadata`); the keys
         ``format`` and ``format_version`` are the writer's and are dropped.
 
@@ -153,6 +162,11 @@ def save_trajectory(path, xs, us, dt: float, *, t=None, K=None, metadata: dict |
               "dt": np.asarray(dt, dtype=float)}
     if K is not None:
         arrays["K"] = np.asarray(K)
+    if (contact_forces is None) != (contact_active is None):
+        raise ValueError("save_trajectory: contact_forces and contact_active go together")
+    if contact_forces is not None:
+        arrays["contact_forces"] = np.asarray(contact_forces, float)
+        arrays["contact_active"] = np.asarray(contact_active, float)
     problem = _trajectory_shape_problem(arrays)
     if problem:
         raise ValueError(f"save_trajectory: {problem[0]}: {problem[1]}")
@@ -168,12 +182,13 @@ def load_trajectory(path) -> Trajectory:
       FileNotFoundError: no such file.
     """
     arrays, metadata = _read(path, TRAJECTORY_FORMAT, FORMAT_VERSION, required=("xs", "us", "t", "dt"),
-                              optional=("K",))
+                              optional=("K", "contact_forces", "contact_active"))
     problem = _trajectory_shape_problem(arrays)
     if problem:
         raise TrajectoryFileError(path, *problem)
     return Trajectory(xs=arrays["xs"], us=arrays["us"], t=arrays["t"], dt=float(arrays["dt"]), metadata=metadata,
-                      K=arrays.get("K"))
+                      K=arrays.get("K"), contact_forces=arrays.get("contact_forces"),
+                      contact_active=arrays.get("contact_active"))
 
 
 def solution_metadata(mission, solution) -> dict:
@@ -210,6 +225,15 @@ def _trajectory_shape_problem(a: dict) -> tuple[str, str] | None:
     K = a.get("K")
     if K is not None and (K.ndim != 3 or K.shape[:2] != us.shape or not np.issubdtype(K.dtype, np.floating)):
         return "K", f"expected a float array (N, nu, ndx) = ({n}, {us.shape[1]}, ndx), got {_describe(K)}"
+    F, A = a.get("contact_forces"), a.get("contact_active")
+    if (F is None) != (A is None):
+        return ("contact_active" if A is None else "contact_forces"), "expected contact_forces and contact_active together"
+    if F is not None:
+        for key, v in (("contact_forces", F), ("contact_active", A)):
+            if v.ndim != 2 or v.shape[0] != n or not np.issubdtype(v.dtype, np.floating):
+                return key, f"expected a float array (N, nc) with N = {n}, got {_describe(v)}"
+        if A.shape != F.shape:
+            return "contact_active", f"expected the shape of contact_forces {F.shape}, got {A.shape}"
     return None
 
 

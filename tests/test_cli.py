@@ -256,6 +256,21 @@ def test_out_folder_and_suffix_and_the_reported_path(tmp_path, capsys, monkeypat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hover.npz", "new", "traj.npz"]  # no temporary files left
 
 
+def test_a_contact_mission_saves_its_contact_forces_and_plots_them(tmp_path, capsys, monkeypatch):
+    from borinot_jax import solvers
+
+    monkeypatch.setattr(solvers, "solve_with_progress", fake_solver())
+    out = tmp_path / "perch.npz"
+    assert cli.main(["solve", "perch", "--out", str(out), "--plot", str(tmp_path / "fig"), "--json", "--quiet"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    traj = load_trajectory(out)
+    assert traj.contact_forces.shape == traj.contact_active.shape == (155, 3)
+    assert traj.metadata["contacts"] == [["tip", "flying_arm_2__ee", "point", "world", 0, 3]]
+    held = traj.contact_active[:, 0] > 0
+    assert held.sum() == 50 and np.all(traj.contact_forces[~held] == 0.0)
+    assert str(tmp_path / "fig" / "contact_forces.png") in summary["plots"]
+
+
 def test_saved_controls_are_never_outside_their_bounds(tmp_path, capsys, monkeypatch):
     from borinot_jax import solvers
 

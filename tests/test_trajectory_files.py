@@ -52,6 +52,17 @@ def test_overwrite_is_atomic_and_keeps_the_old_file_on_failure(tmp_path):
     assert tr.load_trajectory(path).metadata["run"] == 2
 
 
+def test_contact_forces_round_trip(tmp_path):
+    xs, us, _ = arrays()
+    F, A = np.arange(15.0).reshape(5, 3), np.tile([[0.0], [1.0]], (3, 3))[:5]
+    back = tr.load_trajectory(tr.save_trajectory(tmp_path / "c.npz", xs, us, 0.02, contact_forces=F, contact_active=A))
+    np.testing.assert_array_equal(back.contact_forces, F)
+    np.testing.assert_array_equal(back.contact_active, A)
+    assert tr.load_trajectory(tr.save_trajectory(tmp_path / "n.npz", xs, us, 0.02)).contact_forces is None
+    with pytest.raises(ValueError, match="together"):
+        tr.save_trajectory(tmp_path / "bad.npz", xs, us, 0.02, contact_forces=F)
+
+
 def test_save_refuses_inconsistent_shapes(tmp_path):
     xs, us, K = arrays()
     with pytest.raises(ValueError, match="xs: expected N\\+1 = 6 rows"):
@@ -85,6 +96,11 @@ BAD_FILES = [
     ("t wrong length", {"t": np.zeros(5)}, "t", "expected 6 node times"),
     ("dt negative", {"dt": np.array(-0.02)}, "dt", "expected a positive number"),
     ("K wrong shape", {"K": np.zeros((5, 7, 16))}, "K", "expected a float array (N, nu, ndx)"),
+    ("contact forces without activity", {"contact_forces": np.zeros((5, 3))}, "contact_active", "together"),
+    ("contact forces one row short", {"contact_forces": np.zeros((4, 3)), "contact_active": np.zeros((4, 3))},
+     "contact_forces", "expected a float array (N, nc) with N = 5"),
+    ("contact activity of another shape", {"contact_forces": np.zeros((5, 3)), "contact_active": np.zeros((5, 6))},
+     "contact_active", "expected the shape of contact_forces"),
 ]
 
 

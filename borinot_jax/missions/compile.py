@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -161,6 +162,30 @@ class CompiledMission:
     def trim(self, xs, us):
         """The unpadded trajectory: xs (n_nodes + 1, nx), us (n_nodes, nu)."""
         return np.asarray(xs)[: self.n_nodes + 1], np.asarray(us)[: self.n_nodes]
+
+    def contact_table(self) -> list[list]:
+        """Per declared contact: [name, frame, type, axes, first row, rows] (empty without)."""
+        if self.problem.modes is None:
+            return []
+        out, start = [], 0
+        for c, cs in zip(self.problem.dynamics.contacts.contacts, self.spec.contacts, strict=True):
+            out.append([c.name, cs.frame, str(c.type), str(c.axes), start, c.dim])
+            start += c.dim
+        return out
+
+    def contact_forces(self, xs, us):
+        """(forces (n_nodes, nc), active (n_nodes, nc)) of an unpadded trajectory (from
+        :meth:`trim`): each node's contact forces under its contact state; None without
+        contacts."""
+        if self.problem.modes is None:
+            return None
+        from ..dynamics.contact import contact_forces
+
+        n, dyn = self.n_nodes, self.problem.dynamics
+        states = jax.tree_util.tree_map(lambda a: a[:n], self.problem.modes.state)
+        f = jax.jit(jax.vmap(lambda x, u, s: contact_forces(self.model, dyn.contacts, s, x, u)))(
+            jnp.asarray(xs[:n], self.model.dtype), jnp.asarray(us, self.model.dtype), states)
+        return np.asarray(f, float), np.asarray(states.active, float)
 
     def stage_tables(self) -> StageTables:
         """Per-stage start/end times, governing task stage, first node and running cost data."""

@@ -65,6 +65,21 @@ def machine_info() -> dict:
     return info
 
 
+def borinot_states_and_controls(rng, n: int):
+    """n random Borinot states (nx 17: base anywhere, joints within +-1 rad, random
+    velocities) and controls (thrusts 2-8 N, torques ~N(0, 1) N m), numpy."""
+    import numpy as np
+
+    X = np.zeros((n, 17))
+    X[:, :3] = rng.normal(size=(n, 3))
+    quat = rng.normal(size=(n, 4))
+    X[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    X[:, 7:9] = rng.uniform(-1, 1, (n, 2))
+    X[:, 9:] = rng.normal(size=(n, 8))
+    U = np.concatenate([rng.uniform(2, 8, (n, 6)), rng.normal(size=(n, 2))], axis=1)
+    return X, U
+
+
 def compile_seconds(jitted, *args) -> tuple[float, object]:
     """(trace + compile seconds, compiled executable)."""
     t = time.perf_counter()

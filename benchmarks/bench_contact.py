@@ -55,13 +55,7 @@ def main() -> None:
     model = bd.build_model(desc, jnp.float64)
     n = args.nodes
     rng = np.random.default_rng(0)
-    X = np.zeros((n, 17))
-    X[:, :3] = rng.normal(size=(n, 3))
-    quat = rng.normal(size=(n, 4))
-    X[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-    X[:, 7:9] = rng.uniform(-1, 1, (n, 2))
-    X[:, 9:] = rng.normal(size=(n, 8))
-    U = np.concatenate([rng.uniform(2, 8, (n, 6)), rng.normal(size=(n, 2))], axis=1)
+    X, U = _common.borinot_states_and_controls(rng, n)
     Xd, Ud = jnp.asarray(X), jnp.asarray(U)
 
     rows = []

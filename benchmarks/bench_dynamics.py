@@ -46,13 +46,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     rows = []
     for n in args.sizes:
-        X = np.zeros((n, 17))
-        X[:, :3] = rng.normal(size=(n, 3))
-        quat = rng.normal(size=(n, 4))
-        X[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-        X[:, 7:9] = rng.uniform(-1, 1, (n, 2))
-        X[:, 9:] = rng.normal(size=(n, 8))
-        U = np.concatenate([rng.uniform(2, 8, (n, 6)), rng.normal(size=(n, 2))], axis=1)
+        X, U = _common.borinot_states_and_controls(rng, n)
         variants = [("structured", "float64"), ("structured", "float32")]
         if not args.no_autodiff and n == 35:
             variants.append(("autodiff", "float64"))

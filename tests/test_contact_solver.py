@@ -10,9 +10,9 @@ import pytest
 from borinot_jax import dynamics as bd
 from borinot_jax import solvers
 from borinot_jax.dynamics import contact as bc
-from borinot_jax.problem import gaps
+from borinot_jax.problem import ContactDynamics, gaps
 
-from .crocoddyl_reference.contact_problems import EE, solve_both, start_and_target
+from .crocoddyl_reference.contact_problems import EE, ours, solve_both, start_and_target
 
 
 def _compare(problem, sol, croc, converged, skip_u=()):
@@ -51,3 +51,34 @@ def test_a_touch_down_with_an_impact_same_optimum_as_crocoddyl(borinot_desc, bor
     # after the impact the held point does not move
     J = bc.contact_jacobian(borinot, problem.dynamics.contacts, sol.xs[11, :9])
     assert float(jnp.max(jnp.abs(J @ sol.xs[11, 9:]))) < 1e-9
+
+
+TRACES = [0]
+
+
+class CountingContactDynamics(ContactDynamics):
+    """ContactDynamics that counts how often its step Jacobians are traced."""
+
+    def step_jacobians(self, params, x, u, dt, mode):
+        TRACES[0] += 1
+        return super().step_jacobians(params, x, u, dt, mode)
+
+
+def test_a_new_contact_schedule_reference_or_gain_does_not_recompile(borinot):
+    """The contact schedule, references, Baumgarte gains and restitution are data."""
+    x0, target = start_and_target(borinot)
+    problem, p_ee, u_h = ours(borinot, [1] * 12, x0, target)
+    problem = problem.replace(dynamics=CountingContactDynamics(problem.dynamics.contacts))
+    s = solvers.BoxFDDP(max_iter=3)
+    xs0, us0 = jnp.tile(jnp.asarray(x0), (13, 1)), jnp.tile(jnp.asarray(u_h), (12, 1))
+    solvers.solve(problem, s, xs0, us0)
+    first = TRACES[0]
+    assert first > 0
+    contacts = problem.dynamics.contacts
+    late = np.r_[np.zeros(4), np.ones(8)][:, None]
+    for modes in (bc.contact_modes(contacts, late, position=p_ee, impact=np.zeros((12, 3))),
+                  bc.contact_modes(contacts, np.ones((12, 1)), position=p_ee + 0.01, gains=(50.0, 10.0)),
+                  bc.contact_modes(contacts, np.zeros((12, 1)), restitution=0.5)):
+        sol = solvers.solve(problem.replace(modes=modes), s, xs0, us0)
+        assert np.all(np.isfinite(np.asarray(sol.xs)))
+    assert TRACES[0] == first

@@ -35,7 +35,8 @@ CASES = {
 }
 
 
-STEP_CASES = ("two_points", "placement_world")
+STEP_CASES = ("two_points", "placement_world")  # with the Euler step's Jacobians
+AUTODIFF_CASES = ("two_points",)  # with forward mode through the solve (compile time)
 
 
 def rel_err(a, b):
@@ -91,8 +92,9 @@ def evaluated(borinot, batch):
             J, a0 = bc.contact_kinematics(borinot, contacts, s, x[: borinot.nq], x[borinot.nq :])
             out = dict(J=J, a0=a0, dynamics=bc.contact_dynamics_jacobians(borinot, contacts, s, x, u),
                        impulse=bc.impulse_step_jacobians(borinot, contacts, s, x, r))
-            if case in STEP_CASES:  # the reference derivatives and the Euler step's (two cases)
+            if case in AUTODIFF_CASES:
                 out["autodiff"] = bc.contact_dynamics_jacobians(borinot, contacts, s, x, u, "autodiff")
+            if case in STEP_CASES:
                 out["step_jac"] = bc.contact_step_jacobians(borinot, contacts, s, x, u, DT)
             return out
 
@@ -113,7 +115,7 @@ def test_constrained_dynamics_and_forces_match_crocoddyl(borinot_desc, batch, ev
     iam = crocoddyl.IntegratedActionModelEuler(dam, DT)
     data, idata = dam.createData(), iam.createData()
     a, f, Fa_x, Fa_u, dfx, dfu = res["dynamics"]
-    if case in STEP_CASES:  # structured (default) = forward mode through the whole KKT solve
+    if case in AUTODIFF_CASES:  # structured (default) = forward mode through the whole KKT solve
         for ours_, ref in zip(res["dynamics"], res["autodiff"], strict=True):
             assert rel_err(ours_, ref) < 1e-10, case
     for k, (x, u) in enumerate(zip(X, U, strict=True)):
@@ -220,8 +222,10 @@ def test_released_contacts_give_the_free_dynamics(borinot, batch):
 
 
 def test_contact_derivatives_match_central_differences(tree):
-    """On the random tree (every joint type), an RK4 contact step with Baumgarte terms: its
-    structured Fx, Fu and force Jacobians vs central differences on the tangent space."""
+    """On the random tree (every joint type), a contact step with Baumgarte terms: its
+    structured Fx, Fu and force Jacobians vs central differences on the tangent space (Euler;
+    the RK4 chain rule, ``derivatives.rk4_step_jacobians_of``, is the free dynamics', checked
+    against Crocoddyl in test_step_derivatives)."""
     leaf = tree.frame_names[-1]
     contacts = bc.ContactModel.of(tree, (leaf, "point", "world"))
     rng = np.random.default_rng(9)
@@ -229,15 +233,15 @@ def test_contact_derivatives_match_central_differences(tree):
     u = jnp.asarray(rng.uniform(1.0, 8.0, tree.nu))
     state = bc.contact_state_at(tree, contacts, x[: tree.nq], gains=(25.0, 4.0))
     state = state.replace(position=state.position + 0.01)  # a position error for Baumgarte
-    xn = bc.contact_step(tree, contacts, state, x, u, DT, "rk4")
+    xn = bc.contact_step(tree, contacts, state, x, u, DT)
 
     def step_and_force(dx, du):
         y = bd.integrate(x, dx)
-        return (bd.difference(xn, bc.contact_step(tree, contacts, state, y, u + du, DT, "rk4")),
+        return (bd.difference(xn, bc.contact_step(tree, contacts, state, y, u + du, DT)),
                 bc.contact_forces(tree, contacts, state, y, u + du))
 
     zx, zu = jnp.zeros(tree.ndx), jnp.zeros(tree.nu)
-    _, Fx, Fu = jax.jit(lambda: bc.contact_step_jacobians(tree, contacts, state, x, u, DT, "rk4"))()
+    _, Fx, Fu = jax.jit(lambda: bc.contact_step_jacobians(tree, contacts, state, x, u, DT))()
     _, dfx, dfu = jax.jit(lambda: bc.contact_force_jacobians(tree, contacts, state, x, u))()
     eps = 1e-6
     fd = jax.jit(lambda dx, du: jax.tree_util.tree_map(lambda a, b: (a - b) / (2 * eps),

@@ -27,9 +27,11 @@ Conventions follow Pinocchio/Crocoddyl (``ContactModel3D/6D``, ``ImpulseModel3D/
 - impact (Pinocchio ``impulseDynamics``): M v+ = M v + J^T F, J v+ = -r J v, the impulse
   F [N s] and a restitution r in [0, 1]; the configuration does not move.
 
-Derivatives (steps and forces) are forward-mode automatic differentiation on the tangent
-space: :func:`contact_step_jacobians`, :func:`contact_dynamics_jacobians`,
-:func:`impulse_step_jacobians`; ``tests/test_contact_dynamics.py`` checks values and
+Derivatives, on the tangent space: :func:`contact_dynamics_jacobians` (a and f) by implicit
+differentiation of the KKT conditions with the analytical RNEA derivatives (default;
+``method="autodiff"``: forward mode through the whole solve, the reference, 2-3x slower),
+:func:`contact_step_jacobians` (Euler/RK4 by the chain rule) and
+:func:`impulse_step_jacobians` (forward mode); ``tests/test_contact_dynamics.py`` checks values and
 derivatives against Crocoddyl's ``DifferentialActionModelContactFwdDynamics``,
 ``IntegratedActionModelEuler`` and ``ActionModelImpulseFwdDynamics``, against Pinocchio's
 constrained dynamics for a rail, and against central differences.

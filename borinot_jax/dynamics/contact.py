@@ -153,6 +153,12 @@ class ContactMode:
     restitution: jax.Array
 
 
+def _per_row(contacts: ContactModel, per_contact):
+    """(..., n) values per contact -> (..., nc) per constraint row."""
+    return np.concatenate([np.repeat(per_contact[..., i : i + 1], c.dim, axis=-1)
+                           for i, c in enumerate(contacts.contacts)], axis=-1)
+
+
 def contact_modes(contacts: ContactModel, active, position=None, rotation=None, gains=(0.0, 0.0), impact=None,
                   restitution=0.0, dtype=jnp.float64) -> ContactMode:
     """N stacked :class:`ContactMode` s: ``active`` (N, nc) per row or (N, n) per contact;
@@ -165,7 +171,7 @@ def contact_modes(contacts: ContactModel, active, position=None, rotation=None, 
     if act.ndim != 2 or act.shape[1] not in (n, nc):
         raise ValueError(f"active: expected (N, {n}) or (N, {nc}), got shape {act.shape}")
     if act.shape[1] != nc:
-        act = np.concatenate([np.repeat(act[:, [i]], c.dim, axis=1) for i, c in enumerate(contacts.contacts)], axis=1)
+        act = _per_row(contacts, act)
     pos = np.zeros((n, 3)) if position is None else np.asarray(position, float)
     rot = np.tile(np.eye(3), (n, 1, 1)) if rotation is None else np.asarray(rotation, float)
     pos = np.broadcast_to(pos, (N, n, 3))
@@ -191,7 +197,7 @@ def contact_state(contacts: ContactModel, active=True, position=None, rotation=N
     if act.ndim == 0:
         act = np.full(nc, float(act))
     elif act.shape == (n,) and n != nc:
-        act = np.concatenate([np.full(c.dim, a) for c, a in zip(contacts.contacts, act, strict=True)])
+        act = _per_row(contacts, act)
     if act.shape != (nc,):
         raise ValueError(f"active: expected a scalar, ({n},) or ({nc},), got shape {act.shape}")
     pos = np.zeros((n, 3)) if position is None else np.broadcast_to(np.asarray(position, float), (n, 3))
@@ -298,12 +304,15 @@ def contact_kinematics(model: RobotModel, contacts: ContactModel, state: Contact
 # ---------------------------------------------------------------------------------------
 
 
-def _delassus_solve(contacts: ContactModel, state: ContactState, J, MinvJt, rhs):
-    """f with (J M^-1 J^T + damping I + diag(1 - active)) f = active * rhs (released rows: 0)."""
+def _delassus_solve(contacts: ContactModel, state: ContactState, L, J, rhs):
+    """(f, M^-1 J_m^T, L_D): f with D f = active * rhs, D = J_m M^-1 J_m^T + damping I +
+    diag(1 - active), J_m = diag(active) J (released rows: f = 0); L: Cholesky factor of M,
+    L_D: of D (the derivatives reuse both)."""
     act = state.active
-    D = (act[:, None] * (J @ MinvJt)) * act[None, :]
-    D = D + jnp.diag(contacts.damping + (1.0 - act))
-    return linalg.cho_solve(linalg.cholesky(D), act * rhs)
+    Jm = act[:, None] * J
+    MinvJt = linalg.cho_solve(L, Jm.T)
+    LD = linalg.cholesky(Jm @ MinvJt + jnp.diag(contacts.damping + (1.0 - act)))
+    return linalg.cho_solve(LD, act * rhs), MinvJt, LD
 
 
 def constrained_forward_dynamics(model: RobotModel, contacts: ContactModel, state: ContactState, q, v, tau):
@@ -314,8 +323,7 @@ def constrained_forward_dynamics(model: RobotModel, contacts: ContactModel, stat
     L = linalg.cholesky(M)
     J, a0 = contact_kinematics(model, contacts, state, q, v)
     a_free = linalg.cho_solve(L, tau - nonlinear_effects(model, q, v))
-    MinvJt = linalg.cho_solve(L, J.T)
-    f = _delassus_solve(contacts, state, J, MinvJt, -a0 - J @ a_free)
+    f, MinvJt, _ = _delassus_solve(contacts, state, L, J, -a0 - J @ a_free)
     return a_free + MinvJt @ f, f
 
 
@@ -343,8 +351,7 @@ def impulse_dynamics(model: RobotModel, contacts: ContactModel, state: ContactSt
     M = crba(model, q)
     L = linalg.cholesky(M)
     J = contact_jacobian(model, contacts, q)
-    MinvJt = linalg.cho_solve(L, J.T)
-    F = _delassus_solve(contacts, state, J, MinvJt, -(1.0 + restitution) * (J @ v))
+    F, MinvJt, _ = _delassus_solve(contacts, state, L, J, -(1.0 + restitution) * (J @ v))
     return v + MinvJt @ F, F
 
 
@@ -420,9 +427,7 @@ def _contact_dynamics_jacobians_structured(model, contacts, state, x, u):
     J, a0 = contact_kinematics(model, contacts, state, q, v)
     Jm = act[:, None] * J
     a_free = linalg.cho_solve(L, B @ u - inverse_dynamics(model, wk, v, jnp.zeros_like(v)))
-    MinvJt = linalg.cho_solve(L, Jm.T)
-    LD = linalg.cholesky(Jm @ MinvJt + jnp.diag(contacts.damping + (1.0 - act)))
-    f = linalg.cho_solve(LD, act * (-a0 - J @ a_free))
+    f, MinvJt, LD = _delassus_solve(contacts, state, L, J, -a0 - J @ a_free)
     a = a_free + MinvJt @ f
     _, dID_dq, dID_dv = rnea_derivatives(model, wk, v, a)
 

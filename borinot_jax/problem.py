@@ -42,6 +42,7 @@ from .dynamics import state as _state
 from .dynamics.derivatives import JacobianMethod
 from .dynamics.integrators import Integrator
 from .dynamics.model import RobotModel
+from .linalg import small_matmul
 
 # ---------------------------------------------------------------------------------------
 # Dynamics: static, hashable descriptions of x' = f(params, x, u, dt) and the manifold
@@ -94,8 +95,9 @@ class ContactDynamics:
       impacts: whether a node's step ends with the impact map of its mode's ``impact`` rows
         (x' = impact(step(x, u)); a node without impact rows is unchanged by it, exactly).
         False leaves the map out of the program.
-      derivatives: :class:`~borinot_jax.dynamics.JacobianMethod` of the contact step
-        (``structured``: implicit KKT derivatives with the analytical RNEA ones; ``autodiff``).
+      derivatives: :class:`~borinot_jax.dynamics.JacobianMethod` of the contact step and the
+        impact map (``structured``: implicit KKT derivatives with the analytical RNEA ones;
+        ``autodiff``).
     """
 
     contacts: _contact.ContactModel
@@ -109,21 +111,30 @@ class ContactDynamics:
 
     def step(self, params, x, u, dt, mode):
         x1 = _contact.contact_step(params, self.contacts, mode.state, x, u, dt, self.integrator)
-        if self.impacts:
-            x1 = _contact.impulse_step(params, self.contacts, mode.state.replace(active=mode.impact), x1,
-                                       mode.restitution)
-        return x1
+        if not self.impacts:
+            return x1
+
+        def impact(y):
+            return _contact.impulse_step(params, self.contacts, mode.state.replace(active=mode.impact), y, mode.restitution)
+
+        return jax.lax.cond(jnp.any(mode.impact > 0), impact, lambda y: y, x1)
 
     def step_jacobians(self, params, x, u, dt, mode):
-        """x', Fx, Fu: the contact step's (``derivatives``: structured or autodiff), then the
-        impact map's Jacobian (forward mode) by the chain rule."""
+        """x', Fx, Fu: the contact step's, then the impact map's Jacobian by the chain rule
+        (``derivatives``: structured or autodiff, for both). The impact map is a
+        ``lax.cond`` on the node having impact rows: a sequential (CPU) node loop runs it
+        only at touch-downs (it costs ~4x the contact step); a vectorized one runs both."""
         x1, Fx, Fu = _contact.contact_step_jacobians(params, self.contacts, mode.state, x, u, dt, self.integrator,
                                                      self.derivatives)
         if not self.impacts:
             return x1, Fx, Fu
-        x2, G, _, _ = _contact.impulse_step_jacobians(params, self.contacts, mode.state.replace(active=mode.impact), x1,
-                                                      mode.restitution)
-        return x2, G @ Fx, G @ Fu
+
+        def impact(y, Fx, Fu):
+            x2, G, _, _ = _contact.impulse_step_jacobians(params, self.contacts, mode.state.replace(active=mode.impact),
+                                                          y, mode.restitution, self.derivatives)
+            return x2, small_matmul(G, Fx), small_matmul(G, Fu)  # no Eigen call in the node loop (linalg)
+
+        return jax.lax.cond(jnp.any(mode.impact > 0), impact, lambda *a: a, x1, Fx, Fu)
 
     def integrate(self, x, dx):
         return _state.integrate(x, dx)

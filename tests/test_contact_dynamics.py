@@ -94,6 +94,7 @@ def evaluated(borinot, batch):
                        impulse=bc.impulse_step_jacobians(borinot, contacts, s, x, r))
             if case in AUTODIFF_CASES:
                 out["autodiff"] = bc.contact_dynamics_jacobians(borinot, contacts, s, x, u, "autodiff")
+                out["impulse_autodiff"] = bc.impulse_step_jacobians(borinot, contacts, s, x, r, "autodiff")
             if case in STEP_CASES:
                 out["step_jac"] = bc.contact_step_jacobians(borinot, contacts, s, x, u, DT)
             return out
@@ -143,7 +144,8 @@ def test_constrained_dynamics_and_forces_match_crocoddyl(borinot_desc, batch, ev
 def test_impact_map_matches_crocoddyl(borinot_desc, batch, evaluated, case):
     """The impact map vs Crocoddyl's impulse model at restitution 0 (values, Fx, dF/dx); at
     restitution 0.3 the values (Crocoddyl's derivatives leave out the restitution term: its
-    dv+/dv is I - M^-1 J^T D^-1 J for any r) and the post-impact velocity."""
+    dv+/dv is I - M^-1 J^T D^-1 J for any r) and the post-impact velocity; the structured
+    derivatives vs forward mode through the map at both."""
     spec = CASES[case]
     _, _, res0, res3 = evaluated[case]
     X, _ = batch
@@ -155,12 +157,15 @@ def test_impact_map_matches_crocoddyl(borinot_desc, batch, evaluated, case):
         impulses.addImpulse(f"i{k}", make(st, fid, PIN_AXES[axes]))
     for r, res in ((0.0, res0), (0.3, res3)):
         x_plus, Fx, F, dF = res["impulse"]
+        if case in AUTODIFF_CASES:  # structured (default) = forward mode through the whole map, any r
+            for ours_, ref in zip(res["impulse"], res["impulse_autodiff"], strict=True):
+                assert rel_err(ours_, ref) < 1e-10, (case, r)
         iam = crocoddyl.ActionModelImpulseFwdDynamics(st, impulses, crocoddyl.CostModelSum(st, 0), r, 0.0, True)
         data = iam.createData()
         for k, x in enumerate(X):
             iam.calc(data, x, np.zeros(0))
             iam.calcDiff(data, x, np.zeros(0))
-            assert np.abs(bd.difference(data.xnext, x_plus[k])).max() < 1e-12, case
+            assert np.abs(bd.difference(data.xnext, x_plus[k])).max() < 1e-11, case  # v+ of order 1-10
             assert rel_err(F[k], data.pinocchio.impulse_c) < 1e-10, case
             if r == 0.0:
                 assert rel_err(Fx[k], data.Fx) < 1e-8, case

@@ -31,7 +31,7 @@ Derivatives, on the tangent space: :func:`contact_dynamics_jacobians` (a and f) 
 differentiation of the KKT conditions with the analytical RNEA derivatives (default;
 ``method="autodiff"``: forward mode through the whole solve, the reference, 2-3x slower),
 :func:`contact_step_jacobians` (Euler/RK4 by the chain rule) and
-:func:`impulse_step_jacobians` (forward mode); ``tests/test_contact_dynamics.py`` checks values and
+:func:`impulse_step_jacobians` (the impact's KKT conditions likewise); ``tests/test_contact_dynamics.py`` checks values and
 derivatives against Crocoddyl's ``DifferentialActionModelContactFwdDynamics``,
 ``IntegratedActionModelEuler`` and ``ActionModelImpulseFwdDynamics``, against Pinocchio's
 constrained dynamics for a rail, and against central differences.
@@ -57,6 +57,14 @@ from .model import RobotModel
 from .rigid_body import crba, forward_kinematics, joint_subspace, local_placements, nonlinear_effects
 from .rnea_derivatives import inverse_dynamics, rnea_derivatives, world_kinematics
 from .state import difference, integrate
+
+
+def _mm(A, B):
+    """A @ B (B a matrix or a vector) without a dot XLA:CPU would hand to Eigen: such a
+    call inside the solver's per-node loop runs the loop op by op (linalg.small_matmul)."""
+    if B.ndim == 1:
+        return linalg.small_matmul(A, B[:, None])[:, 0]
+    return linalg.small_matmul(A, B)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,6 +221,34 @@ def contact_state_at(model: RobotModel, contacts: ContactModel, q, active=True, 
     return st.replace(position=jnp.stack([p for _, p in placements]), rotation=jnp.stack([R for R, _ in placements]))
 
 
+def packed_state_size(contacts: ContactModel) -> int:
+    """Length of :func:`pack_state`'s vector: nc + 14 n (active, positions, rotations, gains)."""
+    return contacts.nc + 14 * len(contacts.contacts)
+
+
+def pack_state(state: ContactState):
+    """A :class:`ContactState` as one flat vector (a cost term's reference carries it, see
+    :mod:`borinot_jax.costs.residuals.contact`); numpy or JAX arrays, leading axes kept."""
+    xp = np if isinstance(state.active, np.ndarray) else jnp
+    lead = state.active.shape[:-1]
+    parts = (state.active, state.position, state.rotation, state.gains)
+    return xp.concatenate([xp.reshape(a, lead + (-1,)) for a in parts], axis=-1)
+
+
+def unpack_state(contacts: ContactModel, flat) -> ContactState:
+    """The inverse of :func:`pack_state` for one state (flat: (packed_state_size,))."""
+    n, nc = len(contacts.contacts), contacts.nc
+    cuts = np.cumsum([nc, 3 * n, 9 * n])
+    act, pos, rot, gains = jnp.split(flat, cuts)
+    return ContactState(act, pos.reshape(n, 3), rot.reshape(n, 3, 3), gains.reshape(n, 2))
+
+
+def released_state(contacts: ContactModel) -> ContactState:
+    """Every row released, identity orientations (numpy): a harmless packed reference."""
+    n = len(contacts.contacts)
+    return ContactState(np.zeros(contacts.nc), np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 2)))
+
+
 def rail_state(contacts: ContactModel, name: str, axis: int, state: ContactState) -> ContactState:
     """``state`` with the translation row ``axis`` (0, 1, 2) of placement contact ``name``
     released: a prismatic rail along that axis (world axis with ``axes="world"``)."""
@@ -275,10 +311,10 @@ def _rotate_rows(c: ContactFrame, R, rows_local):
     """Rows (dim, ...) of contact c from its LOCAL 6-row quantity (or its 3 linear rows)."""
     if c.type is ContactType.POINT:
         lin = rows_local[:3]
-        return lin if c.axes is ContactAxes.LOCAL else R @ lin
+        return lin if c.axes is ContactAxes.LOCAL else _mm(R, lin)
     if c.axes is ContactAxes.LOCAL:
         return rows_local
-    return jnp.concatenate([R @ rows_local[:3], R @ rows_local[3:]], axis=0)
+    return jnp.concatenate([_mm(R, rows_local[:3]), _mm(R, rows_local[3:])], axis=0)
 
 
 def contact_kinematics(model: RobotModel, contacts: ContactModel, state: ContactState, q, v):
@@ -311,7 +347,7 @@ def _delassus_solve(contacts: ContactModel, state: ContactState, L, J, rhs):
     act = state.active
     Jm = act[:, None] * J
     MinvJt = linalg.cho_solve(L, Jm.T)
-    LD = linalg.cholesky(Jm @ MinvJt + jnp.diag(contacts.damping + (1.0 - act)))
+    LD = linalg.cholesky(_mm(Jm, MinvJt) + jnp.diag(contacts.damping + (1.0 - act)))
     return linalg.cho_solve(LD, act * rhs), MinvJt, LD
 
 
@@ -323,14 +359,14 @@ def constrained_forward_dynamics(model: RobotModel, contacts: ContactModel, stat
     L = linalg.cholesky(M)
     J, a0 = contact_kinematics(model, contacts, state, q, v)
     a_free = linalg.cho_solve(L, tau - nonlinear_effects(model, q, v))
-    f, MinvJt, _ = _delassus_solve(contacts, state, L, J, -a0 - J @ a_free)
-    return a_free + MinvJt @ f, f
+    f, MinvJt, _ = _delassus_solve(contacts, state, L, J, -a0 - _mm(J, a_free))
+    return a_free + _mm(MinvJt, f), f
 
 
 def contact_dynamics(model: RobotModel, contacts: ContactModel, state: ContactState, x, u):
     """(a (nv,), f (nc,)) at state x (nx,) under controls u (nu,) (rotor thrusts, torques)."""
     q, v = x[: model.nq], x[model.nq :]
-    return constrained_forward_dynamics(model, contacts, state, q, v, actuation_matrix(model) @ u)
+    return constrained_forward_dynamics(model, contacts, state, q, v, _mm(actuation_matrix(model), u))
 
 
 def contact_step(model: RobotModel, contacts: ContactModel, state: ContactState, x, u, dt,
@@ -351,8 +387,8 @@ def impulse_dynamics(model: RobotModel, contacts: ContactModel, state: ContactSt
     M = crba(model, q)
     L = linalg.cholesky(M)
     J = contact_jacobian(model, contacts, q)
-    F, MinvJt, _ = _delassus_solve(contacts, state, L, J, -(1.0 + restitution) * (J @ v))
-    return v + MinvJt @ F, F
+    F, MinvJt, _ = _delassus_solve(contacts, state, L, J, -(1.0 + restitution) * _mm(J, v))
+    return v + _mm(MinvJt, F), F
 
 
 def impulse_step(model: RobotModel, contacts: ContactModel, state: ContactState, x, restitution=0.0):
@@ -426,15 +462,15 @@ def _contact_dynamics_jacobians_structured(model, contacts, state, x, u):
     act = state.active
     J, a0 = contact_kinematics(model, contacts, state, q, v)
     Jm = act[:, None] * J
-    a_free = linalg.cho_solve(L, B @ u - inverse_dynamics(model, wk, v, jnp.zeros_like(v)))
-    f, MinvJt, LD = _delassus_solve(contacts, state, L, J, -a0 - J @ a_free)
-    a = a_free + MinvJt @ f
+    a_free = linalg.cho_solve(L, _mm(B, u) - inverse_dynamics(model, wk, v, jnp.zeros_like(v)))
+    f, MinvJt, LD = _delassus_solve(contacts, state, L, J, -a0 - _mm(J, a_free))
+    a = a_free + _mm(MinvJt, f)
     _, dID_dq, dID_dv = rnea_derivatives(model, wk, v, a)
 
     def constraint_terms(dq, dv):  # at fixed (a, f), on the tangent at x
         y = integrate(x, jnp.concatenate([dq, dv]))
         Jy, a0y = contact_kinematics(model, contacts, state, y[:nq], y[nq:])
-        return Jy.T @ (act * f), act * (Jy @ a + a0y)
+        return _mm(Jy.T, act * f), act * (_mm(Jy, a) + a0y)
 
     zeros = jnp.zeros(nv, x.dtype)
     (JTf_q, _), (c_q, c_v) = jax.jacfwd(constraint_terms, argnums=(0, 1))(zeros, zeros)
@@ -442,8 +478,8 @@ def _contact_dynamics_jacobians_structured(model, contacts, state, x, u):
     R1 = jnp.concatenate([JTf_q - dID_dq, -dID_dv, B], axis=1)  # -(dr1/dx, dr1/du)
     R2 = -jnp.concatenate([c_q, c_v, jnp.zeros((nc, model.nu), x.dtype)], axis=1)  # -(dr2/...)
     MinvR1 = linalg.cho_solve(L, R1)
-    df = linalg.cho_solve(LD, R2 - Jm @ MinvR1)
-    da = MinvR1 + MinvJt @ df
+    df = linalg.cho_solve(LD, R2 - _mm(Jm, MinvR1))
+    da = MinvR1 + _mm(MinvJt, df)
     ndx = 2 * nv
     return a, f, da[:, :ndx], da[:, ndx:], df[:, :ndx], df[:, ndx:]
 
@@ -454,9 +490,47 @@ def contact_force_jacobians(model: RobotModel, contacts: ContactModel, state: Co
     return f, df_dx, df_du
 
 
-def impulse_step_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, restitution=0.0):
-    """(x+ (nx,), Fx (ndx, ndx), F (nc,), dF/dx (nc, ndx)) of the impact map."""
-    nq = model.nq
+def impulse_step_jacobians(model: RobotModel, contacts: ContactModel, state: ContactState, x, restitution=0.0,
+                           method: JacobianMethod = JacobianMethod.STRUCTURED):
+    """(x+ (nx,), Fx (ndx, ndx), F (nc,), dF/dx (nc, ndx)) of the impact map.
+
+    ``structured``: implicit differentiation of the impact's KKT conditions (J_m, E as in
+    :func:`contact_dynamics_jacobians`, w = v+ - v)::
+
+        r1 = M(q) w - J_m(q)^T F = 0,   r2 = J_m(q) (v+ + r v) + E F = 0
+
+    with d(M w)/dq = dID/dq(q, 0, w) - dID/dq(q, 0, 0) (the analytical RNEA derivatives),
+    forward mode for the constraint's d(J_m^T F)/dq, d(J_m (v+ + r v))/dq, and the factors of
+    M and of the Delassus matrix; the configuration does not move (dq+ = dq).
+    ``autodiff``: forward mode through the whole map (the reference).
+    """
+    nq, nv = model.nq, model.nv
+    if parse(JacobianMethod, method) is JacobianMethod.STRUCTURED:
+        q, v = x[:nq], x[nq:]
+        zeros = jnp.zeros(nv, x.dtype)
+        wk = world_kinematics(model, q, zeros)
+        L = linalg.cholesky(wk.M)
+        act = state.active
+        J = contact_jacobian(model, contacts, q)
+        Jm = act[:, None] * J
+        F, MinvJt, LD = _delassus_solve(contacts, state, L, J, -(1.0 + restitution) * _mm(J, v))
+        w = _mm(MinvJt, F)
+        v_plus = v + w
+        dMw_dq = rnea_derivatives(model, wk, zeros, w)[1] - rnea_derivatives(model, wk, zeros, zeros)[1]
+
+        def constraint_terms(dq):  # at fixed (v+, v, F), along the configuration tangent
+            Jy = contact_jacobian(model, contacts, integrate(x, jnp.concatenate([dq, zeros]))[:nq])
+            return _mm(Jy.T, act * F), act * _mm(Jy, v_plus + restitution * v)
+
+        JTF_q, c_q = jax.jacfwd(constraint_terms)(zeros)
+        R1 = jnp.concatenate([JTF_q - dMw_dq, wk.M], axis=1)  # -(dr1/dq, dr1/dv)
+        R2 = -jnp.concatenate([c_q, restitution * Jm], axis=1)  # -(dr2/dq, dr2/dv)
+        MinvR1 = linalg.cho_solve(L, R1)
+        dF = linalg.cho_solve(LD, R2 - _mm(Jm, MinvR1))
+        dv_plus = MinvR1 + _mm(MinvJt, dF)
+        eye = jnp.eye(nv, dtype=x.dtype)
+        Fx = jnp.concatenate([jnp.concatenate([eye, jnp.zeros((nv, nv), x.dtype)], axis=1), dv_plus], axis=0)
+        return jnp.concatenate([q, v_plus]), Fx, F, dF
 
     def both(dx):
         y = integrate(x, dx)

@@ -15,14 +15,15 @@ from borinot_jax.problem import ContactDynamics, gaps
 from .crocoddyl_reference.contact_problems import EE, ours, solve_both, start_and_target
 
 
-def _compare(problem, sol, croc, converged, skip_u=()):
+def _compare(problem, sol, croc, converged, skip_u=(), x_tol=1e-6, u_tol=1e-5):
     assert converged and int(sol.status) == solvers.Status.CONVERGED
     assert abs(float(sol.cost) - croc.cost) <= 1e-6 * croc.cost
     dx = jax.vmap(bd.difference)(jnp.asarray(np.array(croc.xs)), sol.xs)
-    assert float(jnp.max(jnp.abs(dx))) < 1e-6
     us_c = [u for k, u in enumerate(croc.us) if k not in skip_u]
     us = np.delete(np.asarray(sol.us), list(skip_u), axis=0)
-    assert np.max(np.abs(np.array(us_c) - us)) < 1e-5
+    print(f"max |dx| {float(jnp.max(jnp.abs(dx))):.2e}, max |du| {np.max(np.abs(np.array(us_c) - us)):.2e}")
+    assert float(jnp.max(jnp.abs(dx))) < x_tol
+    assert np.max(np.abs(np.array(us_c) - us)) < u_tol
     assert float(jnp.max(jnp.abs(gaps(problem, sol.xs, sol.us)))) < 1e-9
 
 
@@ -40,6 +41,24 @@ def test_holding_the_end_effector_same_optimum_as_crocoddyl(perch, borinot):
     assert float(jnp.max(jnp.linalg.norm(ee - p_ee, axis=1))) < 1e-3
     x0, target = start_and_target(borinot)
     assert np.linalg.norm(np.asarray(sol.xs[-1, :3]) - target) < 0.5 * np.linalg.norm(x0[:3] - target)
+
+
+def test_contact_force_and_friction_cone_costs_same_optimum_as_crocoddyl(borinot_desc, borinot):
+    """The held end effector with a pushing force asked of it and its friction cone:
+    Crocoddyl's contact-force residual and friction-cone barrier on the same problem."""
+    from .crocoddyl_reference.contact_problems import F_PUSH, MIN_NORMAL, MU, NORMAL
+
+    problem, sol, croc, converged, _ = solve_both(borinot_desc, borinot, [1] * 30, force_costs=True)
+    # the same cost to 1e-6; the optimum is flat along the cone's facets (the barrier's
+    # Gauss-Newton curvature is zero inside): the trajectories agree to 1e-4 (measured: states 7.8e-5, controls 9.9e-5)
+    _compare(problem, sol, croc, converged, x_tol=2e-4, u_tol=5e-4)
+    f = jax.vmap(lambda x, u, s: bc.contact_forces(borinot, problem.dynamics.contacts, s, x, u))(
+        sol.xs[:-1], sol.us, problem.modes.state)
+    n = NORMAL / np.linalg.norm(NORMAL)
+    fn = np.asarray(f) @ n
+    ft = np.linalg.norm(np.asarray(f) - fn[:, None] * n, axis=1)
+    assert np.all(fn >= MIN_NORMAL - 0.05) and np.all(ft <= MU * fn + 0.05)  # inside the cone, to its barrier's slack
+    assert np.linalg.norm(np.asarray(f).mean(0) - F_PUSH) < 1.0  # near the asked push
 
 
 def test_a_touch_down_with_an_impact_same_optimum_as_crocoddyl(borinot_desc, borinot):

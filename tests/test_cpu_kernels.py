@@ -19,7 +19,7 @@ import pytest
 from borinot_jax._cpu import loops_run_op_by_op
 from borinot_jax.costs import Cost, CostData, CostStack
 from borinot_jax.costs import residuals as rs
-from borinot_jax.problem import Problem, RobotDynamics
+from borinot_jax.problem import ContactDynamics, Problem, RobotDynamics
 from borinot_jax.solvers import NodeLoop
 from borinot_jax.solvers._riccati import linearize
 
@@ -29,12 +29,17 @@ pytestmark = pytest.mark.timeout(600)
 N = 4
 
 
-def every_kind_problem(model, integrator: str, seed: int = 0) -> Problem:
+def every_kind_problem(model, integrator: str, seed: int = 0, contact: bool = False) -> Problem:
     """N nodes with one term of every residual kind (frame terms on the last frame, on a limb:
-    its Jacobian depends on the joints), random weights and neutral references."""
+    its Jacobian depends on the joints), random weights and neutral references. ``contact``:
+    the constrained dynamics with a point contact on that frame (free at node 0, an impact
+    at the end of node 0's step, held after)."""
     frame = len(model.frame_names) - 1
     assert model.frame_bodies[frame] != 0
-    residuals = tuple(rs.make_residual(k, frame if rs.REGISTRY[k].takes_frame else -1) for k in rs.KINDS)
+    from borinot_jax.dynamics.contact import ContactFrame, ContactModel, contact_modes
+
+    contacts = ContactModel((ContactFrame("c", frame, "point", "world"),))  # priced by the contact kinds
+    residuals = tuple(rs.make_residual(k, frame if rs.REGISTRY[k].takes_frame else -1, contacts) for k in rs.KINDS)
     running = CostStack(tuple(rs.KINDS), residuals)
     kept = [(k, r) for k, r in zip(rs.KINDS, residuals, strict=True) if not r.uses_control]
     terminal = CostStack(tuple(k for k, _ in kept), tuple(r for _, r in kept), terminal=True)
@@ -50,7 +55,8 @@ def every_kind_problem(model, integrator: str, seed: int = 0) -> Problem:
     return Problem(x0=jnp.zeros(model.nq + model.nv), params=model, dt=jnp.full(N, 0.02),
                    cost=Cost(data(running, (N,)), data(terminal, ()), running, terminal),
                    u_lb=jnp.broadcast_to(model.u_lb, (N, model.nu)), u_ub=jnp.broadcast_to(model.u_ub, (N, model.nu)),
-                   dynamics=RobotDynamics(integrator))
+                   dynamics=ContactDynamics(contacts, integrator, impacts=True) if contact else RobotDynamics(integrator),
+                   modes=contact_modes(contacts, np.r_[0.0, np.ones(N - 1)][:, None]) if contact else None)
 
 
 def trajectory(desc, model, seed):
@@ -59,12 +65,14 @@ def trajectory(desc, model, seed):
     return jnp.asarray(xs), jnp.asarray(us)
 
 
-@pytest.mark.parametrize("robot, integrator", [("borinot", "euler"), ("borinot", "rk4"), ("tree", "euler")])
-def test_the_linearization_is_one_kernel_and_equals_the_vectorized_one(robot, integrator, request):
+@pytest.mark.parametrize("robot, integrator, contact", [("borinot", "euler", False), ("borinot", "rk4", False),
+                                                       ("tree", "euler", False), ("borinot", "euler", True)])
+def test_the_linearization_is_one_kernel_and_equals_the_vectorized_one(robot, integrator, contact, request):
     """Borinot (nv = 8) and the 8-joint tree (nv = 14: its mass matrix is factored by
-    ``linalg``'s loops), every residual kind, both integrators."""
+    ``linalg``'s loops), every residual kind, both integrators; Borinot with a contact and
+    a touch-down impact (the contact step's and the impact map's Jacobians)."""
     desc, model = request.getfixturevalue(f"{robot}_desc"), request.getfixturevalue(robot)
-    problem = every_kind_problem(model, integrator)
+    problem = every_kind_problem(model, integrator, contact=contact)
     xs, us = trajectory(desc, model, seed=4)
     problem = problem.replace(x0=xs[0] + 0.0)
     sequential = jax.jit(lambda p, x, u: linearize(p, x, u, node_loop=NodeLoop.SEQUENTIAL))

@@ -189,6 +189,26 @@ BAD = [
     ("negative Baumgarte gain", GOOD + "contacts:\n  tip: {frame: flying_arm_2__ee, baumgarte_gains: [-1, 20]}\n",
      "contacts.tip.baumgarte_gains", ">= 0"),
     ("restitution above 1", GOOD + "impact_restitution: 1.5\n", "impact_restitution", "1"),
+    ("free axes of local axes", GOOD + "contacts:\n  rail: {frame: borinot__base_link, axes: local, free_axes: [z]}\n",
+     "contacts.rail.free_axes", "need 'axes: world'"),
+    ("an unknown free axis", GOOD + "contacts:\n  rail: {frame: borinot__base_link, type: placement, free_axes: [w]}\n",
+     "contacts.rail.free_axes[0]", "expected one of"),
+    ("a point contact free everywhere", GOOD + "contacts:\n  tip: {frame: flying_arm_2__ee, free_axes: [x, y, z]}\n",
+     "contacts.tip.free_axes", "holds nothing"),
+    ("two contacts on one frame", GOOD + "contacts:\n  a: {frame: flying_arm_2__ee}\n  b: {frame: flying_arm_2__ee}\n",
+     "contacts.b.frame", "one contact per frame"),
+    ("stage thrust above the robot's", GOOD.replace("kind: task", "kind: task\n    thrust_bounds_n: [0, 17]"),
+     "stages[1].thrust_bounds_n", "within the robot's"),
+    ("stage thrust reversed", GOOD.replace("kind: task", "kind: task\n    thrust_bounds_n: [8, 4]"),
+     "stages[1].thrust_bounds_n", "lo <= hi"),
+    ("contact force without a contact", GOOD.replace("base: {kind: frame_placement", "push: {kind: contact_force, weight: 1}\n      base: {kind: frame_placement"),
+     "stages[1].costs.push", "needs a 'contact'"),
+    ("contact force on an unknown contact", GOOD.replace("base: {kind: frame_placement", "push: {kind: contact_force, contact: tap, weight: 1}\n      base: {kind: frame_placement")
+     + "contacts:\n  tip: {frame: flying_arm_2__ee}\n", "stages[1].costs.push.contact", "did you mean"),
+    ("a moment on a point contact", GOOD.replace("base: {kind: frame_placement", "push: {kind: contact_force, contact: tip, weight: 1, moment_nm: [0, 0, 1]}\n      base: {kind: frame_placement")
+     + "contacts:\n  tip: {frame: flying_arm_2__ee}\n", "stages[1].costs.push", "only for a placement"),
+    ("a friction cone without mu", GOOD.replace("base: {kind: frame_placement", "cone: {kind: friction_cone, contact: tip, weight: 1}\n      base: {kind: frame_placement")
+     + "contacts:\n  tip: {frame: flying_arm_2__ee}\n", "stages[1].costs.cone", "friction_coefficient"),
 ]
 
 
@@ -200,6 +220,22 @@ def test_bad_mission_files(tmp_path, case, text, path, message):
     assert err.value.path == path, str(err.value)
     assert message in err.value.message, str(err.value)
     assert str(f) in str(err.value)
+
+
+def test_stage_thrust_bounds_and_a_rail_are_data_of_the_compiled_problem(tmp_path):
+    """A stage's thrust bounds become its nodes' control bounds (and clip the warm start); a
+    rail is a placement contact whose translation row along the rail is released."""
+    text = GOOD.replace("kind: task", "kind: task\n    thrust_bounds_n: [5, 5]\n    contacts: [rail]")
+    text += "contacts:\n  rail: {frame: borinot__base_link, type: placement, axes: world, free_axes: [z]}\n"
+    m = missions.compile_mission(missions.load_mission(write(tmp_path, text)), bucket=1)
+    k0, k1 = m.spec.stages[0].nodes, m.spec.stages[0].nodes + m.spec.stages[1].nodes
+    lb, ub = np.asarray(m.problem.u_lb), np.asarray(m.problem.u_ub)
+    assert np.all(lb[k0:k1, :6] == 5.0) and np.all(ub[k0:k1, :6] == 5.0)
+    assert np.all(lb[:k0, :6] == 0.0) and np.all(ub[:k0, :6] == 16.1) and np.all(ub[:, 6:] == 2.5)
+    assert np.all(np.asarray(m.us_init)[k0:k1, :6] == 5.0)
+    active = np.asarray(m.problem.modes.state.active)
+    np.testing.assert_array_equal(active[k0], [1, 1, 0, 1, 1, 1])  # z free: the rail
+    assert not active[:k0].any()
 
 
 def test_unknown_mission_name():
@@ -224,6 +260,17 @@ def _residual_cases(model):
                   (make_residual("frame_translation", f), np.array([0.2, 0.1, -0.3])),
                   (make_residual("frame_rotation", f), quat), (make_residual("frame_velocity", f), np.arange(6.0) / 6),
                   (make_residual("frame_velocity_world", f), np.arange(6.0) / 3)]
+    # the contact kinds: a held point contact (world axes, Baumgarte gains) and a placement
+    from borinot_jax.costs.residuals.contact import surface_rotation
+    from borinot_jax.dynamics import contact as bc
+
+    for ctype, axes, own in (("point", "world", np.array([-3.0, 0.5, 1.0])), ("placement", "local", np.arange(6.0) - 2)):
+        contacts = bc.ContactModel.of(model, ("flying_arm_2__ee", ctype, axes))
+        state = jax.tree_util.tree_map(np.asarray, bc.contact_state(contacts, True, position=[0.3, -0.05, -0.3],
+                                                                   gains=(15.0, 4.0)))
+        force, cone = (make_residual(k, ee, contacts) for k in ("contact_force", "friction_cone"))
+        cases += [(force, force.with_contact_state(own, state)),
+                  (cone, cone.with_contact_state(np.r_[0.6, surface_rotation([-1.0, 0.1, 0.2]).ravel()], state))]
     return cases
 
 

@@ -111,6 +111,31 @@ def test_bad_platform_files(tmp_path, case, text, path, message):
     assert str(f) in str(err.value)
 
 
+def test_a_platform_file_extends_another_and_adds_payloads(tmp_path):
+    """``extends`` starts from the named file's keys; ``payloads`` add rigid bodies to the
+    base (Pinocchio's inertia algebra as the reference); the bundled rail robot is Borinot
+    plus its 0.7 kg carriage with the paper's 2.7 N m leg torques."""
+    import pinocchio as pin
+
+    base = bd.load_description("borinot")
+    f = write(tmp_path, "extends: borinot\nname: heavy\npayloads:\n  - {name: box, mass_kg: 0.5, position_m: [0.1, 0, -0.1], "
+                        "inertia_kgm2: [1.0e-3, 2.0e-3, 3.0e-3]}\n  - {name: nut, mass_kg: 0.1}\n")
+    heavy = bd.load_platform_file(f)
+    assert heavy.name == "heavy" and [r.name for r in heavy.rotors] == [r.name for r in base.rotors]
+    expected = base.pin_model.inertias[1] + pin.Inertia(0.5, np.array([0.1, 0, -0.1]), np.diag([1e-3, 2e-3, 3e-3])) \
+        + pin.Inertia(0.1, np.zeros(3), np.zeros((3, 3)))
+    np.testing.assert_allclose(heavy.pin_model.inertias[1].toDynamicParameters(), expected.toDynamicParameters(), atol=1e-14)
+    rail = bd.load_description("borinot_rail")
+    assert abs(sum(i.mass for i in rail.pin_model.inertias) - (sum(i.mass for i in base.pin_model.inertias) + 0.7)) < 1e-12
+    assert rail.torque_bounds.tolist() == [[-2.7, 2.7], [-2.7, 2.7]]
+    with pytest.raises(ConfigError, match="unknown robot 'borinotx'") as err:
+        bd.load_platform_file(write(tmp_path, "extends: borinotx\n"))
+    assert err.value.path == "extends"
+    with pytest.raises(ConfigError, match="positive") as err:
+        bd.load_platform_file(write(tmp_path, "extends: borinot\npayloads: [{name: box, mass_kg: -1}]\n"))
+    assert err.value.path == "payloads[0].mass_kg"
+
+
 def test_unknown_robot_name():
     with pytest.raises(ConfigError, match="unknown robot 'borinotx'"):
         bd.load_description("borinotx")

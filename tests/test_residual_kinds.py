@@ -21,30 +21,50 @@ def test_the_docs_table_is_generated_from_the_registry():
     assert text[begin:end].strip() == rs.markdown_table(), "regenerate with: python -m borinot_jax.costs.residuals"
 
 
+def _contacts(model):
+    """A contact model with a contact on frame 3 (the contact kinds price it)."""
+    from borinot_jax.dynamics.contact import ContactFrame, ContactModel
+
+    return ContactModel((ContactFrame("c", 3, "point", "world"),))
+
+
 @pytest.mark.parametrize("kind", rs.KINDS)
 def test_every_kind_is_complete(kind, borinot):
     cls = rs.REGISTRY[kind]
     assert cls.kind == kind and cls.doc_residual and cls.doc_keys and cls.doc_weights
-    res = rs.make_residual(kind, 3 if cls.takes_frame else -1)
-    assert hash(res) == hash(rs.make_residual(kind, 3 if cls.takes_frame else -1))  # static, by value
+    contacts = _contacts(borinot) if cls.needs_contacts else None
+    res = rs.make_residual(kind, 3 if cls.takes_frame else -1, contacts)
+    assert hash(res) == hash(rs.make_residual(kind, 3 if cls.takes_frame else -1, _contacts(borinot) if contacts else None))
     assert res.neutral_ref(borinot).shape == (res.ref_size(borinot),)
     with pytest.raises(ValueError, match="frame"):
-        rs.make_residual(kind, -1 if cls.takes_frame else 3)
+        rs.make_residual(kind, -1 if cls.takes_frame else 3, contacts)
 
 
 @pytest.mark.parametrize("kind", rs.KINDS)
 def test_every_kind_reads_a_minimal_term(kind, borinot_desc, borinot):
     robot = RobotInfo.of(borinot_desc)
     cls = rs.REGISTRY[kind]
-    term = {"kind": kind, "weight": 2.0} | ({"frame": "flying_arm_2__ee"} if cls.takes_frame else {})
+    from borinot_jax._choices import ContactAxes, ContactType
+    from borinot_jax.costs.residuals.contact import ContactResidual
+    from borinot_jax.missions.schema import ContactSpec
+
+    term = {"kind": kind, "weight": 2.0}
+    if cls.needs_contacts:
+        term |= {"contact": "tip"} | ({"friction_coefficient": 0.5} if kind == "friction_cone" else {})
+    elif cls.takes_frame:
+        term |= {"frame": "flying_arm_2__ee"}
+    declared = (ContactSpec("tip", "flying_arm_2__ee", ContactType.POINT, ContactAxes.WORLD, (0.0, 20.0), None, None),)
     x0 = np.zeros(robot.nx)
     x0[6] = 1.0
-    spec = read_term("t", Node(term, "m.yaml", "defaults.t"), robot, x0)
+    spec = read_term("t", Node(term, "m.yaml", "defaults.t"), robot, x0, declared)
     assert spec.kind == kind and spec.weight == 2.0
-    if spec.ref is not None:  # None: a control term on the hover controls
+    if issubclass(cls, ContactResidual):  # its own numbers; the node's contact state is appended at compile time
+        assert spec.frame == "flying_arm_2__ee"
+        assert spec.ref.shape == (rs.make_residual(kind, 3, _contacts(borinot)).own_size(),)
+    elif spec.ref is not None:  # None: a control term on the hover controls
         assert spec.ref.shape == (rs.make_residual(kind, 0 if cls.takes_frame else -1).ref_size(borinot),)
     with pytest.raises(ConfigError, match="unknown key"):
-        read_term("t", Node(term | {"nonsense_key": 1}, "m.yaml", "defaults.t"), robot, x0)
+        read_term("t", Node(term | {"nonsense_key": 1}, "m.yaml", "defaults.t"), robot, x0, declared)
 
 
 def test_an_unknown_kind_lists_the_registered_ones():

@@ -56,20 +56,33 @@ class CostStack:
     def _u(self, model, x, u):
         return jnp.zeros(model.nu, x.dtype) if u is None else u
 
+    def _shared(self, refs, compute):
+        """Per contact model of the stack's contact-force terms: ``compute(first term, its
+        ref)``, evaluated once (the forces or their Jacobians; see costs.residuals.contact)."""
+        out = {}
+        for n, r in zip(self.names, self.residuals):
+            if r.needs_contacts and r.contacts not in out:
+                out[r.contacts] = compute(r, refs[n])
+        return out
+
     def __call__(self, model: RobotModel, x, u, refs=None):
         if self.terminal:  # called as terminal_residual(model, x, refs)
             u, refs = None, u
         uu = self._u(model, x, u)
         if not self.residuals:
             return jnp.zeros(0, x.dtype)
-        return jnp.concatenate([r(model, x, uu, refs[n]) for n, r in zip(self.names, self.residuals)])
+        forces = self._shared(refs, lambda r, ref: r.forces(model, x, uu, ref))
+        return jnp.concatenate([r.from_forces(refs[n], forces[r.contacts]) if r.needs_contacts else r(model, x, uu, refs[n])
+                                for n, r in zip(self.names, self.residuals)])
 
     def jacobians(self, model: RobotModel, x, u, refs=None):
         """(r, Rx, Ru) of the stacked residual; terminal stacks return (r, Rx)."""
         if self.terminal:
             u, refs = None, u
         uu = self._u(model, x, u)
-        parts = [r.jacobians(model, x, uu, refs[n]) for n, r in zip(self.names, self.residuals)]
+        shared = self._shared(refs, lambda r, ref: r.force_jacobians(model, x, uu, ref))
+        parts = [r.from_force_jacobians(refs[n], *shared[r.contacts]) if r.needs_contacts
+                 else r.jacobians(model, x, uu, refs[n]) for n, r in zip(self.names, self.residuals)]
         if parts:
             r = jnp.concatenate([p[0] for p in parts])
             Rx = jnp.concatenate([p[1] for p in parts], axis=0)

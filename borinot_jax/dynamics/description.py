@@ -8,7 +8,9 @@ thrust ratio, thrust bounds), rigid rotor bodies to add to the base, and joint t
 Nothing here imports JAX, and Pinocchio is imported only when a URDF is read; :func:`borinot_jax.dynamics.model.build_model` turns a
 :class:`RobotDescription` into the traced :class:`~borinot_jax.dynamics.model.RobotModel`.
 
-Platform file schema (all keys but ``urdf``, ``base_frame`` and ``rotors`` optional)::
+Platform file schema (all keys but ``urdf``, ``base_frame`` and ``rotors`` optional; a file
+with ``extends: borinot`` (a bundled name or a file) starts from that file's keys and
+replaces them key by key)::
 
     name: borinot
     urdf:                                    # a data file of an installed package, or {path: FILE}
@@ -22,6 +24,9 @@ Platform file schema (all keys but ``urdf``, ``base_frame`` and ``rotors`` optio
     rotor_body:                              # a rigid body added to the base at each rotor
       mass_kg: 0.005
       inertia_kgm2: [9.75e-7, 2.73104e-4, 2.74004e-4]   # diagonal, base-aligned axes
+    payloads:                                # rigid bodies fixed to the base (a rail carriage,
+      - {name: carriage, mass_kg: 0.7,       # a battery): mass, position in the base frame
+         position_m: [0, 0, 0], inertia_kgm2: [0, 0, 0]}   # [m], principal moments (optional)
     rotors:                                  # one entry per rotor, in control order
       - {name: rotor0, position_m: [0.0, -0.185, 0.05], axis: [0, 0, 1], spin: 1}
         # optional per rotor: moment_ratio_m, thrust_bounds_n
@@ -191,11 +196,11 @@ def load_platform_file(file: str | Path) -> RobotDescription:
     import pinocchio as pin
 
     file = Path(file)
-    root = Node(load_yaml(file), file)
+    root = _with_base(Node(load_yaml(file), file))
     keys = root.mapping(
         required=("urdf", "base_frame", "rotors"),
         optional=("name", "description", "moment_ratio_m", "thrust_bounds_n", "joint_torque_bounds_nm", "rotor_body",
-                  "power_model"),
+                  "power_model", "payloads", "extends"),
     )
     name = keys["name"].string() if "name" in keys else file.stem
     model, urdf_path = _load_urdf(keys["urdf"], file)
@@ -268,6 +273,19 @@ def load_platform_file(file: str | Path) -> RobotDescription:
                 model.inertias[1] = model.inertias[1] + pin.Inertia(mass, rotor.position, inertia)
             except RuntimeError as err:  # Pinocchio's physical-validity checks
                 raise keys["rotor_body"].error(f"not a physical rigid body at rotor {rotor.name!r}: {err}") from None
+
+    for node in keys["payloads"].sequence() if "payloads" in keys else ():
+        pk = node.mapping(required=("name", "mass_kg"), optional=("position_m", "inertia_kgm2"))
+        mass = pk["mass_kg"].number(positive=True, max=100.0)
+        pos = np.array(pk["position_m"].vector(3)) if "position_m" in pk else np.zeros(3)
+        if np.linalg.norm(pos) > _MAX_ROTOR_BODY:
+            raise pk["position_m"].error(f"expected a payload within {_MAX_ROTOR_BODY:g} m of the base, got {pos.tolist()}")
+        diag = pk["inertia_kgm2"].vector(3) if "inertia_kgm2" in pk else (0.0, 0.0, 0.0)
+        try:
+            model.inertias[1] = model.inertias[1] + pin.Inertia(mass, base_in_root.act(pos),
+                                                                base_in_root.rotation @ np.diag(diag) @ base_in_root.rotation.T)
+        except RuntimeError as err:
+            raise node.error(f"not a physical rigid body: {err}") from None
 
     torque_bounds = np.stack([-model.effortLimit[6:], model.effortLimit[6:]], axis=1) if model.nv > 6 else np.zeros((0, 2))
     if "joint_torque_bounds_nm" in keys:
@@ -356,6 +374,32 @@ def _bounds(node: Node) -> tuple[float, float]:
 
 def _frame_list(model) -> str:
     return ", ".join(f.name for f in model.frames if f.name != "universe")
+
+
+def _with_base(root: Node, depth: int = 0) -> Node:
+    """A platform file with ``extends: NAME_OR_FILE``: the base file's keys, replaced key by
+    key by this file's (a shallow merge; a base's relative URDF path stays the base's)."""
+    if not isinstance(root.value, dict) or "extends" not in root.value:
+        return root
+    where = root.child("extends")
+    if depth > 4:
+        raise where.error("'extends' nests too deep (a cycle?)")
+    name = where.string()
+    bundled = bundled_platforms()
+    target = Path(name) if name.endswith((".yaml", ".yml")) else None
+    if target is not None and not target.is_absolute():
+        target = Path(root.file).parent / target
+    base_file = resolve_file(str(target) if target else name, bundled, suffixes=(".yaml", ".yml"))
+    if base_file is None:
+        raise where.error(f"unknown robot {name!r}{did_you_mean(name, bundled)}; expected one of {', '.join(bundled)} "
+                          f"or a platform .yaml file")
+    base = _with_base(Node(load_yaml(base_file), base_file), depth + 1)
+    merged = dict(base.value)
+    urdf = merged.get("urdf")
+    if isinstance(urdf, dict) and "path" in urdf and not Path(str(urdf["path"])).is_absolute():
+        merged["urdf"] = {**urdf, "path": str(Path(base_file).parent / str(urdf["path"]))}
+    merged.update({k: v for k, v in root.value.items() if k != "extends"})
+    return Node(merged, root.file, root.path)
 
 
 def _load_urdf(node: Node, platform_file: Path):

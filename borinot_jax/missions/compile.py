@@ -22,7 +22,7 @@ import numpy as np
 
 from .._choices import SolverKind, StageKind
 from ..costs import CostStack, TermValues, make_residual
-from ..costs.residuals import KINDS
+from ..costs.residuals import KINDS, REGISTRY
 from ..dynamics import contact as _contact
 from ..dynamics import hover_controls
 from ..dynamics.kinematics import frame_placement
@@ -69,12 +69,27 @@ def _ordered(slots: set[str], model: RobotModel) -> list[str]:
     return sorted(slots, key=key)
 
 
-def _stack(slots: list[str], model: RobotModel, terminal: bool) -> CostStack:
+def _stack(slots: list[str], model: RobotModel, terminal: bool, contacts=None) -> CostStack:
     residuals = []
     for s in slots:
         kind, frame, _ = _parse_slot(s)
-        residuals.append(make_residual(kind, model.frame_id(frame) if frame else -1))
+        residuals.append(make_residual(kind, model.frame_id(frame) if frame else -1, contacts))
     return CostStack(tuple(slots), tuple(residuals), terminal=terminal)
+
+
+def _with_contact_states(stack: CostStack, values: list[dict[str, TermValues]], modes) -> None:
+    """Append each node's packed contact state to the references of the terms that price a
+    contact's force (in place; see :mod:`borinot_jax.costs.residuals.contact`)."""
+    priced = {n: r for n, r in zip(stack.names, stack.residuals, strict=True) if r.needs_contacts}
+    if not priced:
+        return
+    states = jax.tree_util.tree_map(np.asarray, modes.state)
+    for k, node in enumerate(values):
+        state = jax.tree_util.tree_map(lambda a, k=k: a[k], states)
+        for name, res in priced.items():
+            if name in node:
+                tv = node[name]
+                node[name] = dataclasses.replace(tv, ref=res.with_contact_state(tv.ref, state))
 
 
 def _values(spec_terms: dict[str, TermSpec], u_hover: np.ndarray) -> dict[str, TermValues]:
@@ -217,7 +232,8 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
       spec: from :func:`~borinot_jax.missions.load_mission`.
       model: the robot model (default: built from the spec's robot description).
       bucket: pad the running horizon to a multiple of this many nodes (1: no padding).
-      extra_slots: (running, terminal) slots to include with zero weight (see module doc).
+      extra_slots: (running, terminal) slots to include with zero weight (see module doc); slots
+        of the contact-force kinds are left out of a mission without contacts.
       u_hover: the hover controls at the mission's x0 (nu,), when already computed
         (default: :func:`~borinot_jax.dynamics.hover_controls`).
     """
@@ -229,10 +245,15 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
     u_hover = np.asarray(u_hover, float)
     running, terminal = mission_slots(spec)
     if extra_slots is not None:
-        running |= set(extra_slots[0])
-        terminal |= set(extra_slots[1])
-    run_stack = _stack(_ordered(running, model), model, terminal=False)
-    term_stack = _stack(_ordered(terminal, model), model, terminal=True)
+        # a slot pricing a contact's force means nothing without contacts: left out
+        usable = (lambda s: True) if spec.contacts else (lambda s: not REGISTRY[_parse_slot(s)[0]].needs_contacts)
+        running |= {s for s in extra_slots[0] if usable(s)}
+        terminal |= {s for s in extra_slots[1] if usable(s)}
+    n_pad = int(np.ceil(spec.n_nodes / bucket) * bucket) if bucket > 1 else spec.n_nodes
+    dynamics, modes = contact_schedule(spec, model, n_pad)
+    contacts = getattr(dynamics, "contacts", None)
+    run_stack = _stack(_ordered(running, model), model, terminal=False, contacts=contacts)
+    term_stack = _stack(_ordered(terminal, model), model, terminal=True, contacts=contacts)
     values, slots = [], {}
     for stage in spec.stages:
         node_slots = _node_slots(stage.terms)
@@ -241,14 +262,30 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
     term_slots = _node_slots(spec.terminal)
     slots["<terminal>"] = {t.name: s for s, t in term_slots.items()}
     n = len(values)
-    n_pad = int(np.ceil(n / bucket) * bucket) if bucket > 1 else n
     dt = [spec.dt] * n + [0.0] * (n_pad - n)
     values += [{}] * (n_pad - n)
-    dynamics, modes = contact_schedule(spec, model, n_pad)
+    if modes is not None:
+        values = [dict(v) for v in values]  # stage nodes share one dict
+        _with_contact_states(run_stack, values, modes)
+    u_lb, u_ub = control_bounds(spec, model, n_pad)
     problem = assemble_problem(model, x0, dt, run_stack, values, term_stack, _values(term_slots, u_hover),
-                               dynamics=dynamics, modes=modes)
+                               dynamics=dynamics, modes=modes, u_lb=u_lb, u_ub=u_ub)
     xs_init, us_init = warm_start(spec, model, u_hover, n_pad)
     return CompiledMission(spec, problem, model, n, xs_init, us_init, u_hover, slots)
+
+
+def control_bounds(spec: MissionSpec, model: RobotModel, n_pad: int) -> tuple[np.ndarray, np.ndarray]:
+    """(u_lb, u_ub) (n_pad, nu): the robot's actuator bounds, with a stage's
+    ``thrust_bounds_n`` on its nodes' rotor thrusts (padding nodes: the robot's)."""
+    lb = np.tile(np.asarray(model.u_lb, float), (n_pad, 1))
+    ub = np.tile(np.asarray(model.u_ub, float), (n_pad, 1))
+    k = 0
+    for st in spec.stages:
+        if st.thrust_bounds is not None:
+            lb[k : k + st.nodes, : model.nr] = st.thrust_bounds[0]
+            ub[k : k + st.nodes, : model.nr] = st.thrust_bounds[1]
+        k += st.nodes
+    return lb, ub
 
 
 def contact_schedule(spec: MissionSpec, model: RobotModel, n_pad: int):
@@ -273,11 +310,14 @@ def contact_schedule(spec: MissionSpec, model: RobotModel, n_pad: int):
         positions.append(np.asarray(p) if c.position is None else c.position)
         rotations.append(np.asarray(R) if c.orientation is None else np.asarray(quat_to_rot(jnp.asarray(c.orientation))))
     names = [c.name for c in spec.contacts]
-    active = np.zeros((n_pad, len(names)))
+    active = np.zeros((n_pad, contacts.nc))
     k = 0
     for st in spec.stages:
         for name in st.contacts:
-            active[k : k + st.nodes, names.index(name)] = 1.0
+            c = spec.contacts[names.index(name)]
+            rows = np.arange(contacts.rows(name).start, contacts.rows(name).stop)
+            rows = np.delete(rows, list(c.free_axes))  # e.g. a rail: the translation row along it is free
+            active[k : k + st.nodes, rows] = 1.0
         k += st.nodes
     active[k:] = active[k - 1]
     modes = _contact.contact_modes(contacts, active, position=np.stack(positions), rotation=np.stack(rotations),
@@ -333,7 +373,7 @@ def warm_start(spec: MissionSpec, model: RobotModel, u_hover: np.ndarray, n_pad:
     """(xs (n_pad + 1, nx), us (n_pad, nu)) of the mission's ``initial_guess`` on the padded horizon.
 
     Padding nodes (dt = 0) repeat the last state and carry the hover controls. The controls
-    are clipped to their bounds (a box solver that fails at once returns its warm start).
+    are clipped to their bounds (a stage's ``thrust_bounds_n`` included) (a box solver that fails at once returns its warm start).
     """
     n, guess = spec.n_nodes, spec.initial_guess
     x0 = np.asarray(spec.x0, float)
@@ -347,7 +387,8 @@ def warm_start(spec: MissionSpec, model: RobotModel, u_hover: np.ndarray, n_pad:
             us[:n] = 0.0
     else:  # (nu,) for every node or (n, nu) from a file
         us[:n] = guess.controls
-    us = np.clip(us, np.asarray(model.u_lb, float), np.asarray(model.u_ub, float))
+    lb, ub = control_bounds(spec, model, n_pad)  # a stage's thrust bounds included
+    us = np.clip(us, lb, ub)
     return jnp.asarray(xs, model.dtype), jnp.asarray(us, model.dtype)
 
 

@@ -105,6 +105,7 @@ class StageSpec:
     terms: tuple[TermSpec, ...]
     nodes: int  # running nodes this stage contributes (after the waypoint rule)
     contacts: tuple[str, ...] = ()  # the declared contacts that hold during the stage
+    thrust_bounds: tuple[float, float] | None = None  # per-rotor thrust bounds [N] of the stage (None: the robot's)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +118,9 @@ class ContactSpec:
       gains: Baumgarte (Kp [1/s^2], Kd [1/s]).
       position: (3,) world reference [m], or None: the frame's position at the initial state.
       orientation: (4,) xyzw reference of a placement, or None: the frame's at the initial state.
+      free_axes: world translation axes (0, 1, 2) whose rows are left free: a placement
+        free along z is a vertical prismatic rail; a point contact free along y lets a planar
+        leg's foot (whose y row is identically zero) be held by its x and z rows.
     """
 
     name: str
@@ -126,6 +130,11 @@ class ContactSpec:
     gains: tuple[float, float]
     position: np.ndarray | None
     orientation: np.ndarray | None
+    free_axes: tuple[int, ...] = ()
+
+    @property
+    def dim(self) -> int:
+        return 3 if self.type == ContactType.POINT else 6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,11 +202,12 @@ class MissionSpec:
 # ---------------------------------------------------------------------------------------
 
 
-def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray) -> TermSpec:
+def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray, contacts: tuple[ContactSpec, ...] = ()) -> TermSpec:
     """Validate one cost term (after merging a stage override onto its default).
 
-    The keys every term has (kind, weight, activation, activation_weights, and frame for the
-    frame kinds) are read here; the kind's own keys by its class (``costs.residuals``).
+    The keys every term has (kind, weight, activation, activation_weights, frame for the
+    frame kinds, contact for the kinds of a contact's force) are read here; the kind's own
+    keys by its class (``costs.residuals``). ``contacts``: the mission's declared contacts.
     """
     if not isinstance(node.value, dict):
         raise node.error(f"expected a cost term mapping (kind, weight, ...), got {node.value!r}")
@@ -205,16 +215,25 @@ def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray) -> TermSp
         raise node.error("missing required key 'kind'")
     kind = node.child("kind").string(KINDS)
     cls = REGISTRY[kind]
-    keys = node.mapping(
-        required=("kind", "weight"), optional=_COMMON_TERM_KEYS + (("frame",) if cls.takes_frame else ()) + cls.yaml_keys
-    )
+    where = ("contact",) if cls.needs_contacts else ("frame",) if cls.takes_frame else ()
+    keys = node.mapping(required=("kind", "weight"), optional=_COMMON_TERM_KEYS + where + cls.yaml_keys)
     weight = keys["weight"].number(min=0.0)
     activation = keys["activation"].choice(Activation) if "activation" in keys else Activation.QUADRATIC
     if activation is Activation.BARRIER and not cls.allows_barrier:
         barrier_kinds = ", ".join(k for k in KINDS if REGISTRY[k].allows_barrier)
         raise keys["activation"].error(f"a barrier activation is available for {barrier_kinds}, not {kind}")
-    frame = None
-    if cls.takes_frame:
+    frame, contact = None, None
+    if cls.needs_contacts:
+        declared = tuple(c.name for c in contacts)
+        if "contact" not in keys:
+            raise node.error(f"a {kind} term needs a 'contact' (declared: {', '.join(declared) or 'none'})")
+        cname = keys["contact"].string()
+        if cname not in declared:
+            raise keys["contact"].error(f"unknown contact {cname!r}{did_you_mean(cname, declared)}; declared in "
+                                        f"'contacts': {', '.join(declared) or 'none'}")
+        contact = contacts[declared.index(cname)]
+        frame = contact.frame
+    elif cls.takes_frame:
         if "frame" not in keys:
             raise node.error(f"a {kind} term needs a 'frame'")
         frame = keys["frame"].string()
@@ -224,6 +243,8 @@ def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray) -> TermSp
     aw = keys.get("activation_weights")
     own = {k: v for k, v in keys.items() if k in cls.yaml_keys}
     data = cls.read(TermInput(own, node, activation is Activation.BARRIER, aw, robot, x0))
+    if contact is not None:
+        data = cls.for_contact(data, 3 if contact.type == ContactType.POINT else 6, node)
     if data.act_weights is not None and np.any(data.act_weights < 0):
         raise aw.error("expected non-negative activation weights")
     return TermSpec(name, kind, frame, weight, data.ref, data.act_weights, data.lb, data.ub)
@@ -255,7 +276,9 @@ def _merge_terms(base: dict[str, Node], overrides: Node | None) -> dict[str, Nod
 
 _TOP_KEYS = ("name", "description", "robot", "dt_s", "integrator", "initial_state", "defaults", "stages", "terminal", "solver",
              "initial_guess", "contacts", "impact_restitution")
-_CONTACT_KEYS = ("frame", "type", "axes", "baumgarte_gains", "position_m", "orientation_rpy_deg", "orientation_quat_xyzw")
+_CONTACT_KEYS = ("frame", "type", "axes", "baumgarte_gains", "position_m", "orientation_rpy_deg", "orientation_quat_xyzw",
+                 "free_axes")
+_AXES = ("x", "y", "z")
 DEFAULT_BAUMGARTE_GAINS = (0.0, 20.0)  # Kp [1/s^2], Kd [1/s]: damp the contact velocity
 
 
@@ -268,6 +291,9 @@ def read_contacts(node: Node, robot: RobotInfo) -> tuple[ContactSpec, ...]:
         if frame not in robot.frames:
             raise ck["frame"].error(f"unknown frame {frame!r}{did_you_mean(frame, robot.frames)}; frames: "
                                     f"{', '.join(robot.frames)}")
+        same = [c.name for c in out if c.frame == frame]
+        if same:
+            raise ck["frame"].error(f"frame {frame!r} already carries contact {same[0]!r} (one contact per frame)")
         ctype = ck["type"].choice(ContactType) if "type" in ck else ContactType.POINT
         axes = ck["axes"].choice(ContactAxes) if "axes" in ck else ContactAxes.WORLD
         gains = DEFAULT_BAUMGARTE_GAINS
@@ -283,7 +309,16 @@ def read_contacts(node: Node, robot: RobotInfo) -> tuple[ContactSpec, ...]:
                 key = "orientation_rpy_deg" if "orientation_rpy_deg" in ck else "orientation_quat_xyzw"
                 raise ck[key].error("an orientation is only for a placement contact (type: placement)")
             orientation = orientation_of(ck, "orientation_rpy_deg", "orientation_quat_xyzw", cn)
-        out.append(ContactSpec(name, frame, ctype, axes, gains, position, orientation))
+        free = ()
+        if "free_axes" in ck:
+            if axes is not ContactAxes.WORLD:
+                raise ck["free_axes"].error("free axes are world axes: they need 'axes: world'")
+            free = tuple(_AXES.index(a.string(_AXES)) for a in ck["free_axes"].sequence(min_len=1))
+            if len(set(free)) != len(free):
+                raise ck["free_axes"].error("an axis is named twice")
+            if ctype is ContactType.POINT and len(free) == 3:
+                raise ck["free_axes"].error("a point contact free along x, y and z holds nothing")
+        out.append(ContactSpec(name, frame, ctype, axes, gains, position, orientation, free))
     return tuple(out)
 
 _SOLVER_KEYS = ("kind", "max_iter", "th_stop", "reg_init", "reg_max")
@@ -310,6 +345,7 @@ def load_mission_file(file: str | Path) -> MissionSpec:
     integrator = keys["integrator"].choice(Integrator) if "integrator" in keys else Integrator.EULER
     x0 = read_state(keys["initial_state"], robot) if "initial_state" in keys else read_state(Node({}, file, "initial_state"), robot)
     check_hover(robot_node, desc, x0)
+    desc_thrust = (max(r.thrust_min for r in desc.rotors), min(r.thrust_max for r in desc.rotors))
 
     defaults = dict(keys["defaults"].items()) if "defaults" in keys else {}
     contacts = read_contacts(keys["contacts"], robot) if "contacts" in keys else ()
@@ -319,7 +355,7 @@ def load_mission_file(file: str | Path) -> MissionSpec:
     names: set[str] = set()
     raw = []
     for node in stage_nodes:
-        sk = node.mapping(required=("name", "duration_s"), optional=("kind", "costs", "contacts"))
+        sk = node.mapping(required=("name", "duration_s"), optional=("kind", "costs", "contacts", "thrust_bounds_n"))
         sname = sk["name"].string()
         if sname in names:
             raise sk["name"].error(f"duplicate stage name {sname!r}")
@@ -343,7 +379,15 @@ def load_mission_file(file: str | Path) -> MissionSpec:
                                       f"{', '.join(declared) or 'none'}")
             if len(set(held)) != len(held):
                 raise sk["contacts"].error(f"a contact is named twice: {list(held)}")
-        raw.append((sname, duration, int(round(steps)), skind, _merge_terms(defaults, sk.get("costs")), node, held))
+        thrust = None
+        if "thrust_bounds_n" in sk:
+            thrust = sk["thrust_bounds_n"].vector(2)
+            lo_r, hi_r = desc_thrust
+            if not (lo_r - 1e-12 <= thrust[0] <= thrust[1] <= hi_r + 1e-12):
+                raise sk["thrust_bounds_n"].error(f"expected [lo, hi] per rotor within the robot's [{lo_r:g}, {hi_r:g}] N, "
+                                                  f"lo <= hi, got {list(thrust)}")
+            thrust = (float(thrust[0]), float(thrust[1]))
+        raw.append((sname, duration, int(round(steps)), skind, _merge_terms(defaults, sk.get("costs")), node, held, thrust))
 
     # Waypoint rule (eagle-mpc's): a zero-duration stage is one node; the next stage loses one.
     counts = [r[2] for r in raw]
@@ -357,15 +401,15 @@ def load_mission_file(file: str | Path) -> MissionSpec:
         raise keys["stages"].error("the mission has no running node (all durations are 0)")
 
     stages = []
-    for (sname, duration, _, skind, term_nodes, node, held), n in zip(raw, counts):
-        terms = tuple(read_term(t, tn, robot, x0) for t, tn in term_nodes.items())
-        stages.append(StageSpec(sname, duration, skind, terms, n, held))
+    for (sname, duration, _, skind, term_nodes, node, held, thrust), n in zip(raw, counts):
+        terms = tuple(read_term(t, tn, robot, x0, contacts) for t, tn in term_nodes.items())
+        stages.append(StageSpec(sname, duration, skind, terms, n, held, thrust))
 
     last_terms = raw[-1][4]
     if "terminal" in keys:
         tk = keys["terminal"].mapping(optional=("costs",))
         last_terms = _merge_terms(last_terms, tk.get("costs"))
-    terminal = tuple(t for t in (read_term(n, tn, robot, x0) for n, tn in last_terms.items()) if not REGISTRY[t.kind].uses_control)
+    terminal = tuple(t for t in (read_term(n, tn, robot, x0, contacts) for n, tn in last_terms.items()) if not REGISTRY[t.kind].uses_control)
 
     max_iter, th_stop, kind, options = DEFAULT_MAX_ITER, None, SolverKind.BOX_FDDP, ()
     if "solver" in keys:

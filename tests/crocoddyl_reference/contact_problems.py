@@ -10,10 +10,15 @@ activation classes (only the robot description and the numbers below are shared)
   semi-implicit Euler, the robot's actuator bounds;
 - **touch-down**: a schedule with free nodes, then an impact (our zero-duration node whose
   step ends with the impact map = Crocoddyl's ``ActionModelImpulseFwdDynamics`` node), then
-  contact nodes.
+  contact nodes;
+- ``force_costs=True``: on the contact nodes, a contact-force term (weight 1 to the push
+  ``F_PUSH`` [N], world) and a friction cone (weight 100: mu 0.5 inner 4-facet pyramid
+  about ``NORMAL``, normal force >= 1 N) as Crocoddyl's ``ResidualModelContactForce`` and
+  ``ResidualModelContactFrictionCone`` with its quadratic-barrier activation.
 """
 
 import crocoddyl
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pinocchio as pin
@@ -21,6 +26,7 @@ import pinocchio as pin
 from borinot_jax import dynamics as bd
 from borinot_jax import solvers
 from borinot_jax.costs import CostStack, TermValues, make_residual
+from borinot_jax.costs.residuals.contact import surface_rotation
 from borinot_jax.dynamics import contact as bc
 from borinot_jax.problem import ContactDynamics, assemble_problem
 
@@ -31,6 +37,7 @@ DT = 0.02
 GAINS = (0.0, 20.0)  # Baumgarte: velocity term only (the reference is where the EE starts)
 BASE = "borinot__base_link"
 W_STATE, W_CONTROL, W_BASE = 1.0, 0.01, 1000.0
+W_FORCE, W_CONE, F_PUSH, NORMAL, MU, MIN_NORMAL = 1.0, 100.0, np.array([0.5, 0.0, 3.0]), np.array([0.0, 0.3, 1.0]), 0.5, 1.0
 
 
 def start_and_target(model):
@@ -40,7 +47,7 @@ def start_and_target(model):
     return x0, x0[:3] + np.array([0.05, 0.0, 0.10])
 
 
-def ours(model, schedule, x0, target, impact_at=None):
+def ours(model, schedule, x0, target, impact_at=None, force_costs=False):
     """schedule: (N,) 1 where the EE contact holds; impact_at: the zero-duration node whose
     step ends with the touch-down impact (None: no impacts)."""
     N = len(schedule)
@@ -51,10 +58,24 @@ def ours(model, schedule, x0, target, impact_at=None):
         impact[impact_at] = 1.0
     modes = bc.contact_modes(contacts, np.asarray(schedule, float)[:, None], position=p_ee, gains=GAINS, impact=impact)
     u_h = np.asarray(bd.hover_controls(model, jnp.asarray(x0)))
-    running = CostStack(("reg_state", "reg_control"), (make_residual("state"), make_residual("control")))
+    names, residuals = ("reg_state", "reg_control"), (make_residual("state"), make_residual("control"))
+    if force_costs:
+        fid = model.frame_id(EE)
+        names += ("force", "cone")
+        residuals += (make_residual("contact_force", fid, contacts), make_residual("friction_cone", fid, contacts))
+    running = CostStack(names, residuals)
     base = make_residual("frame_translation", model.frame_id(BASE))
     terminal = CostStack(("reg_state", "base"), (make_residual("state"), base), terminal=True)
     values = [dict(reg_state=TermValues(W_STATE, x0), reg_control=TermValues(W_CONTROL, u_h)) for _ in range(N)]
+    if force_costs:
+        lb = np.r_[np.full(4, -np.inf), MIN_NORMAL]
+        ub = np.r_[np.zeros(4), np.inf]
+        cone_own = np.r_[MU * np.cos(np.pi / 4), surface_rotation(NORMAL).ravel()]
+        for k, held in enumerate(schedule):
+            if held:
+                state = jax.tree_util.tree_map(lambda a, k=k: np.asarray(a)[k], modes.state)
+                values[k]["force"] = TermValues(W_FORCE, residuals[2].with_contact_state(F_PUSH, state))
+                values[k]["cone"] = TermValues(W_CONE, residuals[3].with_contact_state(cone_own, state), lb=lb, ub=ub)
     terminal_values = dict(reg_state=TermValues(W_STATE, x0), base=TermValues(W_BASE, target))
     dt = np.full(N, DT)
     if impact_at is not None:
@@ -64,13 +85,20 @@ def ours(model, schedule, x0, target, impact_at=None):
     return problem, p_ee, u_h
 
 
-def crocoddyl_problem(desc, schedule, x0, target, p_ee, u_h, impact_at=None):
+def crocoddyl_problem(desc, schedule, x0, target, p_ee, u_h, impact_at=None, force_costs=False):
     state, actuation = cm.state_and_actuation(desc)
     fid = desc.pin_model.getFrameId(EE)
     lb, ub = cm.control_bounds(desc)
 
-    def costs(terminal):
+    def costs(terminal, held=False):
         c = crocoddyl.CostModelSum(state, actuation.nu)
+        if force_costs and held and not terminal:
+            force = crocoddyl.ResidualModelContactForce(state, fid, pin.Force(np.r_[F_PUSH, np.zeros(3)]), 3, actuation.nu)
+            c.addCost("force", crocoddyl.CostModelResidual(state, force), W_FORCE)
+            cone = crocoddyl.FrictionCone(surface_rotation(NORMAL), MU, 4, True, MIN_NORMAL)
+            barrier = crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(cone.lb, cone.ub))
+            residual = crocoddyl.ResidualModelContactFrictionCone(state, fid, cone, actuation.nu)
+            c.addCost("cone", crocoddyl.CostModelResidual(state, barrier, residual), W_CONE)
         reg_state = crocoddyl.ResidualModelState(state, x0, actuation.nu)
         c.addCost("reg_state", crocoddyl.CostModelResidual(state, reg_state), W_STATE)
         if terminal:
@@ -95,7 +123,9 @@ def crocoddyl_problem(desc, schedule, x0, target, p_ee, u_h, impact_at=None):
             impulses.addImpulse("ee", crocoddyl.ImpulseModel3D(state, fid, pin.LOCAL_WORLD_ALIGNED))
             models.append(crocoddyl.ActionModelImpulseFwdDynamics(state, impulses, crocoddyl.CostModelSum(state, 0)))
             continue
-        dam = crocoddyl.DifferentialActionModelContactFwdDynamics(state, actuation, contact_set(held), costs(False))
+        # enable_force: Crocoddyl's residuals of the contact force need its force derivatives
+        dam = crocoddyl.DifferentialActionModelContactFwdDynamics(state, actuation, contact_set(held), costs(False, held),
+                                                                  0.0, force_costs)
         iam = crocoddyl.IntegratedActionModelEuler(dam, DT)
         iam.u_lb, iam.u_ub = lb, ub
         models.append(iam)
@@ -105,14 +135,14 @@ def crocoddyl_problem(desc, schedule, x0, target, p_ee, u_h, impact_at=None):
     return crocoddyl.ShootingProblem(x0, models, terminal)
 
 
-def solve_both(borinot_desc, borinot, schedule, impact_at=None, max_iter=200):
+def solve_both(borinot_desc, borinot, schedule, impact_at=None, max_iter=200, force_costs=False):
     x0, target = start_and_target(borinot)
-    problem, p_ee, u_h = ours(borinot, schedule, x0, target, impact_at)
+    problem, p_ee, u_h = ours(borinot, schedule, x0, target, impact_at, force_costs)
     N = len(schedule)
     xs0 = jnp.tile(jnp.asarray(x0), (N + 1, 1))
     us0 = jnp.tile(jnp.asarray(u_h), (N, 1))
     sol = solvers.solve(problem, solvers.BoxFDDP(max_iter=max_iter), xs0, us0)
-    cp = crocoddyl_problem(borinot_desc, schedule, x0, target, p_ee, u_h, impact_at)
+    cp = crocoddyl_problem(borinot_desc, schedule, x0, target, p_ee, u_h, impact_at, force_costs)
     croc = crocoddyl.SolverBoxFDDP(cp)
     us_c = [np.zeros(0) if k == impact_at else u_h for k in range(N)]
     converged = croc.solve([x0] * (N + 1), us_c, max_iter, False)

@@ -29,6 +29,8 @@ _discover()
 KINDS: tuple[str, ...] = tuple(sorted(REGISTRY, key=lambda k: (REGISTRY[k].slot_order, k)))
 #: Kinds that take a ``frame``.
 FRAME_KINDS: tuple[str, ...] = tuple(k for k in KINDS if REGISTRY[k].takes_frame)
+#: Kinds that price a declared contact (``contact:`` in files, bound to a ContactModel).
+CONTACT_KINDS: tuple[str, ...] = tuple(k for k in KINDS if REGISTRY[k].needs_contacts)
 
 
 def residual_class(kind: str) -> type[Residual]:
@@ -39,9 +41,12 @@ def residual_class(kind: str) -> type[Residual]:
         raise ValueError(f"unknown residual kind {kind!r}; expected one of {', '.join(KINDS)}") from None
 
 
-def make_residual(kind: str, frame: int = -1) -> Residual:
-    """An instance of a kind by name (``frame``: a frame index for the frame kinds)."""
-    return residual_class(kind)(frame)
+def make_residual(kind: str, frame: int = -1, contacts=None) -> Residual:
+    """An instance of a kind by name (``frame``: a frame index for the frame kinds;
+    ``contacts``: the problem's :class:`~borinot_jax.dynamics.contact.ContactModel`, for the
+    kinds that price a contact's force, whose contact on ``frame`` they read)."""
+    cls = residual_class(kind)
+    return cls(frame, contacts) if cls.needs_contacts else cls(frame)
 
 
 def markdown_table() -> str:
@@ -54,6 +59,6 @@ def markdown_table() -> str:
 
 
 __all__ = [
-    "FRAME_KINDS", "KINDS", "REGISTRY", "Residual", "RobotFacts", "TermData", "TermInput", "make_residual",
+    "CONTACT_KINDS", "FRAME_KINDS", "KINDS", "REGISTRY", "Residual", "RobotFacts", "TermData", "TermInput", "make_residual",
     "markdown_table", "read_state", "register", "residual_class", "rpy_to_quat",
 ]

@@ -4,7 +4,8 @@ A residual kind is one class in one module of this package, decorated with :func
 It owns everything about the kind:
 
 - its name in mission files (``kind``), whether it takes a ``frame``, depends on the control
-  (then it cannot be a terminal term) or admits a barrier activation;
+  (then it cannot be a terminal term), admits a barrier activation or prices a declared
+  contact (``needs_contacts``: bound to the problem's contact model, see :mod:`.contact`);
 - ``dim(model)`` and the reference layout ``ref_size(model)`` / ``neutral_ref(model)`` (the
   harmless reference of a switched-off slot);
 - the value ``__call__(model, x, u, ref) -> (dim,)`` and the tangent-space Jacobians
@@ -50,6 +51,7 @@ class Residual:
     takes_frame: ClassVar[bool] = False
     uses_control: ClassVar[bool] = False
     allows_barrier: ClassVar[bool] = False
+    needs_contacts: ClassVar[bool] = False  # bound to the problem's ContactModel (``contacts`` field)
     yaml_keys: ClassVar[tuple[str, ...]] = ()
     slot_order: ClassVar[int] = 100  # canonical order of slots in compiled missions
     doc_residual: ClassVar[str] = ""

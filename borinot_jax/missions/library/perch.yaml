@@ -2,9 +2,11 @@
 # for 1 s while the base holds its place (a rigid point contact: the arm's tip cannot move),
 # let go and fly back. The touch-down is an impact at the end of the last free node (the
 # tip's velocity into the wall is stopped), so the touch waypoint is the first contact node.
-# The contact is bilateral and its force is not priced yet (no friction cone).
+# While perched the tip pushes 5 N into the wall (a contact_force term) inside a friction
+# cone of mu = 0.5 with at least 1 N of normal force (a friction_cone barrier): the wall
+# only pushes, and the tip does not slide. The contact itself is bilateral (rigid).
 name: perch
-description: End effector onto a wall point at (0.40, -0.06, -0.30) m, held 1 s, then back to the origin.
+description: End effector onto a wall point at (0.40, -0.06, -0.30) m, pushing 5 N for 1 s, then back to the origin.
 robot: borinot
 dt_s: 0.02
 integrator: euler
@@ -34,6 +36,8 @@ stages:
     contacts: [tip]
     costs:
       base_placement: {kind: frame_placement, frame: borinot__base_link, weight: 500, position_m: [0.25, 0, 0.02]}
+      push: {kind: contact_force, contact: tip, weight: 1, force_n: [-5, 0, 0]}     # the wall's force on the tip [N], world
+      no_slip: {kind: friction_cone, contact: tip, weight: 1000, friction_coefficient: 0.5, normal: [-1, 0, 0], min_normal_force_n: 1}
   - {name: leave, duration_s: 0.8, kind: navigation}
   - name: hover
     duration_s: 0.5

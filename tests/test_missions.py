@@ -95,6 +95,11 @@ def test_perch_holds_the_tip_through_a_touch_down(solved):
     np.testing.assert_allclose(tip[0], [0.40, -0.0593, -0.30], atol=0.02)  # the soft touch waypoint
     f = jax.vmap(lambda x, u, s: bc.contact_forces(m.model, dyn.contacts, s, x, u))(sol.xs[:-1], sol.us, modes.state)
     assert np.all(np.asarray(f)[: m.n_nodes][~held] == 0.0) and np.abs(np.asarray(f)[k]).max() > 1.0
+    # the perch stage's push (5 N into the wall, -x on the robot) inside its cone (mu 0.5 inner
+    # pyramid: |f_y|, |f_z| <= 0.354 f_n; f_n >= 1 N), to the barrier's slack
+    push = np.asarray(f)[k[1:]]  # the perch stage (node 40 is the touch waypoint's)
+    assert -5.5 < push[:, 0].mean() < -3.5, push[:, 0].mean()
+    assert np.all(-push[:, 0] >= 0.95) and np.all(np.abs(push[:, 1:]) <= 0.354 * -push[:, :1] + 0.05)
 
 
 def test_bench_sagittal_yaml_equals_crocoddyl(solved, borinot_desc):

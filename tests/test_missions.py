@@ -243,6 +243,35 @@ def test_stage_thrust_bounds_and_a_rail_are_data_of_the_compiled_problem(tmp_pat
     assert not active[:k0].any()
 
 
+def test_every_contact_term_of_a_node_sees_the_node_contact_state(tmp_path, borinot):
+    """A friction cone on a stage where the (earlier-slotted) contact-force term is off still
+    prices the node's forces: every contact slot carries the node's state (the stack computes
+    the forces once, from the first such slot's)."""
+    from borinot_jax.dynamics import contact as bc
+
+    text = GOOD.replace("kind: task", "kind: task\n    contacts: [tip]").replace(
+        "  - {name: go, duration_s: 1.0}",
+        "  - name: go\n    duration_s: 1.0\n    contacts: [tip]\n    costs:\n"
+        "      cone: {kind: friction_cone, contact: tip, weight: 10, friction_coefficient: 0.5}")
+    text = text.replace("      base: {kind: frame_placement", "      push: {kind: contact_force, contact: tip, weight: 1, force_n: [0, 0, 2]}\n"
+                        "      cone: {kind: friction_cone, contact: tip, weight: 10, friction_coefficient: 0.5}\n"
+                        "      base: {kind: frame_placement")
+    text += "contacts:\n  tip: {frame: flying_arm_2__ee, baumgarte_gains: [10, 5]}\n"
+    m = missions.compile_mission(missions.load_mission(write(tmp_path, text)), borinot, bucket=1)
+    p, k = m.problem, 3  # a node of 'go': the cone on, the force term off
+    refs = jax.tree_util.tree_map(lambda a: a[k], p.cost.running.refs)
+    x, u = m.xs_init[k], m.us_init[k] + 0.3
+    r = np.asarray(p.cost.residual(borinot, x, u, refs))
+    state = jax.tree_util.tree_map(lambda a: a[k], p.modes.state)
+    f = np.asarray(bc.contact_forces(borinot, p.dynamics.contacts, state, x, u))
+    assert np.abs(f).max() > 0.1
+    sl = p.cost.residual.slices(borinot)
+    cone = next(n for n in sl if n.startswith("friction_cone"))
+    force = next(n for n in sl if n.startswith("contact_force"))
+    assert float(p.cost.running.weights[k][sl[force]].max()) == 0.0 and float(p.cost.running.weights[k][sl[cone]].max()) > 0
+    np.testing.assert_allclose(r[sl[cone]][-1], f[2], atol=1e-12)  # the normal row: f_z
+
+
 def test_unknown_mission_name():
     with pytest.raises(ConfigError, match="no bundled mission or file named 'nope'"):
         missions.load_mission("nope")

@@ -79,7 +79,9 @@ def _stack(slots: list[str], model: RobotModel, terminal: bool, contacts=None) -
 
 def _with_contact_states(stack: CostStack, values: list[dict[str, TermValues]], modes) -> None:
     """Append each node's packed contact state to the references of the terms that price a
-    contact's force (in place; see :mod:`borinot_jax.costs.residuals.contact`)."""
+    contact's force (in place; see :mod:`borinot_jax.costs.residuals.contact`). Every such
+    slot carries it at every node, a switched-off one too (weight 0): the stack computes the
+    forces once per node from the first such slot's state, whichever terms are on there."""
     priced = {n: r for n, r in zip(stack.names, stack.residuals, strict=True) if r.needs_contacts}
     if not priced:
         return
@@ -87,9 +89,8 @@ def _with_contact_states(stack: CostStack, values: list[dict[str, TermValues]], 
     for k, node in enumerate(values):
         state = jax.tree_util.tree_map(lambda a, k=k: a[k], states)
         for name, res in priced.items():
-            if name in node:
-                tv = node[name]
-                node[name] = dataclasses.replace(tv, ref=res.with_contact_state(tv.ref, state))
+            tv = node.get(name) or TermValues(0.0, res.own_neutral())
+            node[name] = dataclasses.replace(tv, ref=res.with_contact_state(tv.ref, state))
 
 
 def _values(spec_terms: dict[str, TermSpec], u_hover: np.ndarray) -> dict[str, TermValues]:

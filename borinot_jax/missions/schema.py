@@ -244,7 +244,7 @@ def read_term(name: str, node: Node, robot: RobotInfo, x0: np.ndarray, contacts:
     own = {k: v for k, v in keys.items() if k in cls.yaml_keys}
     data = cls.read(TermInput(own, node, activation is Activation.BARRIER, aw, robot, x0))
     if contact is not None:
-        data = cls.for_contact(data, 3 if contact.type == ContactType.POINT else 6, node)
+        data = cls.for_contact(data, contact.dim, node)
     if data.act_weights is not None and np.any(data.act_weights < 0):
         raise aw.error("expected non-negative activation weights")
     return TermSpec(name, kind, frame, weight, data.ref, data.act_weights, data.lb, data.ub)

@@ -351,6 +351,15 @@ def _delassus_solve(contacts: ContactModel, state: ContactState, L, J, rhs):
     return linalg.cho_solve(LD, act * rhs), MinvJt, LD
 
 
+def _kkt_solve(L, LD, Jm, MinvJt, R1, R2):
+    """(X, Y) solving [[M, -J_m^T], [J_m, E]] (X, Y) = (R1, R2) with the factors L of M and
+    L_D of the Delassus matrix D = J_m M^-1 J_m^T + E (from :func:`_delassus_solve`): the
+    implicit derivatives of the contact dynamics and of the impact map."""
+    MinvR1 = linalg.cho_solve(L, R1)
+    Y = linalg.cho_solve(LD, R2 - _mm(Jm, MinvR1))
+    return MinvR1 + _mm(MinvJt, Y), Y
+
+
 def constrained_forward_dynamics(model: RobotModel, contacts: ContactModel, state: ContactState, q, v, tau):
     """(a (nv,), f (nc,)): the acceleration and contact forces under the active rows.
 
@@ -477,9 +486,7 @@ def _contact_dynamics_jacobians_structured(model, contacts, state, x, u):
     nc = J.shape[0]
     R1 = jnp.concatenate([JTf_q - dID_dq, -dID_dv, B], axis=1)  # -(dr1/dx, dr1/du)
     R2 = -jnp.concatenate([c_q, c_v, jnp.zeros((nc, model.nu), x.dtype)], axis=1)  # -(dr2/...)
-    MinvR1 = linalg.cho_solve(L, R1)
-    df = linalg.cho_solve(LD, R2 - _mm(Jm, MinvR1))
-    da = MinvR1 + _mm(MinvJt, df)
+    da, df = _kkt_solve(L, LD, Jm, MinvJt, R1, R2)
     ndx = 2 * nv
     return a, f, da[:, :ndx], da[:, ndx:], df[:, :ndx], df[:, ndx:]
 
@@ -525,9 +532,7 @@ def impulse_step_jacobians(model: RobotModel, contacts: ContactModel, state: Con
         JTF_q, c_q = jax.jacfwd(constraint_terms)(zeros)
         R1 = jnp.concatenate([JTF_q - dMw_dq, wk.M], axis=1)  # -(dr1/dq, dr1/dv)
         R2 = -jnp.concatenate([c_q, restitution * Jm], axis=1)  # -(dr2/dq, dr2/dv)
-        MinvR1 = linalg.cho_solve(L, R1)
-        dF = linalg.cho_solve(LD, R2 - _mm(Jm, MinvR1))
-        dv_plus = MinvR1 + _mm(MinvJt, dF)
+        dv_plus, dF = _kkt_solve(L, LD, Jm, MinvJt, R1, R2)
         eye = jnp.eye(nv, dtype=x.dtype)
         Fx = jnp.concatenate([jnp.concatenate([eye, jnp.zeros((nv, nv), x.dtype)], axis=1), dv_plus], axis=0)
         return jnp.concatenate([q, v_plus]), Fx, F, dF

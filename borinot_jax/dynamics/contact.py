@@ -31,9 +31,10 @@ Derivatives, on the tangent space: :func:`contact_dynamics_jacobians` (a and f) 
 differentiation of the KKT conditions with the analytical RNEA derivatives (default;
 ``method="autodiff"``: forward mode through the whole solve, the reference, 2-3x slower),
 :func:`contact_step_jacobians` (Euler/RK4 by the chain rule) and
-:func:`impulse_step_jacobians` (the impact's KKT conditions likewise); ``tests/test_contact_dynamics.py`` checks values and
-derivatives against Crocoddyl's ``DifferentialActionModelContactFwdDynamics``,
-``IntegratedActionModelEuler`` and ``ActionModelImpulseFwdDynamics``, against Pinocchio's
+:func:`impulse_step_jacobians` (the impact's KKT conditions likewise);
+``tests/test_contact_dynamics.py`` checks values and derivatives against Crocoddyl's
+``DifferentialActionModelContactFwdDynamics``, ``IntegratedActionModelEuler`` and
+``ActionModelImpulseFwdDynamics``, against Pinocchio's
 constrained dynamics for a rail, and against central differences.
 """
 

@@ -19,7 +19,20 @@ higher thrust, higher and longer jumps; vertical acceleration in flight 50 / 30 
 (below gravity by the thrust); jump-and-fly power far below the 927 W of hover (with the
 carriage).
 
+The bundled missions ``jump_50/70/90`` (the same jump planned by box-FDDP) start from this
+policy rolled out through each mission's own contact dynamics and fixed schedule (the
+push stage at full torque until the knee is stretched, then the PD; the mission's touch-down
+node applies the impact wherever the foot is): ``--write-guesses`` writes those warm starts
+(``borinot_jax/missions/library/jump_*_guess.npz``).
+
     python benchmarks/paper_e4.py [--out results/paper_e4.json] [--plot results/paper_e4.png]
+    python benchmarks/paper_e4.py --write-guesses
+    python benchmarks/paper_e4.py --planned [--out results/paper_e4_planned.json]
+
+``--planned`` solves the three jump missions (``borinot solve``, its program store) and
+tabulates the plans as the open-loop table: jump height, flight, the v_z slope in flight,
+mean electrical power over the mission, the push's peak torque and the landing's smallest
+normal force (the plan keeps it >= 0: its friction cone).
 """
 
 from __future__ import annotations
@@ -42,8 +55,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=None)
     ap.add_argument("--plot", default=None, help="figure path (default: next to the JSON)")
+    ap.add_argument("--write-guesses", action="store_true", help="write the jump missions' warm starts and stop")
+    ap.add_argument("--planned", action="store_true", help="solve the jump missions and tabulate the plans")
     args = ap.parse_args()
     _common.setup()
+    if args.write_guesses:
+        for alpha in ALPHAS:
+            write_guess(f"jump_{int(round(alpha * 100))}")
+        return
+    if args.planned:
+        planned(args.out)
+        return
 
     import jax
     import jax.numpy as jnp
@@ -70,9 +92,6 @@ def main() -> None:
     impact = jax.jit(lambda s, x: bc.impulse_step(model, contacts, s, x))
     foot_z = jax.jit(lambda x: bd.frame_placement(model, x[:9], ee)[1][2])
 
-    def pd(x):
-        q, dq = np.asarray(x[7:9]), np.asarray(x[15:17])
-        return np.clip(KP * (np.asarray(Q_LANDING) - q) - KD * dq, -TAU_MAX, TAU_MAX)
 
     rows, series = [], {}
     hover = analyse(model, np.tile(x0, (2, 1)), np.tile(np.r_[np.full(6, mass * g / 6), 0, 0], (1, 1)), DT,
@@ -85,12 +104,12 @@ def main() -> None:
         min_normal = np.inf
         while t < T_END - 1e-9:
             if phase == "push":
-                u = np.r_[np.full(6, thrust), -TAU_MAX, TAU_MAX]  # both joints extend the leg
+                u = np.r_[np.full(6, thrust), policy_torques(x, True)]  # both joints extend the leg
                 if float(forces(stance, x, jnp.asarray(u))[8]) < 0.0 or float(x[8]) > KNEE_STRETCHED:
                     phase, t_off = "flight", t
                     continue
             else:
-                u = np.r_[np.full(6, thrust), pd(x)]
+                u = np.r_[np.full(6, thrust), policy_torques(x, False)]
                 if phase == "land":
                     min_normal = min(min_normal, float(forces(stance, x, jnp.asarray(u))[8]))
             state = flight if phase == "flight" else stance
@@ -154,6 +173,106 @@ def main() -> None:
     fig_path = args.plot or str(path.with_suffix(".png"))
     fig.savefig(fig_path, dpi=120)
     print(f"wrote {path} and {fig_path}")
+
+
+def policy_torques(x, push: bool):
+    """The paper's leg policy (2,) [N m] at state x: full extending torque while pushing, else
+    the medium-impedance PD to the semi-folded pose (the robot's 2.7 N m bound)."""
+    import numpy as np
+
+    if push:
+        return np.array([-TAU_MAX, TAU_MAX])
+    q, dq = np.asarray(x[7:9]), np.asarray(x[15:17])
+    return np.clip(KP * (np.asarray(Q_LANDING) - q) - KD * dq, -TAU_MAX, TAU_MAX)
+
+
+def write_guess(name: str) -> None:
+    """Roll the policy out through the bundled mission ``name``'s own dynamics (its contact
+    schedule and impact, its dt) and save it as the mission's warm start."""
+    import dataclasses
+    import tempfile
+    from pathlib import Path
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from borinot_jax import missions
+    from borinot_jax.missions.schema import InitialGuess
+    from borinot_jax.trajectory import save_trajectory
+
+    source = Path(missions.bundled_missions()[name])
+    text = "\n".join(line for line in source.read_text().splitlines() if not line.startswith("initial_guess:"))
+    with tempfile.TemporaryDirectory() as d:  # the mission without its (not yet written) guess
+        f = Path(d) / source.name
+        f.write_text(text + "\n")
+        spec = dataclasses.replace(missions.load_mission(f), initial_guess=InitialGuess())
+    m = missions.compile_mission(spec, bucket=1)
+    p = m.problem
+    step = jax.jit(lambda x, u, dt, mode: p.dynamics.step(p.params, x, u, dt, mode))
+    thrust = np.asarray(m.us_init)[0, : m.model.nr]  # the stages' pinned thrust
+    push_nodes = spec.stages[0].nodes
+    x, xs, us, pushing = p.x0, [np.asarray(p.x0)], [], True
+    for k in range(m.n_nodes):
+        pushing = pushing and k < push_nodes and float(x[8]) < KNEE_STRETCHED
+        u = np.r_[thrust, policy_torques(x, pushing)]
+        x = step(x, jnp.asarray(u, p.x0.dtype), p.dt[k], jax.tree.map(lambda a, k=k: a[k], p.modes))
+        xs.append(np.asarray(x))
+        us.append(u)
+    path = save_trajectory(source.with_name(f"{name}_guess.npz"), np.array(xs), np.array(us), spec.dt,
+                           metadata={"mission": name, "source": "benchmarks/paper_e4.py --write-guesses",
+                                     "policy": {"tau_max_nm": TAU_MAX, "knee_stretched_rad": KNEE_STRETCHED,
+                                                "q_landing_rad": Q_LANDING, "impedance": [KP, KD]}})
+    print(f"wrote {path} ({m.n_nodes} nodes, apex base z {np.max(np.array(xs)[:, 2]):.3f} m)")
+
+
+def planned(out: str | None) -> None:
+    """Solve jump_50/70/90 with ``borinot solve`` and tabulate the plans (see the module doc)."""
+    import tempfile
+    import time
+    from pathlib import Path
+
+    import numpy as np
+
+    from borinot_jax import cli, missions
+    from borinot_jax.analysis import analyse
+    from borinot_jax.dynamics import build_model
+    from borinot_jax.trajectory import load_trajectory
+
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        for alpha in ALPHAS:
+            name = f"jump_{int(round(alpha * 100))}"
+            path = Path(d) / f"{name}.npz"
+            t0 = time.perf_counter()
+            code = cli.main(["solve", name, "--out", str(path), "--quiet"])
+            wall = time.perf_counter() - t0
+            traj = load_trajectory(path)
+            spec = missions.load_mission(name)
+            model = build_model(spec.robot.description)
+            xs, us, dt = traj.xs, traj.us, spec.dt
+            t = np.arange(len(xs)) * dt
+            (push0, push1), (_, fly1) = spec.stage_times()[0], spec.stage_times()[1]
+            k = np.nonzero((t > push1 + 2 * dt) & (t < fly1 - 2 * dt))[0]
+            accel = float(np.polyfit(t[k], xs[k, 11], 1)[0])
+            a = analyse(model, xs, us, dt, spec.robot.description.power_model)
+            foot = traj.contact_forces[:, 8]  # the foot's z row (rail 0-5, foot 6-8)
+            land = np.nonzero(t[:-1] >= fly1)[0]
+            rows.append({"thrust_pct": int(round(alpha * 100)), "status": traj.metadata.get("status"), "exit": code,
+                         "iterations": traj.metadata.get("iterations"), "wall_s": wall,
+                         "push_s": push1 - push0, "takeoff_mps": float(xs[spec.stages[0].nodes, 11]),
+                         "height_m": float(xs[:, 2].max() - xs[0, 2]), "flight_s": fly1 - push1,
+                         "accel_pct_g": 100 * accel / -9.81, "expected_pct_g": 100 * (1 - alpha),
+                         "mean_power_w": float(a.power.mean()), "energy_j": float(a.energy[-1]),
+                         "peak_torque_nm": float(np.abs(us[:, 6:]).max()),
+                         "landing_min_normal_force_n": float(foot[land].min())})
+    _common.print_table(rows, [("thrust_pct", "thrust %", "d"), ("status", "status", "s"), ("iterations", "iters", "d"),
+                               ("wall_s", "solve process s", ".1f"), ("push_s", "push s", ".3f"),
+                               ("takeoff_mps", "v0 m/s", ".2f"), ("height_m", "height m", ".3f"), ("flight_s", "flight s", ".3f"),
+                               ("accel_pct_g", "flight accel % g", ".1f"), ("expected_pct_g", "expected % g", ".0f"),
+                               ("mean_power_w", "mean power W", ".0f"), ("peak_torque_nm", "peak tau N m", ".2f"),
+                               ("landing_min_normal_force_n", "min f_n land N", ".2f")])
+    _common.write_json("paper_e4_planned", {"machine": _common.machine_info(), "rows": rows}, out)
 
 
 if __name__ == "__main__":

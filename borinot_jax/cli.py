@@ -496,9 +496,18 @@ def cmd_simulate(args) -> int:
         from .missions import load_mission
 
         spec = load_mission(args.mission)
+        scene = ()
         if spec.contacts:
-            raise ConfigError(spec.source, "contacts", "the closed loop does not follow contact phases yet (MPC and "
-                              "MuJoCo contacts: issue 18); `borinot solve` plans them")
+            if args.controller != "rail":
+                raise _BadOption("--controller", f"expected 'rail' for a mission with contact phases ({spec.name}: the "
+                                                 "Rail-MPC follows the plan's contact schedule), got " + repr(args.controller))
+            from .sim.mujoco_model import scene_of
+
+            try:
+                scene = scene_of(spec)  # MuJoCo's walls, ground and rails, before any solve
+            except ValueError as err:
+                raise ConfigError(spec.source, "contacts", f"{err}: the closed loop needs a MuJoCo surface for each "
+                                  "contact") from None
         if args.integrator is not None and args.integrator != spec.integrator:
             import dataclasses
 
@@ -530,14 +539,15 @@ def cmd_simulate(args) -> int:
     mission, xs, us = solved
     kw = dict(iterations=args.iters, horizon=args.horizon)
     if args.controller == "rail":
-        ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, integrator=spec.integrator, **kw)
+        ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, integrator=spec.integrator,
+                           contact_schedule=mission.contact_schedule(), **kw)
     elif args.controller == "weighted":
         ctrl = bm.weighted_mpc(mission, xs, us, **kw)
     elif args.controller == "carrot":
         ctrl = bm.carrot_mpc(mission, xs, us, **kw)
     else:
         ctrl = bm.task_mpc(mission, xs, us, **kw)
-    plant = MujocoPlant(spec.robot.description, xs[0], opts)
+    plant = MujocoPlant(spec.robot.description, xs[0], opts, scene=scene)
     t0 = time.perf_counter()
     ctrl.compile(xs[0])
     log(f"MPC ({args.controller}, {args.horizon} x {ctrl.config.dt * 1e3:g} ms, {args.iters} iteration(s)) compiled in "
@@ -551,6 +561,10 @@ def cmd_simulate(args) -> int:
     ee = frame_translation_errors(mission, res.t, res.xs)
     if ee is not None:
         summary["ee_rms_m"], summary["ee_max_m"] = ee
+    if plant.surfaces:
+        from .sim.closed_loop import contact_tracking
+
+        summary["contacts"] = contact_tracking(mission, xs, us, res)
     summary["status"] = "ok" if summary["fallbacks"] == 0 and np.all(np.isfinite(res.xs)) else "fallbacks"
     sm = summary["solve_ms"]
     log(f"base position error vs reference: RMS {summary['pos_rms_m'] * 100:.2f} cm, max {summary['pos_max_m'] * 100:.2f} cm")
@@ -559,6 +573,10 @@ def cmd_simulate(args) -> int:
     log(f"MPC solve [ms]: median {sm['median']:.2f}, p90 {sm['p90']:.2f}, p99 {sm['p99']:.2f}, max {sm['max']:.2f}; "
         f"overruns of {1e3 / 100:.0f} ms: {summary['overruns']}/{summary['ticks']}; fallbacks {summary['fallbacks']}; "
         f"saturated {100 * summary['saturation_fraction']:.1f} % of control updates")
+    for name, c in summary.get("contacts", {}).items():
+        log(f"contact {name}: touch-down {c['touch_measured_s']:.3f} s (planned {c['touch_planned_s']:.3f} s); force error "
+            f"RMS {c['force_error_rms_n']:.2f} N, max {c['force_error_max_n']:.2f} N; normal force {c['normal_force_plant_mean_n']:.2f} N "
+            f"(planned {c['normal_force_plan_mean_n']:.2f} N); touching {100 * c['contact_fraction']:.0f} % of the planned phase")
     metadata = {"mission": spec.name, "source": spec.source, "robot": spec.robot.description.name,
                 "controller": args.controller, "mpc_period_s": res.mpc_period_s, **summary}
     try:

@@ -69,11 +69,14 @@ def random_tree_model(n_joints: int = 7, seed: int = 0) -> pin.Model:
 
 def solve_bundled(name: str, model):
     """Solve a bundled mission with the test suite's shared compiled program (all bundled
-    missions' slots, 256-node bucket), so every test file reuses one compilation."""
+    missions' slots, 256-node bucket), so every test file reuses one compilation per robot
+    and contact structure. ``model``: Borinot's (another robot's missions build their own)."""
     from borinot_jax import missions, solvers
 
     specs = [missions.load_mission(n) for n in missions.bundled_missions()]
     spec = missions.load_mission(name)
+    if spec.robot.description.name != "borinot":  # e.g. the E4 jumps' borinot_rail: its own model
+        model = None
     m = missions.compile_mission(spec, model, bucket=256, extra_slots=missions.union_slots(specs))
     sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
     xs, us = m.trim(sol.xs, sol.us)

@@ -215,10 +215,13 @@ def test_bad_plant_and_mpc_options_exit_2_before_solving(no_jax, capsys, options
     assert message in one_error_line(capsys.readouterr().err)
 
 
-def test_simulating_a_contact_mission_is_refused_before_solving(no_jax, capsys):
-    assert cli.main(["simulate", "perch"]) == cli.EXIT_BAD_INPUT
+def test_contact_missions_the_closed_loop_cannot_follow_are_refused_before_solving(no_jax, capsys):
+    """A closed loop through contacts needs the Rail-MPC (it follows the plan's contact
+    schedule); the MuJoCo model of each contact is checked before any solve
+    (tests/test_contact_mpc.py)."""
+    assert cli.main(["simulate", "perch", "--controller", "weighted"]) == cli.EXIT_BAD_INPUT
     line = one_error_line(capsys.readouterr().err)
-    assert "contacts: the closed loop does not follow contact phases yet" in line and "perch.yaml" in line
+    assert "--controller: expected 'rail' for a mission with contact phases" in line
 
 
 # -- a fast stand-in for the solver: output paths, the control bounds -----------------------

@@ -216,6 +216,8 @@ def test_initial_guess_from_a_trajectory_file(tmp_path):
     ("initial_guess: {controls: [20, 5, 5, 5, 5, 5, 0, 0]}\n", "initial_guess.controls[0]", "within its bounds [0, 16.1]"),
     ("initial_guess: {controls: hovr}\n", "initial_guess.controls", "did you mean 'hover'"),
     ("initial_guess: {state: initial}\n", "initial_guess.state", "did you mean 'states'"),
+    ("initial_guess: {states: rolout}\n", "initial_guess.states", "did you mean 'rollout'"),
+    ("initial_guess: {controls: refrence}\n", "initial_guess.controls", "did you mean 'reference'"),
 ])
 def test_bad_initial_guess(tmp_path, extra, path, message):
     guess_file(tmp_path, 10, name="short.npz")
@@ -235,6 +237,32 @@ def test_warm_start_of_the_initial_guess_is_padded_and_within_bounds(tmp_path, b
     np.testing.assert_array_equal(us[:20], np.clip(spec.initial_guess.controls, m.model.u_lb, m.model.u_ub))
     np.testing.assert_allclose(us[20:], np.tile(m.u_hover, (44, 1)))
     assert np.all(us <= np.asarray(m.model.u_ub)) and np.all(us >= np.asarray(m.model.u_lb))
+
+
+def test_warm_start_rolls_the_stages_reference_controls_out(tmp_path, borinot):
+    """``{controls: reference, states: rollout}``: each stage's commanded controls (its
+    heaviest control term's reference; hover where none), integrated through the problem's own
+    dynamics, so the start has no gaps; a new stage reference changes the start."""
+    from borinot_jax.problem import gaps
+
+    extra = """\
+      - name: climb
+        duration_s: 0.2
+        costs:
+          reg_control: {kind: control, weight: 0.01, ref: {thrusts_n: 6.0, torques_nm: [0.1, -0.1]}}
+          push: {kind: control, weight: 1.0, ref: {thrusts_n: 7.0, torques_nm: [0.2, -0.2]}}
+    initial_guess: {controls: reference, states: rollout}
+    """
+    spec = missions.load_mission(mission(tmp_path, extra))
+    assert (spec.initial_guess.controls, spec.initial_guess.states) == ("reference", "rollout")
+    m = missions.compile_mission(spec, borinot)
+    xs, us = np.asarray(m.xs_init), np.asarray(m.us_init)
+    np.testing.assert_allclose(us[:20], np.tile(m.u_hover, (20, 1)))
+    np.testing.assert_array_equal(us[20:30], np.tile([7.0] * 6 + [0.2, -0.2], (10, 1)))  # the heavier term
+    np.testing.assert_allclose(us[30:], np.tile(m.u_hover, (34, 1)))  # padding
+    assert np.abs(np.asarray(gaps(m.problem, m.xs_init, m.us_init))).max() < 1e-12
+    assert xs[30, 2] > 0.05 and abs(xs[20, 2]) < 1e-6  # hovers, then climbs (42 N > 2.6 kg g)
+    np.testing.assert_array_equal(xs[30:], np.tile(xs[30], (35, 1)))  # dt = 0 padding nodes
 
 
 # -- plant options ---------------------------------------------------------------------------

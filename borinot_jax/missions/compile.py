@@ -28,7 +28,8 @@ from ..dynamics import hover_controls
 from ..dynamics.kinematics import frame_placement
 from ..dynamics.model import RobotModel, build_model
 from ..dynamics.spatial import quat_to_rot
-from ..problem import ContactDynamics, Problem, RobotDynamics, assemble_problem
+from .._validate import ConfigError
+from ..problem import ContactDynamics, Problem, RobotDynamics, assemble_problem, rollout
 from .schema import MissionSpec, TermSpec
 
 DEFAULT_BUCKET = 64
@@ -189,6 +190,13 @@ class CompiledMission:
             start += c.dim
         return out
 
+    def contact_schedule(self):
+        """(ContactDynamics, modes (n_nodes,)) of a mission with contacts, the plan's contact
+        schedule for a controller (``rail_mpc(..., contact_schedule=...)``); None without."""
+        if self.problem.modes is None:
+            return None
+        return self.problem.dynamics, jax.tree.map(lambda a: a[: self.n_nodes], self.problem.modes)
+
     def contact_forces(self, xs, us):
         """(forces (n_nodes, nc), active (n_nodes, nc)) of an unpadded trajectory (from
         :meth:`trim`): each node's contact forces under its contact state; None without
@@ -272,7 +280,32 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
     problem = assemble_problem(model, x0, dt, run_stack, values, term_stack, _values(term_slots, u_hover),
                                dynamics=dynamics, modes=modes, u_lb=u_lb, u_ub=u_ub)
     xs_init, us_init = warm_start(spec, model, u_hover, n_pad)
+    if isinstance(spec.initial_guess.states, str) and spec.initial_guess.states == "rollout":
+        xs_init = rollout_states(problem, us_init, spec.source)
     return CompiledMission(spec, problem, model, n, xs_init, us_init, u_hover, slots)
+
+
+@jax.jit
+def _rollout(problem: Problem, us):
+    return rollout(problem, us)
+
+
+def rollout_states(problem: Problem, us, source: str | None = None) -> jnp.ndarray:
+    """(N + 1, nx): ``states: rollout`` of an ``initial_guess``, the problem's dynamics
+    (its contact schedule and impact maps included) integrated from x0 under ``us``.
+
+    A start with no gaps: FDDP then begins from a feasible trajectory instead of closing
+    the defects of x0-at-every-node (which a jump, whose take-off and touch-down are fixed
+    nodes, does not survive). One compile of the rollout per problem structure; raises
+    :class:`ConfigError` (``source``: the mission file) naming the first node whose state is
+    not finite (the guess controls drove the dynamics out of their domain).
+    """
+    xs = _rollout(problem, us)
+    bad = np.flatnonzero(~np.all(np.isfinite(np.asarray(xs)), axis=1))
+    if bad.size:
+        raise ConfigError(source, "initial_guess.states", f"the rollout's state at node {int(bad[0])} is not finite "
+                          "under the guess controls")
+    return xs
 
 
 def control_bounds(spec: MissionSpec, model: RobotModel, n_pad: int) -> tuple[np.ndarray, np.ndarray]:
@@ -386,11 +419,26 @@ def warm_start(spec: MissionSpec, model: RobotModel, u_hover: np.ndarray, n_pad:
     if isinstance(guess.controls, str):
         if guess.controls == "zero":
             us[:n] = 0.0
+        elif guess.controls == "reference":
+            us[:n] = reference_controls(spec, u_hover)
     else:  # (nu,) for every node or (n, nu) from a file
         us[:n] = guess.controls
     lb, ub = control_bounds(spec, model, n_pad)  # a stage's thrust bounds included
     us = np.clip(us, lb, ub)
     return jnp.asarray(xs, model.dtype), jnp.asarray(us, model.dtype)
+
+
+def reference_controls(spec: MissionSpec, u_hover: np.ndarray) -> np.ndarray:
+    """(N, nu): ``controls: reference`` of an ``initial_guess``, each running node's
+    ``control`` term reference (the heaviest such term of its stage; hover where the stage
+    has none or references hover)."""
+    out, k = np.tile(np.asarray(u_hover, float), (spec.n_nodes, 1)), 0
+    for st in spec.stages:
+        terms = [t for t in st.terms if t.kind == "control" and t.ref is not None]
+        if terms:
+            out[k : k + st.nodes] = max(terms, key=lambda t: t.weight).ref
+        k += st.nodes
+    return out
 
 
 #: The iteration limits a compiled solver program is built for (:func:`program_max_iter`).

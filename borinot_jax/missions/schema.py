@@ -30,7 +30,7 @@ reference, with units, is ``docs/mission_schema.md``; in short::
     terminal:                           # optional: the terminal node starts from the
       costs: {}                         # last stage's terms (control terms dropped)
     solver: {kind: box_fddp, max_iter: 200}         # optional; box_fddp | box_ddp | fddp | ddp
-    initial_guess: {controls: hover, states: initial}   # optional warm start (or a .npz file)
+    initial_guess: {controls: hover, states: initial}   # optional warm start (or a .npz file; rollout)
 
 Size limits (a typo must not fill the memory): at most :data:`MAX_RUNNING_NODES` running
 nodes per mission and ``solver.max_iter`` <= :data:`MAX_ITERATIONS`.
@@ -143,8 +143,12 @@ class InitialGuess:
 
     Attributes:
       controls: ``"hover"`` (the minimum-norm hover controls at x0, every node), ``"zero"``,
-        a (nu,) array (every node) or an (N, nu) array (from a trajectory file).
-      states: ``"initial"`` (x0 at every node) or an (N+1, nx) array (from a trajectory file).
+        ``"reference"`` (each node's ``control`` term reference: a stage's commanded
+        controls, e.g. a full-torque push; hover where a stage has none), a (nu,) array
+        (every node) or an (N, nu) array (from a trajectory file).
+      states: ``"initial"`` (x0 at every node), ``"rollout"`` (the mission's own dynamics,
+        contact schedule and impacts integrated from x0 under the guess controls: a
+        dynamically feasible start) or an (N+1, nx) array (from a trajectory file).
       sources: the trajectory files the arrays came from.
     """
 
@@ -484,7 +488,7 @@ def _rotation_xyzw(q: np.ndarray) -> np.ndarray:
 
 def read_initial_guess(node: Node, robot: RobotInfo, n_nodes: int, mission_file: Path) -> InitialGuess:
     """``initial_guess``: a trajectory file (states and controls), or
-    ``{controls: hover | zero | [nu numbers] | FILE, states: initial | FILE}``."""
+    ``{controls: hover | zero | reference | [nu numbers] | FILE, states: initial | rollout | FILE}``."""
     if isinstance(node.value, str):
         xs, us, path = _guess_file(node, robot, n_nodes, mission_file)
         return InitialGuess(us, xs, (path,))
@@ -505,19 +509,22 @@ def read_initial_guess(node: Node, robot: RobotInfo, n_nodes: int, mission_file:
             _, controls, path = _guess_file(c, robot, n_nodes, mission_file)
             sources.append(path)
         else:
-            if isinstance(c.value, str) and c.value not in ("hover", "zero"):
-                raise c.error(f"expected 'hover', 'zero', a list of nu = {robot.nr + robot.nj} numbers or a trajectory "
-                              f".npz file, got {c.value!r}{did_you_mean(c.value, ('hover', 'zero'))}")
-            controls = c.string(("hover", "zero"))
+            named = ("hover", "zero", "reference")
+            if isinstance(c.value, str) and c.value not in named:
+                raise c.error(f"expected 'hover', 'zero', 'reference', a list of nu = {robot.nr + robot.nj} numbers or a "
+                              f"trajectory .npz file, got {c.value!r}{did_you_mean(c.value, named)}")
+            controls = c.string(named)
     if "states" in keys:
         st = keys["states"]
         if isinstance(st.value, str) and st.value.endswith(".npz"):
             states, _, path = _guess_file(st, robot, n_nodes, mission_file)
             sources.append(path)
         else:
-            if isinstance(st.value, str) and st.value != "initial":
-                raise st.error(f"expected 'initial' or a trajectory .npz file, got {st.value!r}")
-            states = st.string(("initial",))
+            named = ("initial", "rollout")
+            if isinstance(st.value, str) and st.value not in named:
+                raise st.error(f"expected 'initial', 'rollout' or a trajectory .npz file, got {st.value!r}"
+                               f"{did_you_mean(st.value, named)}")
+            states = st.string(named)
     return InitialGuess(controls, states, tuple(dict.fromkeys(sources)))
 
 

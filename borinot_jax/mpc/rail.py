@@ -93,7 +93,7 @@ def rail_data(cfg: MPCConfig, p: RailParams, times, ref_samples):
 
 def rail_mpc(model, xs_ref, us_ref, dt_ref: float, u_hover, *, horizon: int = 35, dt: float = 0.02, iterations: int = 1,
              state_weights=None, control_weight: float = RAIL_CONTROL_WEIGHT, control_ref: str = "hover",
-             terminal_factor: float = 10.0, integrator: str = "euler") -> MPC:
+             terminal_factor: float = 10.0, integrator: str = "euler", contact_schedule=None) -> MPC:
     """Rail-MPC tracking an offline trajectory.
 
     Args:
@@ -105,6 +105,10 @@ def rail_mpc(model, xs_ref, us_ref, dt_ref: float, u_hover, *, horizon: int = 35
       control_weight: Wu = control_weight * ones(nu). control_ref: ``"hover"`` (u_ref =
         u_hover) or ``"zero"``. terminal_factor: terminal Wx multiplier.
       integrator: ``"euler"`` | ``"rk4"``.
+      contact_schedule: (ContactDynamics, modes (M,)) of a plan with contact phases
+        (:meth:`~borinot_jax.missions.compile.CompiledMission.contact_schedule`): the
+        controller's problem gets the plan's contacts, each tick the plan's modes at its node
+        times (:func:`~borinot_jax.mpc.reference.modes_at`); None: free flight.
     """
     if control_ref not in ("hover", "zero"):
         raise ValueError(f"unknown control_ref {control_ref!r}; expected 'hover' or 'zero'")
@@ -115,7 +119,9 @@ def rail_mpc(model, xs_ref, us_ref, dt_ref: float, u_hover, *, horizon: int = 35
     if state_weights is None:
         state_weights = rail_state_weights(model.nj)
     a = lambda v: jnp.asarray(v, model.dtype)  # noqa: E731
-    params = RailParams(reference=make_reference(model, xs_ref, us_ref, dt_ref, u_hover), **actuator_bounds(model),
+    contacts, modes = (None, None) if contact_schedule is None else contact_schedule
+    params = RailParams(reference=make_reference(model, xs_ref, us_ref, dt_ref, u_hover, modes=modes), **actuator_bounds(model),
                         state_w=a(state_weights), control_w=a(control_weight * np.ones(model.nu)), control_ref=a(u_ref),
                         terminal_factor=a(terminal_factor))
-    return MPC(cfg, template_problem(model, cfg, running, terminal, xs_ref[0]), params, u_hover)
+    return MPC(cfg, template_problem(model, cfg, running, terminal, xs_ref[0], contacts, params.reference.modes), params,
+               u_hover)

@@ -18,17 +18,25 @@ import jax.numpy as jnp
 
 from .._struct import struct
 from ..dynamics import state as st
+from ..dynamics.contact import ContactMode
 
 
 @struct
 class Reference:
-    """xs (M+1, nx), us (M, nu) at times t0 + k dt; u_hover (nu,). All traced."""
+    """xs (M+1, nx), us (M, nu) at times t0 + k dt; u_hover (nu,). All traced.
+
+    ``modes``: the offline plan's contact schedule, M stacked
+    :class:`~borinot_jax.dynamics.contact.ContactMode` (one per node: which rows hold over its
+    step, their references and gains), or None for a plan without contacts. A controller
+    with contact dynamics samples it at its node times (:func:`modes_at`).
+    """
 
     xs: jax.Array
     us: jax.Array
     dt: jax.Array
     t0: jax.Array
     u_hover: jax.Array
+    modes: ContactMode | None = None
 
     @property
     def duration(self):
@@ -104,3 +112,20 @@ def shift_plan(xs, us, t_plan, dt, t, ref: Reference, ref_samples=None):
     xs_new = jnp.where(beyond[:, None], xr, xs_new)
     us_new = jnp.where(beyond[:-1, None], ur[:-1], us_new[:-1])
     return xs_new, us_new
+
+
+def modes_at(ref: Reference, times) -> ContactMode:
+    """The contact modes (N,) of the N steps between N+1 node times [s], from the reference's
+    schedule: step k holds the offline plan's contact state at t_k (the offline node
+    containing t_k; the last one after the plan's end), and ends with an impact on every
+    row held at t_{k+1} when a row starts there (a touch-down inside the step: the impact
+    comes at its end, at most one node dt from the plan's). Traced: a new schedule or
+    reference time does not recompile."""
+    modes = ref.modes
+    M = modes.impact.shape[0]
+    s = (times - ref.t0) / ref.dt
+    i = jnp.clip(jnp.floor(s + 1e-6).astype(jnp.int32), 0, M - 1)  # 1e-6: a node time on the grid is its node's
+    state = jax.tree.map(lambda a: a[i], modes.state)
+    held, held_next = state.active[:-1], state.active[1:]
+    touch = jnp.any((held_next > 0) & (held == 0), axis=1, keepdims=True)
+    return ContactMode(jax.tree.map(lambda a: a[:-1], state), jnp.where(touch, held_next, 0.0), modes.restitution[i[:-1]])

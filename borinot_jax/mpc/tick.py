@@ -40,10 +40,10 @@ import numpy as np
 from .._choices import parse
 from .._struct import static_field, struct
 from ..costs import Cost, CostData, CostStack
-from ..problem import Problem, RobotDynamics
+from ..problem import ContactDynamics, Problem, RobotDynamics
 from ..solvers import BoxFDDP, Status
 from ..solvers import fddp as _fddp
-from .reference import Reference, resample, shift_plan
+from .reference import Reference, modes_at, resample, shift_plan
 
 
 class ControllerKind(enum.StrEnum):
@@ -175,6 +175,8 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     problem = template.replace(x0=x_meas, cost=template.cost.replace(running=running, terminal=terminal),
                                u_lb=jnp.broadcast_to(params.u_lb, template.u_lb.shape),
                                u_ub=jnp.broadcast_to(params.u_ub, template.u_ub.shape))
+    if template.modes is not None:  # contact dynamics: the offline plan's schedule at the node times
+        problem = problem.replace(modes=modes_at(params.reference, times))
     xs_ws, us_ws = shift_plan(state.xs, state.us, state.t, cfg.dt, t, params.reference, ref_samples)
     solver = BoxFDDP(max_iter=cfg.iterations, terminate=False, qp_iterations=cfg.qp_iterations)
     sol = _fddp.run(problem, solver, xs_ws, us_ws, False)
@@ -259,9 +261,14 @@ def _tick_input(value, dtype):
 # ---------------------------------------------------------------------------------------
 
 
-def template_problem(model, cfg: MPCConfig, running: CostStack, terminal: CostStack, x0) -> Problem:
+def template_problem(model, cfg: MPCConfig, running: CostStack, terminal: CostStack, x0,
+                     contacts: ContactDynamics | None = None, modes=None) -> Problem:
     """The fixed-shape problem of a controller: N nodes of cfg.dt, the given cost structure,
-    zero cost data (each tick replaces x0, the cost data and the bounds)."""
+    zero cost data (each tick replaces x0, the cost data and the bounds).
+
+    ``contacts``: the offline mission's :class:`~borinot_jax.problem.ContactDynamics` (its
+    integrator replaced by the controller's) for a controller through contact phases;
+    ``modes``: the reference's schedule (each tick replaces the N modes, :func:`modes_at`)."""
     N = cfg.horizon
     dtype = model.dtype
     nr = running.dim(model)
@@ -277,15 +284,19 @@ def template_problem(model, cfg: MPCConfig, running: CostStack, terminal: CostSt
         cost=Cost(CostData(zero_refs(running, (N,)), z(N, nr), z(N, nr), z(N, nr)),
                   CostData(zero_refs(terminal, ()), z(nt), z(nt), z(nt)), running, terminal),
         u_lb=jnp.broadcast_to(model.u_lb, (N, model.nu)), u_ub=jnp.broadcast_to(model.u_ub, (N, model.nu)),
-        dynamics=RobotDynamics(cfg.integrator),
+        dynamics=RobotDynamics(cfg.integrator) if contacts is None else dataclasses.replace(contacts, integrator=cfg.integrator),
+        modes=None if contacts is None else jax.tree.map(lambda a: jnp.broadcast_to(a[:1], (N,) + a.shape[1:]), modes),
     )
 
 
-def make_reference(model, xs, us, dt: float, u_hover, t0: float = 0.0) -> Reference:
-    """A :class:`Reference` in the model's dtype: xs (M+1, nx), us (M, nu) at t0 + k dt [s]."""
+def make_reference(model, xs, us, dt: float, u_hover, t0: float = 0.0, modes=None) -> Reference:
+    """A :class:`Reference` in the model's dtype: xs (M+1, nx), us (M, nu) at t0 + k dt [s];
+    ``modes``: the plan's M contact modes, or None."""
     dtype = model.dtype
+    if modes is not None:
+        modes = jax.tree.map(lambda a: jnp.asarray(a, dtype), modes)
     return Reference(jnp.asarray(xs, dtype), jnp.asarray(us, dtype), jnp.asarray(dt, dtype), jnp.asarray(t0, dtype),
-                     jnp.asarray(u_hover, dtype))
+                     jnp.asarray(u_hover, dtype), modes)
 
 
 def actuator_bounds(model) -> dict:

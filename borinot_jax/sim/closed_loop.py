@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..mpc import MPC, state_at, tracking_control
+from .mujoco_model import Surface, scene_of
 
 
 @dataclasses.dataclass
@@ -27,6 +28,8 @@ class ClosedLoopResult:
       x_ref: (K, nx) reference states.
       mpc_t: (M,) MPC tick times; solve_ms: (M,) wall-clock solve times [ms];
       status: (M,) solver status per tick; fallback: (M,) bool, a tick fell back.
+      surface_forces: (K, S, 3) world force [N] each of the plant's S contact surfaces
+        exerts on the robot after each step (None: a plant without surfaces).
     """
 
     t: np.ndarray
@@ -39,6 +42,7 @@ class ClosedLoopResult:
     fallback: np.ndarray
     saturated: np.ndarray
     mpc_period_s: float
+    surface_forces: np.ndarray | None = None
 
     @property
     def position_error(self) -> np.ndarray:
@@ -79,6 +83,8 @@ def run_closed_loop(mpc: MPC, plant, duration_s: float, *, mpc_rate_hz: float = 
     n = int(round(duration_s / dt_plant))
     nx, nu = state.xs.shape[-1], state.us.shape[-1]
     log_x, log_u, log_ref = np.zeros((n, nx)), np.zeros((n, nu)), np.zeros((n, nx))
+    surfaces = getattr(plant, "surfaces", ())
+    log_f = np.zeros((n, len(surfaces), 3)) if surfaces else None
     mpc_t, solve_ms, status, fallback, saturated = [], [], [], [], []
     next_mpc, next_track = t0, t0
     plan = None
@@ -109,5 +115,46 @@ def run_closed_loop(mpc: MPC, plant, duration_s: float, *, mpc_rate_hz: float = 
         log_x[k] = plant.state()
         log_ref[k] = np.asarray(ref_at(jnp.asarray(t, dtype)))
         log_u[k] = plant.step(u)
+        if log_f is not None:
+            log_f[k] = plant.surface_forces()
     return ClosedLoopResult(t0 + np.arange(n) * dt_plant, log_x, log_u, log_ref, np.array(mpc_t), np.array(solve_ms),
-                            np.array(status), np.array(fallback), np.array(saturated), 1.0 / mpc_rate_hz)
+                            np.array(status), np.array(fallback), np.array(saturated), 1.0 / mpc_rate_hz, log_f)
+
+
+def contact_tracking(mission, xs, us, result: ClosedLoopResult, touch_threshold_n: float = 0.5) -> dict:
+    """How a closed loop with contact surfaces kept the plan's contacts (a mission with point
+    contacts on its plant's surfaces, :func:`~borinot_jax.sim.mujoco_model.scene_of`; a rail
+    has no force log and is left out).
+
+    Per surface (the mission's contact of that name): ``touch_s`` the planned and measured
+    first contact times [s] (measured: the plant's force first above ``touch_threshold_n``) and
+    their difference; during the planned contact phase, the RMS and max of |F_plant - F_plan|
+    [N] (world force on the robot; the plan's force at the node containing t) and the mean
+    normal force of both; ``contact_fraction`` the share of the planned phase with the plant
+    touching. xs, us: the plan (trimmed). Returns {contact name: metrics}.
+    """
+    forces, active = mission.contact_forces(xs, us)
+    dt = mission.spec.dt
+    k = np.clip(np.floor(result.t / dt + 1e-6).astype(int), 0, mission.n_nodes - 1)
+    out = {}
+    table = {row[0]: row for row in mission.contact_table()}
+    surfaces = [sf for sf in scene_of(mission.spec) if isinstance(sf, Surface)]  # as the plant orders them
+    for s, sf in enumerate(surfaces):
+        _, _, _, _, first, dim = table[sf.name]
+        rows = slice(first, first + dim)
+        planned = np.any(active[:, rows] > 0, axis=1)  # per node
+        if not planned.any():
+            continue
+        held = planned[k]
+        f_plan, f_meas = forces[k, rows], result.surface_forces[:, s]
+        err = np.linalg.norm(f_meas - f_plan, axis=1)[held]
+        touching = np.linalg.norm(f_meas, axis=1) > touch_threshold_n
+        t_plan = float(np.argmax(planned) * dt)
+        t_meas = float(result.t[np.argmax(touching)]) if touching.any() else float("nan")
+        n = np.asarray(sf.normal)
+        out[sf.name] = {"touch_planned_s": t_plan, "touch_measured_s": t_meas, "touch_error_s": t_meas - t_plan,
+                        "force_error_rms_n": float(np.sqrt(np.mean(err**2))), "force_error_max_n": float(err.max()),
+                        "normal_force_plan_mean_n": float(np.mean(f_plan[held] @ n)),
+                        "normal_force_plant_mean_n": float(np.mean(f_meas[held] @ n)),
+                        "contact_fraction": float(np.mean(touching[held]))}
+    return out

@@ -5,7 +5,10 @@ per Pinocchio joint (free base, hinge/slide limb joints with the URDF placements
 inertias, rotor bodies already merged into the base), torque motors on the limb joints, and
 one thrust actuator per rotor: a ``<motor>`` on a site whose z axis is the thrust axis, with
 ``gear = (0, 0, 1, 0, 0, spin * c)`` so that a control f applies the force f along the axis
-and the drag moment spin * c * f about it. Contacts are disabled (free flight).
+and the drag moment spin * c * f about it. Contacts are disabled (free flight) unless
+:class:`Surface` s are given (a mission's contacts, :func:`scene_of`): then each is a
+plane geom with the friction of the mission's cone, touched by a small sphere on the robot's
+contact frame (the only colliding pair). A :class:`Rail` is a carriage welded to the base.
 
 State conventions differ from ours (Pinocchio's):
 
@@ -23,6 +26,8 @@ inside jitted MJX loops, :mod:`~borinot_jax.sim.batched`): one implementation fo
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -49,7 +54,91 @@ def _frame_for_axis(z: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
-def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0, integrator: str = "Euler") -> str:
+@dataclasses.dataclass(frozen=True)
+class Surface:
+    """A rigid flat surface (wall, ground) that a robot frame touches, in the MuJoCo scene.
+
+    Attributes:
+      name: its label (the mission's contact name). frame: the robot frame that touches it.
+      point: (3,) world point [m] where the frame's origin rests on it. normal: (3,) unit world
+        normal, pointing to the robot's side (the direction the surface pushes).
+      friction: Coulomb coefficient of the pair. radius: of the sphere on the frame [m] (the
+        plane lies ``radius`` behind ``point``, so the frame's origin touches at ``point``).
+    """
+
+    name: str
+    frame: str
+    point: np.ndarray
+    normal: np.ndarray
+    friction: float
+    radius: float = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class Rail:
+    """A frictionless prismatic rail that the robot's base slides on (the E4 carriage): in
+    MuJoCo a massless carriage on a slide joint along ``axis``, welded to the base (a
+    MuJoCo equality constraint), so the base keeps its orientation and moves along the axis
+    only. The carriage's slide joint comes after the robot's joints in qpos.
+
+    Attributes:
+      name: its label (the mission's contact name). axis: (3,) unit world direction.
+      point: (3,) the base position at x0 [m]. orientation: (4,) xyzw, the base's (held).
+    """
+
+    name: str
+    axis: np.ndarray
+    point: np.ndarray
+    orientation: np.ndarray
+
+
+#: MuJoCo contact softness of the surfaces and the rails' welds (solref: time constant [s],
+#: damping ratio): stiff for a 1 ms step (MuJoCo's advice: time constant >= 2 steps).
+SURFACE_SOLREF = (0.004, 1.0)
+
+
+def scene_of(spec) -> tuple[Surface | Rail, ...]:
+    """The MuJoCo surroundings of a mission's contacts (a :class:`~borinot_jax.missions.schema.MissionSpec`).
+
+    A point contact is a :class:`Surface`: it needs a ``friction_cone`` term (the surface's
+    normal and friction come from it: its effective coefficient, the one the plan respects);
+    its point is the contact's ``position_m`` (default: the frame's position at x0). A
+    placement contact on the base frame with one free translation axis is a :class:`Rail`
+    along that world axis. Raises ``ValueError`` for any other contact (no MuJoCo model of it
+    here). Pinocchio, no JAX: this runs while a command validates its input.
+    """
+    import pinocchio as pin
+
+    pm = spec.robot.description.pin_model
+    pd = pm.createData()
+    pin.framesForwardKinematics(pm, pd, np.asarray(spec.x0[: pm.nq], float))
+    out = []
+    for c in spec.contacts:
+        fid = pm.getFrameId(c.frame)
+        M = pd.oMf[fid]
+        if c.type != "point":
+            f = pm.frames[fid]
+            on_base = f.parentJoint == 1 and np.allclose(f.placement.homogeneous, np.eye(4))
+            if not on_base or len(c.free_axes) != 1:
+                raise ValueError(f"contact {c.name!r}: a {c.type} contact has no MuJoCo model here (a placement is "
+                                 "modelled only as a rail: the base frame with one free axis)")
+            axis = np.eye(3)[c.free_axes[0]]
+            out.append(Rail(c.name, axis, np.array(M.translation), np.asarray(spec.x0[3:7], float)))
+            continue
+        cones = [t for st in spec.stages for t in st.terms if t.kind == "friction_cone" and t.frame == c.frame]
+        if not cones:
+            raise ValueError(f"contact {c.name!r}: no friction_cone term gives its surface's normal and friction")
+        ref = np.asarray(cones[0].ref, float)
+        mu, normal = float(ref[0]), ref[1:].reshape(3, 3)[:, 2]
+        if c.axes != "world":
+            normal = np.asarray(M.rotation) @ normal
+        point = np.array(M.translation) if c.position is None else np.asarray(c.position, float)
+        out.append(Surface(c.name, c.frame, point, normal / np.linalg.norm(normal), mu))
+    return tuple(out)
+
+
+def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0, integrator: str = "Euler",
+         scene: tuple[Surface | Rail, ...] = ()) -> str:
     """MJCF text of the robot.
 
     Args:
@@ -57,8 +146,20 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
       mass_scale: multiply every body's mass and inertia (a model mismatch for robustness
         tests; the COMs are unchanged).
       integrator: MuJoCo integrator (``"Euler"`` is semi-implicit; ``"RK4"``).
+      scene: contact surfaces (geoms ``surface_<name>`` and the frame spheres
+        ``touch_<name>``; none: contacts disabled) and rails (bodies and slide joints
+        ``rail_<name>``, after the robot's; :func:`scene_of`).
     """
     m = desc.pin_model
+    surfaces = [sf for sf in scene if isinstance(sf, Surface)]
+    rails = [r for r in scene if isinstance(r, Rail)]
+    touch = {j: [] for j in range(m.njoints)}  # the frame spheres, by the joint body that carries them
+    for sf in surfaces:
+        f = m.frames[m.getFrameId(sf.frame)]
+        touch[f.parentJoint].append(f'<geom name="touch_{sf.name}" type="sphere" size="{sf.radius:.17g}" '
+                                    f'pos="{_fmt(f.placement.translation)}" contype="1" conaffinity="0" '
+                                    f'friction="{sf.friction:.17g} 0.005 0.0001" solref="{_fmt(SURFACE_SOLREF)}" '
+                                    'condim="3" rgba="0.9 0.3 0.2 1"/>')
     children = {i: [] for i in range(m.njoints)}
     for j in range(2, m.njoints):
         children[m.parents[j]].append(j)
@@ -75,7 +176,8 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
         jtype = "hinge" if kind == "R" else "slide"
         lines = [f'{indent}<body name="{m.names[j]}_body" pos="{_fmt(M.translation)}" quat="{_fmt(_quat_wxyz(M.rotation))}">',
                  f'{indent}  {inertial(j)}',
-                 f'{indent}  <joint name="{m.names[j]}" type="{jtype}" axis="{_fmt(axis)}" limited="false" damping="0"/>']
+                 f'{indent}  <joint name="{m.names[j]}" type="{jtype}" axis="{_fmt(axis)}" limited="false" damping="0"/>',
+                 *[f"{indent}  {g}" for g in touch[j]]]
         for c in children[j]:
             lines.append(body(c, indent + "  "))
         lines.append(f"{indent}</body>")
@@ -90,6 +192,7 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
         "      <freejoint name=\"root\"/>",
         f"      {inertial(1)}",
         '      <geom type="box" size="0.2 0.2 0.03" contype="0" conaffinity="0" rgba="0.56 0.63 0.75 1"/>',
+        *[f"      {g}" for g in touch[1]],
         *sites,
         *[body(c, "      ") for c in children[1]],
         "    </body>",
@@ -102,19 +205,39 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
         rng = f'ctrllimited="true" ctrlrange="{lo:.17g} {hi:.17g}"' if limited else 'ctrllimited="false"'
         motors.append(f'    <motor name="torque_{m.names[j]}" joint="{m.names[j]}" gear="1" {rng}/>')
     g = m.gravity.linear
+    planes = [f'    <geom name="surface_{sf.name}" type="plane" size="2 2 0.01" '
+              f'pos="{_fmt(np.asarray(sf.point) - sf.radius * np.asarray(sf.normal))}" '
+              f'quat="{_fmt(_quat_wxyz(_frame_for_axis(np.asarray(sf.normal, float))))}" contype="0" conaffinity="1" '
+              f'friction="{sf.friction:.17g} 0.005 0.0001" solref="{_fmt(SURFACE_SOLREF)}" condim="3" '
+              'rgba="0.7 0.7 0.7 0.5"/>' for sf in surfaces]
+    carriages = [f'    <body name="rail_{r.name}" pos="{_fmt(r.point)}" quat="{_fmt(np.roll(r.orientation, 1))}">\n'
+                 f'      <joint name="rail_{r.name}" type="slide" axis="{_fmt(_rotate_xyzw(r.orientation, r.axis, inverse=True))}" '
+                 'limited="false" damping="0"/>\n'
+                 '      <inertial pos="0 0 0" mass="1e-4" diaginertia="1e-8 1e-8 1e-8"/>\n    </body>' for r in rails]
+    welds = [f'    <weld body1="base" body2="rail_{r.name}" relpose="0 0 0 1 0 0 0" solref="{_fmt(SURFACE_SOLREF)}"/>'
+             for r in rails]
     return "\n".join([
         f'<mujoco model="{desc.name}">',
-        f'  <option timestep="{timestep:.17g}" gravity="{_fmt(g)}" integrator="{integrator}">',
-        '    <flag contact="disable"/>',
+        f'  <option timestep="{timestep:.17g}" gravity="{_fmt(g)}" integrator="{integrator}" cone="elliptic">',
+        *(() if surfaces else ('    <flag contact="disable"/>',)),
         "  </option>",
         "  <worldbody>",
+        *planes,
         base,
+        *carriages,
         "  </worldbody>",
+        *(("  <equality>", *welds, "  </equality>") if welds else ()),
         "  <actuator>",
         *motors,
         "  </actuator>",
         "</mujoco>",
     ])
+
+
+def _rotate_xyzw(q, v, inverse: bool = False):
+    """R(q) v (or R(q)^T v) for a unit quaternion q (x, y, z, w)."""
+    R = _quat_to_rot_xyzw(np.asarray(q, float))
+    return (R.T if inverse else R) @ np.asarray(v, float)
 
 
 def build_mujoco(desc: RobotDescription, **options):

@@ -13,7 +13,7 @@ from collections import deque
 
 import numpy as np
 
-from .mujoco_model import build_mujoco, from_mujoco, to_mujoco
+from .mujoco_model import Rail, Surface, build_mujoco, from_mujoco, to_mujoco
 
 NOISE_GROUPS = ("position_m", "attitude_rad", "joints_rad", "linear_velocity_mps", "angular_velocity_radps", "joint_velocities_radps")
 
@@ -108,12 +108,19 @@ class PlantOptionError(ValueError):
 class MujocoPlant:
     """A MuJoCo simulation of the robot of a :class:`RobotDescription`."""
 
-    def __init__(self, desc, x0, options: PlantOptions = PlantOptions()):
+    def __init__(self, desc, x0, options: PlantOptions = PlantOptions(), scene=()):
+        """``scene``: contact surfaces and rails (:func:`~borinot_jax.sim.mujoco_model.scene_of`
+        a mission); none: free flight, contacts disabled."""
         import mujoco
 
         self._mujoco = mujoco
         self.options = options
-        self.model = build_mujoco(desc, timestep=options.timestep_s, mass_scale=options.mass_scale)
+        self.surfaces = tuple(s for s in scene if isinstance(s, Surface))
+        self.rails = tuple(r for r in scene if isinstance(r, Rail))
+        self.model = build_mujoco(desc, timestep=options.timestep_s, mass_scale=options.mass_scale, scene=tuple(scene))
+        self._touch = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"touch_{sf.name}") for sf in self.surfaces]
+        rail_joints = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, f"rail_{r.name}") for r in self.rails]
+        self._rail_dofs = [(int(self.model.jnt_qposadr[j]), int(self.model.jnt_dofadr[j])) for j in rail_joints]
         self.model.body_inertia[:] *= options.inertia_scale
         self.data = mujoco.MjData(self.model)
         self.nj = desc.pin_model.nv - 6
@@ -137,8 +144,11 @@ class MujocoPlant:
 
     def reset(self, x0) -> None:
         qpos, qvel = to_mujoco(np.asarray(x0, float), self.nj)
-        self.data.qpos[:] = qpos
-        self.data.qvel[:] = qvel
+        self.data.qpos[: qpos.size] = qpos
+        self.data.qvel[: qvel.size] = qvel
+        for r, (iq, iv) in zip(self.rails, self._rail_dofs, strict=True):  # the carriage where the base is, at its speed
+            self.data.qpos[iq] = (qpos[:3] - r.point) @ r.axis
+            self.data.qvel[iv] = qvel[:3] @ r.axis
         self.data.time = 0.0
         self._mujoco.mj_forward(self.model, self.data)
         self.thrust = None
@@ -152,6 +162,20 @@ class MujocoPlant:
     def state(self) -> np.ndarray:
         """The true state in our layout."""
         return from_mujoco(self.data.qpos, self.data.qvel, self.nj)
+
+    def surface_forces(self) -> np.ndarray:
+        """(n_surfaces, 3) the world force [N] each surface exerts on the robot now (the sum over
+        its contacts with the frame's sphere; zero when not touching)."""
+        out = np.zeros((len(self.surfaces), 3))
+        f6 = np.zeros(6)
+        for i in range(self.data.ncon):
+            con = self.data.contact[i]
+            for s, g in enumerate(self._touch):
+                if g in (con.geom1, con.geom2):
+                    self._mujoco.mj_contactForce(self.model, self.data, i, f6)
+                    f = con.frame.reshape(3, 3).T @ f6[:3]  # contact frame (normal first) -> world
+                    out[s] += f if f @ self.surfaces[s].normal >= 0 else -f  # the surface pushes
+        return out
 
     def measure(self) -> np.ndarray:
         """The state estimate: delayed and noisy."""

@@ -529,7 +529,7 @@ def cmd_simulate(args) -> int:
     from . import mpc as bm
     from . import trajectory
     from .analysis import frame_translation_errors
-    from .sim.closed_loop import run_closed_loop
+    from .sim.closed_loop import plan_contacts, run_closed_loop
     from .sim.plant import MujocoPlant
 
     log = _log(args)
@@ -540,7 +540,7 @@ def cmd_simulate(args) -> int:
     kw = dict(iterations=args.iters, horizon=args.horizon)
     if args.controller == "rail":
         ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, integrator=spec.integrator,
-                           contact_schedule=mission.contact_schedule(), **kw)
+                           contact_plan=mission.contact_plan(xs, us), control_bounds=mission.control_bounds(), **kw)
     elif args.controller == "weighted":
         ctrl = bm.weighted_mpc(mission, xs, us, **kw)
     elif args.controller == "carrot":
@@ -591,7 +591,7 @@ def cmd_simulate(args) -> int:
 
         try:
             plots = [str(p) for p in closed_loop_figures(res, plot_dir, f"{spec.name} ({args.controller} MPC)",
-                                                         mission.model)]
+                                                         mission.model, plan_contacts(mission, xs, us, plant.surfaces))]
         except OSError as err:
             return _fail(f"--plot: cannot write the figures into {plot_dir}: {err.strerror or err}", EXIT_BAD_INPUT)
         log(f"figures: {', '.join(plots)}")

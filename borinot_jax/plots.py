@@ -164,8 +164,15 @@ def comparison_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], ylabel: 
     return _save(fig, path)
 
 
-def closed_loop_figures(res, out_dir, title: str, model) -> list[Path]:
-    """Reference vs actual, controls, and the MPC solve-time histogram of a closed-loop run."""
+def closed_loop_figures(res, out_dir, title: str, model, plan_contacts=()) -> list[Path]:
+    """Reference vs actual, controls, and the MPC solve-time histogram of a closed-loop run;
+    with ``plan_contacts`` (a plant with contact surfaces) also ``contact_forces.png``: per
+    surface the plant's normal and tangential force against the plan's, the planned contact
+    phase shaded.
+
+    ``plan_contacts``: one (name, t (N,) node times [s], f (N, 3) planned world force on the
+    robot [N], held (N,) bool, normal (3,)) per surface, in the plant's surface order.
+    """
     plt = _pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -205,4 +212,25 @@ def closed_loop_figures(res, out_dir, title: str, model) -> list[Path]:
     ax.legend()
     ax.set_title(f"{title}: solve times (median {np.median(res.solve_ms):.2f} ms)")
     paths.append(_save(fig, out / "solve_times.png"))
+    if plan_contacts and res.surface_forces is not None:
+        fig, axes = plt.subplots(len(plan_contacts), 1, figsize=(9, 3 * len(plan_contacts)), sharex=True, squeeze=False)
+        for s, (ax, (name, tp, fp, held, n)) in enumerate(zip(axes[:, 0], plan_contacts, strict=True)):
+            n = np.asarray(n, float)
+            dtp = tp[1] - tp[0] if len(tp) > 1 else 0.0
+            for k in np.nonzero(held)[0]:
+                ax.axvspan(tp[k], tp[k] + dtp, color="tab:green", alpha=0.12, lw=0, zorder=0)
+            f = res.surface_forces[:, s]
+            fn = f @ n
+            ax.plot(res.t, fn, lw=1, label="plant normal")
+            ax.plot(res.t, np.linalg.norm(f - fn[:, None] * n, axis=1), lw=1, label="plant tangential")
+            pn = fp @ n
+            ax.step(tp, pn, where="post", color="k", ls="--", lw=1, label="plan normal")
+            ax.step(tp, np.linalg.norm(fp - pn[:, None] * n, axis=1), where="post", color="0.5", ls="--", lw=1,
+                    label="plan tangential")
+            ax.set_ylabel(f"{name} [N]")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="upper right", fontsize=7, ncol=2)
+        axes[-1, 0].set_xlabel("time [s]")
+        axes[0, 0].set_title(f"{title}: contact forces (planned contact: green)")
+        paths.append(_save(fig, out / "contact_forces.png"))
     return paths

@@ -105,3 +105,47 @@ def test_jump_scene_is_a_rail_and_the_ground():
     free = dataclasses.replace(spec.contacts[0], free_axes=())
     with pytest.raises(ValueError, match="contact 'rail': a placement contact has no MuJoCo model here"):
         scene_of(dataclasses.replace(spec, contacts=(free, spec.contacts[1])))
+
+
+def test_mission_cost_controllers_refuse_contact_phases(borinot):
+    """Only the Rail-MPC follows a plan's contacts; the others would drop them silently."""
+    from borinot_jax import mpc as bm
+
+    m = missions.compile_mission(missions.load_mission("perch"), borinot)
+    xs, us = m.trim(m.xs_init, m.us_init)
+    for make in (bm.weighted_mpc, bm.carrot_mpc, bm.task_mpc):
+        with pytest.raises(ValueError, match="has contact phases; only the Rail-MPC follows them"):
+            make(m, xs, us)
+
+
+@pytest.mark.timeout(1500)
+def test_perch_closed_loop_in_mujoco_keeps_the_wall_contact(borinot):
+    """perch tracked by the Rail-MPC through its contact phase in MuJoCo (the wall a plane,
+    the tip a sphere): the tip touches down within 80 ms of the plan (measured: 37 ms late),
+    stays on the wall for most of the planned second (96 %), pushes about the plan's normal
+    force (3.5 N against 4.35 N), the base stays within 4 cm of the plan (1.9 cm), no tick
+    falls back. A new plan of the same structure (forces, schedule) reuses the compiled tick."""
+    from borinot_jax import mpc as bm
+    from borinot_jax.sim.closed_loop import contact_tracking, run_closed_loop
+    from borinot_jax.sim.plant import MujocoPlant
+
+    from .helpers import solve_bundled
+
+    m, sol, xs, us = solve_bundled("perch", borinot)
+    ctrl = bm.rail_mpc(m.model, xs, us, m.spec.dt, m.u_hover, contact_plan=m.contact_plan(xs, us),
+                       control_bounds=m.control_bounds())
+    assert ctrl.template.modes is not None and "force_tip" in ctrl.template.cost.residual.names
+    plant = MujocoPlant(m.spec.robot.description, xs[0], scene=scene_of(m.spec))
+    res = run_closed_loop(ctrl, plant, m.spec.duration_s + 0.3)
+    summary = res.summary()
+    tip = contact_tracking(m, xs, us, res)["tip"]
+    print(summary, tip)
+    assert summary["fallbacks"] == 0 and np.all(np.isfinite(res.xs))
+    assert 0.0 <= tip["touch_error_s"] < 0.08
+    assert tip["contact_fraction"] > 0.85
+    assert abs(tip["normal_force_plant_mean_n"] - tip["normal_force_plan_mean_n"]) < 1.5
+    assert summary["pos_max_m"] < 0.04
+    ref = ctrl.params.reference
+    ctrl.params = ctrl.params.replace(reference=ref.replace(forces=0.5 * ref.forces, t0=ref.t0 + 0.1))
+    out = ctrl.step(ctrl.init(xs[0]), xs[0], 0.0)  # the AOT-compiled tick: a structure change would raise
+    assert np.all(np.isfinite(np.asarray(out.u0)))

@@ -24,18 +24,34 @@ def specs():
     return {name: missions.load_mission(name) for name in missions.bundled_missions()}
 
 
+class _Solved(dict):
+    """name -> (compiled mission, solution), each bundled mission solved on first use (inside
+    the test that first needs it: a contact mission's compile, minutes, is paid under that
+    test's own timeout)."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def __missing__(self, name):
+        m, sol, _, _ = solve_bundled(name, self.model)
+        self[name] = (m, sol)
+        return self[name]
+
+
 @pytest.fixture(scope="module")
-def solved(specs, borinot):
-    out = {}
-    for name in specs:
-        m, sol, _, _ = solve_bundled(name, borinot)
-        out[name] = (m, sol)
-    return out
+def solved(borinot):
+    return _Solved(borinot)
+
+
+#: The bundled missions with contacts compile for minutes on a CI core (RESULTS.md "Contacts").
+SLOW_COMPILE = {"perch", "jump_50", "jump_70", "jump_90"}
 
 
 def test_library_is_complete(specs):
     expected = {"hover", "sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0", "ee_hold", "passthrough", "bench_sagittal",
-                "sagittal_tail_2.0", "sagittal_tail_1.8", "sagittal_tail_1.6", "coronal_tail_2.0", "perch"}
+                "sagittal_tail_2.0", "sagittal_tail_1.8", "sagittal_tail_1.6", "coronal_tail_2.0", "perch", "jump_50", "jump_70",
+                "jump_90"}
     assert expected <= set(specs)
     assert specs["bench_sagittal"].n_nodes == 255
     assert [s.nodes for s in specs["bench_sagittal"].stages] == [100, 30, 100, 25]
@@ -51,7 +67,8 @@ def test_stage_times_tile_the_mission(specs):
     assert np.allclose(specs["bench_sagittal"].stage_times(), [[0.0, 2.0], [2.0, 2.6], [2.6, 4.6], [4.6, 5.1]])
 
 
-@pytest.mark.parametrize("name", sorted(missions.bundled_missions()))
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.timeout(1500)) if n in SLOW_COMPILE else n
+                                  for n in sorted(missions.bundled_missions())])
 def test_bundled_mission_solves(solved, name):
     m, sol = solved[name]
     assert int(sol.status) == solvers.Status.CONVERGED, sol.describe()
@@ -98,10 +115,48 @@ def test_perch_holds_the_tip_through_a_touch_down(solved):
     f = jax.vmap(lambda x, u, s: bc.contact_forces(m.model, dyn.contacts, s, x, u))(sol.xs[:-1], sol.us, modes.state)
     assert np.all(np.asarray(f)[: m.n_nodes][~held] == 0.0) and np.abs(np.asarray(f)[k]).max() > 1.0
     # the perch stage's push (5 N into the wall, -x on the robot) inside its cone (mu 0.5 inner
-    # pyramid: |f_y|, |f_z| <= 0.354 f_n; f_n >= 1 N), to the barrier's slack
-    push = np.asarray(f)[k[1:]]  # the perch stage (node 40 is the touch waypoint's)
-    assert -5.5 < push[:, 0].mean() < -3.5, push[:, 0].mean()
+    # pyramid: |f_y|, |f_z| <= 0.354 f_n; f_n >= 1 N), to the barrier's slack; the touch node
+    # (40) inside the same cone (without its own cone term the plan pulled 27 N there, which
+    # no wall gives: the MuJoCo closed loop then touched 0.19 s late)
+    push = np.asarray(f)[k]
+    assert -5.5 < push[1:, 0].mean() < -3.5, push[1:, 0].mean()
     assert np.all(-push[:, 0] >= 0.95) and np.all(np.abs(push[:, 1:]) <= 0.354 * -push[:, :1] + 0.05)
+
+
+@pytest.mark.timeout(1500)
+def test_jumps_push_fly_and_land_as_the_paper(solved):
+    """E4 planned (jump_50/70/90, robot borinot_rail): the thrust stays at its stage bounds
+    (50/70/90 % of the moving weight); the leg pushes off, the robot flies falling at
+    (100 - thrust) % of g (the slope of v_z in flight, +-1 % g: the leg's swing), higher and
+    longer with more thrust; the foot is back on the ground at the touch node; the ground only
+    pushes, inside its cone (mu 1: the inner pyramid's 0.707), at push and landing."""
+    from borinot_jax.dynamics import contact as bc
+
+    heights = []
+    for name, alpha in (("jump_50", 0.5), ("jump_70", 0.7), ("jump_90", 0.9)):
+        m, sol = solved[name]
+        assert int(sol.status) == solvers.Status.CONVERGED, (name, sol.describe())
+        xs, us = m.trim(sol.xs, sol.us)
+        mass = sum(i.mass for i in m.spec.robot.description.pin_model.inertias)
+        np.testing.assert_allclose(us[:, :6], alpha * mass * 9.81 / 6, rtol=1e-4)
+        (_, push_end), (_, flight_end) = m.spec.stage_times()[:2]
+        t = np.arange(m.n_nodes + 1) * m.spec.dt
+        takeoff = m.spec.stages[0].nodes
+        assert xs[takeoff, 11] > 1.0, (name, xs[takeoff, 11])  # base v_z at take-off [m/s]
+        k = np.nonzero((t > push_end + 2 * m.spec.dt) & (t < flight_end - 2 * m.spec.dt))[0]
+        slope = np.polyfit(t[k], xs[k, 11], 1)[0]
+        assert abs(100 * slope / -9.81 - 100 * (1 - alpha)) < 1.0, (name, 100 * slope / -9.81)
+        heights.append(xs[:, 2].max() - xs[0, 2])
+        touch = m.spec.stages[0].nodes + m.spec.stages[1].nodes
+        foot = bd.frame_placement(m.model, jnp.asarray(xs[touch, :9]), m.model.frame_id("flying_arm_2__ee"))[1]
+        assert abs(float(foot[2])) < 5e-3, (name, float(foot[2]))  # back on the ground
+        dyn, modes = m.problem.dynamics, m.problem.modes
+        f = np.asarray(jax.vmap(lambda x, u, s, m=m, dyn=dyn: bc.contact_forces(m.model, dyn.contacts, s, x, u))(
+            sol.xs[:-1], sol.us, modes.state))[: m.n_nodes, 6:9]  # the foot (rows 6-8; the rail's are 0-5)
+        on = np.asarray(modes.state.active)[: m.n_nodes, 8] > 0
+        assert on[:takeoff].all() and not on[takeoff:touch].any() and on[touch:].all()
+        assert np.all(f[on, 2] >= -0.05) and np.all(np.abs(f[on, 0]) <= 0.7072 * f[on, 2] + 0.05), name
+    assert heights[0] < heights[1] < heights[2], heights
 
 
 def test_bench_sagittal_yaml_equals_crocoddyl(solved, borinot_desc):

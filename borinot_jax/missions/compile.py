@@ -190,12 +190,19 @@ class CompiledMission:
             start += c.dim
         return out
 
-    def contact_schedule(self):
-        """(ContactDynamics, modes (n_nodes,)) of a mission with contacts, the plan's contact
-        schedule for a controller (``rail_mpc(..., contact_schedule=...)``); None without."""
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u_lb, u_ub) (n_nodes, nu): the plan's per-node control bounds (the actuators',
+        with the stages' ``thrust_bounds_n``), for a controller that keeps them."""
+        return np.asarray(self.problem.u_lb)[: self.n_nodes], np.asarray(self.problem.u_ub)[: self.n_nodes]
+
+    def contact_plan(self, xs, us):
+        """(ContactDynamics, modes (n_nodes,), forces (n_nodes, nc)) of a mission with contacts
+        and its trimmed solution: the plan's contact schedule and forces, for a controller
+        through contact phases (``rail_mpc(..., contact_plan=...)``); None without contacts."""
         if self.problem.modes is None:
             return None
-        return self.problem.dynamics, jax.tree.map(lambda a: a[: self.n_nodes], self.problem.modes)
+        forces, _ = self.contact_forces(xs, us)
+        return self.problem.dynamics, jax.tree.map(lambda a: a[: self.n_nodes], self.problem.modes), forces
 
     def contact_forces(self, xs, us):
         """(forces (n_nodes, nc), active (n_nodes, nc)) of an unpadded trajectory (from

@@ -12,6 +12,7 @@
 from .carrot import CarrotParams, carrot_mpc
 from .rail import RAIL_CONTROL_WEIGHT, RAIL_STATE_GROUP_WEIGHTS, RailParams, rail_mpc, rail_state_weights
 from .reference import Reference, control_at, hover_hold, resample, shift_plan, state_at
+from .task import TASK_TRACK_GROUPS, TaskParams, task_mpc
 from .tick import (
     KINDS,
     MPC,
@@ -24,7 +25,6 @@ from .tick import (
     StageSchedule,
     mpc_step,
 )
-from .task import TASK_TRACK_GROUPS, TaskParams, task_mpc
 from .tracking import MODES, tracking_control
 from .weighted import WeightedParams, weighted_mpc
 

@@ -34,6 +34,7 @@ from .tick import (
     MPCParams,
     StageSchedule,
     actuator_bounds,
+    free_flight_only,
     make_reference,
     template_problem,
 )
@@ -126,6 +127,7 @@ def carrot_mpc(mission, xs_ref, us_ref, *, horizon: int = 35, dt: float = 0.02, 
       state_reg_weight, control_weight, limits_weight: regularisation and joint-limit
         weights. terminal_factor: terminal carrot multiplier.
     """
+    free_flight_only(mission, "carrot_mpc")
     model = mission.model
     dtype = model.dtype
     cfg = MPCConfig(ControllerKind.CARROT, horizon, iterations, dt, mission.spec.integrator)

@@ -4,6 +4,12 @@ Per running node k at time t_k = t + k dt [s] (N nodes, then a terminal node)::
 
     1/2 |x_k (-) x_ref(t_k)|^2_Wx + 1/2 |u_k - u_ref|^2_Wu        terminal: factor * 1/2 |x_N (-) x_ref(t_N)|^2_Wx
 
+Through contact phases (``contact_plan``) the problem has the plan's contacts, each step the
+plan's contact mode at its start (:func:`~borinot_jax.mpc.reference.modes_at`), and a
+running term per contact ``1/2 |f_c,k - f_c,plan(t_k)|^2_Wf`` that keeps the predicted
+contact forces at the plan's: without it the model's rigid, bilateral contact lets the plan
+lean on forces a real wall cannot give (pulls, or a vertical load it cannot hold by friction).
+
 x_ref is the offline solution interpolated on the manifold, a hover hold after its end
 (:func:`~borinot_jax.mpc.reference.state_at`). u_ref is the hover controls (``control_ref=
 "hover"``) or zero (``"zero"``); either way the fallback control of a failed first tick is
@@ -17,15 +23,17 @@ scaled for Borinot.
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._struct import struct
+from .._struct import static_field, struct
 from ..costs import CostData, CostStack, make_residual
 from ..dynamics import state as st
+from ..dynamics.contact import pack_state
+from .reference import forces_at, modes_at
 from .tick import MPC, ControllerKind, MPCConfig, MPCParams, actuator_bounds, make_reference, template_problem
 
 # Tangent-group weights of the state tracking cost (see dynamics.state.tangent_groups).
@@ -34,6 +42,7 @@ RAIL_STATE_GROUP_WEIGHTS = {
     "base_linear_velocity": 50.0, "base_angular_velocity": 20.0, "joint_velocities": 2.0,
 }
 RAIL_CONTROL_WEIGHT = 0.1
+RAIL_FORCE_WEIGHT = 0.1  # [1/N^2]: a 5 N force error costs as a 5 cm base position error
 
 
 def tangent_group_vector(nj: int, groups: dict[str, float]) -> np.ndarray:
@@ -58,12 +67,17 @@ class RailParams(MPCParams):
     Attributes (besides reference, u_lb, u_ub):
       state_w: (ndx,) state weights Wx. control_w: (nu,) control weights Wu.
       control_ref: (nu,) control reference u_ref. terminal_factor: () terminal weight factor.
+      force_w: (nc,) contact-force weights Wf per contact row (through contact phases).
+      contacts: the plan's :class:`~borinot_jax.dynamics.contact.ContactModel` (static; None:
+        free flight).
     """
 
     state_w: jax.Array
     control_w: jax.Array
     control_ref: jax.Array
     terminal_factor: jax.Array
+    force_w: jax.Array | None = None
+    contacts: Any = static_field(default=None)
 
     kind: ClassVar[ControllerKind] = ControllerKind.RAIL
 
@@ -71,9 +85,14 @@ class RailParams(MPCParams):
         return rail_data(cfg, self, times, ref_samples)
 
 
-def rail_stacks() -> tuple[CostStack, CostStack]:
-    """The (running, terminal) cost structure of a Rail-MPC."""
-    running = CostStack(("track", "reg_control"), (make_residual("state"), make_residual("control")))
+def rail_stacks(contacts=None) -> tuple[CostStack, CostStack]:
+    """The (running, terminal) cost structure of a Rail-MPC (``contacts``: a ContactModel adds
+    a ``force_<name>`` contact-force term per contact)."""
+    names, residuals = ["track", "reg_control"], [make_residual("state"), make_residual("control")]
+    for c in () if contacts is None else contacts.contacts:
+        names.append(f"force_{c.name}")
+        residuals.append(make_residual("contact_force", c.frame, contacts))
+    running = CostStack(tuple(names), tuple(residuals))
     terminal = CostStack(("track",), (make_residual("state"),), terminal=True)
     return running, terminal
 
@@ -83,9 +102,17 @@ def rail_data(cfg: MPCConfig, p: RailParams, times, ref_samples):
     xr, _ = ref_samples
     N, nu = cfg.horizon, p.control_w.shape[0]
     u_ref = jnp.broadcast_to(p.control_ref, (N, nu))
+    refs = {"track": xr[:N], "reg_control": u_ref}
     w = jnp.concatenate([p.state_w, p.control_w])
-    running = CostData({"track": xr[:N], "reg_control": u_ref}, jnp.broadcast_to(w, (N, w.shape[0])),
-                       jnp.zeros((N, w.shape[0])), jnp.zeros((N, w.shape[0])))
+    if p.contacts is not None:  # each contact's planned force, with the step's packed contact state
+        packed = pack_state(modes_at(p.reference, times).state)  # (N, packed size)
+        forces = forces_at(p.reference, times[:N])
+        for c in p.contacts.contacts:
+            rows = p.contacts.rows(c.name)
+            refs[f"force_{c.name}"] = jnp.concatenate([forces[:, rows], packed], axis=1)
+            w = jnp.concatenate([w, p.force_w[rows]])
+    w = jnp.broadcast_to(w, (N, w.shape[0]))
+    running = CostData(refs, w, jnp.zeros(w.shape), jnp.zeros(w.shape))
     ndx = p.state_w.shape[0]
     terminal = CostData({"track": xr[N]}, p.state_w * p.terminal_factor, jnp.zeros(ndx), jnp.zeros(ndx))
     return running, terminal
@@ -93,7 +120,8 @@ def rail_data(cfg: MPCConfig, p: RailParams, times, ref_samples):
 
 def rail_mpc(model, xs_ref, us_ref, dt_ref: float, u_hover, *, horizon: int = 35, dt: float = 0.02, iterations: int = 1,
              state_weights=None, control_weight: float = RAIL_CONTROL_WEIGHT, control_ref: str = "hover",
-             terminal_factor: float = 10.0, integrator: str = "euler", contact_schedule=None) -> MPC:
+             terminal_factor: float = 10.0, integrator: str = "euler", contact_plan=None,
+             force_weight: float = RAIL_FORCE_WEIGHT, control_bounds=None) -> MPC:
     """Rail-MPC tracking an offline trajectory.
 
     Args:
@@ -105,23 +133,32 @@ def rail_mpc(model, xs_ref, us_ref, dt_ref: float, u_hover, *, horizon: int = 35
       control_weight: Wu = control_weight * ones(nu). control_ref: ``"hover"`` (u_ref =
         u_hover) or ``"zero"``. terminal_factor: terminal Wx multiplier.
       integrator: ``"euler"`` | ``"rk4"``.
-      contact_schedule: (ContactDynamics, modes (M,)) of a plan with contact phases
-        (:meth:`~borinot_jax.missions.compile.CompiledMission.contact_schedule`): the
+      contact_plan: (ContactDynamics, modes (M,), forces (M, nc)) of a plan with contact
+        phases (:meth:`~borinot_jax.missions.compile.CompiledMission.contact_plan`): the
         controller's problem gets the plan's contacts, each tick the plan's modes at its node
-        times (:func:`~borinot_jax.mpc.reference.modes_at`); None: free flight.
+        times (:func:`~borinot_jax.mpc.reference.modes_at`) and the force terms above; None:
+        free flight. force_weight: Wf [1/N^2] of every contact row.
+      control_bounds: the plan's (u_lb, u_ub) (M, nu) per node (a mission's stage thrust
+        bounds: :meth:`~borinot_jax.missions.compile.CompiledMission.control_bounds`), which
+        the controller and the tracking controller keep besides the actuator bounds; None:
+        the actuator bounds only.
     """
     if control_ref not in ("hover", "zero"):
         raise ValueError(f"unknown control_ref {control_ref!r}; expected 'hover' or 'zero'")
     cfg = MPCConfig(ControllerKind.RAIL, horizon, iterations, dt, integrator)
-    running, terminal = rail_stacks()
+    dynamics, modes, forces = (None, None, None) if contact_plan is None else contact_plan
+    contacts = None if dynamics is None else dynamics.contacts
+    running, terminal = rail_stacks(contacts)
     u_hover = np.asarray(u_hover)
     u_ref = u_hover if control_ref == "hover" else np.zeros(model.nu)
     if state_weights is None:
         state_weights = rail_state_weights(model.nj)
     a = lambda v: jnp.asarray(v, model.dtype)  # noqa: E731
-    contacts, modes = (None, None) if contact_schedule is None else contact_schedule
-    params = RailParams(reference=make_reference(model, xs_ref, us_ref, dt_ref, u_hover, modes=modes), **actuator_bounds(model),
-                        state_w=a(state_weights), control_w=a(control_weight * np.ones(model.nu)), control_ref=a(u_ref),
-                        terminal_factor=a(terminal_factor))
-    return MPC(cfg, template_problem(model, cfg, running, terminal, xs_ref[0], contacts, params.reference.modes), params,
+    force_w = None if contacts is None else a(force_weight * np.ones(contacts.nc))
+    reference = make_reference(model, xs_ref, us_ref, dt_ref, u_hover, modes=modes, forces=forces,
+                               control_bounds=control_bounds)
+    params = RailParams(reference=reference,
+                        **actuator_bounds(model), state_w=a(state_weights), control_w=a(control_weight * np.ones(model.nu)),
+                        control_ref=a(u_ref), terminal_factor=a(terminal_factor), force_w=force_w, contacts=contacts)
+    return MPC(cfg, template_problem(model, cfg, running, terminal, xs_ref[0], dynamics, params.reference.modes), params,
                u_hover)

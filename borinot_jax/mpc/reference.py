@@ -27,8 +27,12 @@ class Reference:
 
     ``modes``: the offline plan's contact schedule, M stacked
     :class:`~borinot_jax.dynamics.contact.ContactMode` (one per node: which rows hold over its
-    step, their references and gains), or None for a plan without contacts. A controller
-    with contact dynamics samples it at its node times (:func:`modes_at`).
+    step, their references and gains), or None for a plan without contacts; ``forces``: (M,
+    nc) the plan's contact forces at its nodes (their contacts' axes). A controller with
+    contact dynamics samples both at its node times (:func:`modes_at`, :func:`forces_at`).
+    ``u_lb``, ``u_ub``: (M, nu) the plan's per-node control bounds (a mission stage's
+    ``thrust_bounds_n``), or None; a controller intersects them with the actuator's
+    (:func:`bounds_at`).
     """
 
     xs: jax.Array
@@ -37,6 +41,9 @@ class Reference:
     t0: jax.Array
     u_hover: jax.Array
     modes: ContactMode | None = None
+    forces: jax.Array | None = None
+    u_lb: jax.Array | None = None
+    u_ub: jax.Array | None = None
 
     @property
     def duration(self):
@@ -114,6 +121,28 @@ def shift_plan(xs, us, t_plan, dt, t, ref: Reference, ref_samples=None):
     return xs_new, us_new
 
 
+def _plan_node(ref: Reference, times):
+    """The offline node containing each time (the last one after the plan's end)."""
+    s = (times - ref.t0) / ref.dt
+    return jnp.clip(jnp.floor(s + 1e-6).astype(jnp.int32), 0, ref.us.shape[0] - 1)  # 1e-6: a node time on the grid is its node's
+
+
+def bounds_at(ref: Reference, times, lb, ub):
+    """(lb, ub) (len(times), nu): the actuator bounds lb, ub (nu,) intersected with the plan's
+    bounds at the offline node containing each time (the last node's after its end); the
+    actuator bounds alone for a reference without them."""
+    n = jnp.shape(times)[0]
+    if ref.u_lb is None:
+        return jnp.broadcast_to(lb, (n, lb.shape[0])), jnp.broadcast_to(ub, (n, ub.shape[0]))
+    i = _plan_node(ref, times)
+    return jnp.maximum(lb, ref.u_lb[i]), jnp.minimum(ub, ref.u_ub[i])
+
+
+def forces_at(ref: Reference, times):
+    """(len(times), nc) the plan's contact forces at the offline node containing each time."""
+    return ref.forces[_plan_node(ref, times)]
+
+
 def modes_at(ref: Reference, times) -> ContactMode:
     """The contact modes (N,) of the N steps between N+1 node times [s], from the reference's
     schedule: step k holds the offline plan's contact state at t_k (the offline node
@@ -122,9 +151,7 @@ def modes_at(ref: Reference, times) -> ContactMode:
     comes at its end, at most one node dt from the plan's). Traced: a new schedule or
     reference time does not recompile."""
     modes = ref.modes
-    M = modes.impact.shape[0]
-    s = (times - ref.t0) / ref.dt
-    i = jnp.clip(jnp.floor(s + 1e-6).astype(jnp.int32), 0, M - 1)  # 1e-6: a node time on the grid is its node's
+    i = _plan_node(ref, times)
     state = jax.tree.map(lambda a: a[i], modes.state)
     held, held_next = state.active[:-1], state.active[1:]
     touch = jnp.any((held_next > 0) & (held == 0), axis=1, keepdims=True)

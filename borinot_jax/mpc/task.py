@@ -59,7 +59,16 @@ import numpy as np
 from .._struct import struct
 from ..costs import CostData, CostStack, make_residual
 from .rail import RAIL_CONTROL_WEIGHT, rail_state_weights, tangent_group_vector
-from .tick import MPC, ControllerKind, MPCConfig, MPCParams, actuator_bounds, make_reference, template_problem
+from .tick import (
+    MPC,
+    ControllerKind,
+    MPCConfig,
+    MPCParams,
+    actuator_bounds,
+    free_flight_only,
+    make_reference,
+    template_problem,
+)
 
 # Tracking-weight multipliers inside a task (per tangent group; see the module docstring).
 TASK_TRACK_GROUPS = {
@@ -245,6 +254,7 @@ def task_mpc(mission, xs_ref, us_ref, *, horizon: int = 35, dt: float = 0.02, it
       integral_limit: [m] its anti-windup bound, per component of the reference shift (> 0).
       integrator: ``"euler"`` | ``"rk4"`` of the horizon; default the mission's.
     """
+    free_flight_only(mission, "task_mpc")
     if not ramp_s > 0:
         raise ValueError(f"ramp_s: expected a duration > 0 s, got {ramp_s!r}")
     if not integral_gain >= 0:

@@ -43,7 +43,7 @@ from ..costs import Cost, CostData, CostStack
 from ..problem import ContactDynamics, Problem, RobotDynamics
 from ..solvers import BoxFDDP, Status
 from ..solvers import fddp as _fddp
-from .reference import Reference, modes_at, resample, shift_plan
+from .reference import Reference, bounds_at, modes_at, resample, shift_plan
 
 
 class ControllerKind(enum.StrEnum):
@@ -172,9 +172,8 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     times = node_times(cfg, t)
     ref_samples = resample(params.reference, times)  # once per tick: node data and warm start
     running, terminal = params.node_data(cfg, times, ref_samples)
-    problem = template.replace(x0=x_meas, cost=template.cost.replace(running=running, terminal=terminal),
-                               u_lb=jnp.broadcast_to(params.u_lb, template.u_lb.shape),
-                               u_ub=jnp.broadcast_to(params.u_ub, template.u_ub.shape))
+    u_lb, u_ub = bounds_at(params.reference, times[:-1], params.u_lb, params.u_ub)  # the plan's stage bounds too
+    problem = template.replace(x0=x_meas, cost=template.cost.replace(running=running, terminal=terminal), u_lb=u_lb, u_ub=u_ub)
     if template.modes is not None:  # contact dynamics: the offline plan's schedule at the node times
         problem = problem.replace(modes=modes_at(params.reference, times))
     xs_ws, us_ws = shift_plan(state.xs, state.us, state.t, cfg.dt, t, params.reference, ref_samples)
@@ -186,7 +185,7 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     xs = jnp.where(ok, sol.xs, xs_ws)
     us = jnp.where(ok, sol.us, us_ws)
     K = jnp.where(ok, sol.K, state.K)
-    u0 = jnp.clip(jnp.where(ok, sol.us[0], fallback_u), params.u_lb, params.u_ub)
+    u0 = jnp.clip(jnp.where(ok, sol.us[0], fallback_u), u_lb[0], u_ub[0])
     new_state = MPCState(xs, us, K, jnp.asarray(t, xs.dtype), state.ticks + 1, memory)
     stats = MPCStats(sol.cost, sol.iterations, sol.status, sol.stop, sol.gap, ~ok)
     return MPCOutput(u0, xs, us, K, new_state, stats)
@@ -289,14 +288,27 @@ def template_problem(model, cfg: MPCConfig, running: CostStack, terminal: CostSt
     )
 
 
-def make_reference(model, xs, us, dt: float, u_hover, t0: float = 0.0, modes=None) -> Reference:
+def free_flight_only(mission, kind: str) -> None:
+    """Raise ``ValueError`` for a mission with contact phases: only the Rail-MPC follows a
+    plan's contact schedule (``rail_mpc(..., contact_plan=...)``); the mission-cost
+    controllers would silently drop the contacts."""
+    if mission.problem.modes is not None:
+        raise ValueError(f"{kind}: mission {mission.spec.name!r} has contact phases; only the Rail-MPC follows them "
+                         "(rail_mpc(..., contact_plan=mission.contact_plan(xs, us)))")
+
+
+def make_reference(model, xs, us, dt: float, u_hover, t0: float = 0.0, modes=None, forces=None,
+                   control_bounds=None) -> Reference:
     """A :class:`Reference` in the model's dtype: xs (M+1, nx), us (M, nu) at t0 + k dt [s];
-    ``modes``: the plan's M contact modes, or None."""
+    ``modes``, ``forces``: the plan's M contact modes and (M, nc) contact forces, or None;
+    ``control_bounds``: the plan's (u_lb, u_ub) (M, nu) per node, or None."""
     dtype = model.dtype
     if modes is not None:
         modes = jax.tree.map(lambda a: jnp.asarray(a, dtype), modes)
+        forces = jnp.asarray(forces, dtype)
+    lb, ub = (None, None) if control_bounds is None else (jnp.asarray(b, dtype) for b in control_bounds)
     return Reference(jnp.asarray(xs, dtype), jnp.asarray(us, dtype), jnp.asarray(dt, dtype), jnp.asarray(t0, dtype),
-                     jnp.asarray(u_hover, dtype), modes)
+                     jnp.asarray(u_hover, dtype), modes, forces, lb, ub)
 
 
 def actuator_bounds(model) -> dict:

@@ -29,6 +29,7 @@ from .tick import (
     MPCParams,
     StageSchedule,
     actuator_bounds,
+    free_flight_only,
     make_reference,
     template_problem,
 )
@@ -103,6 +104,7 @@ def weighted_mpc(mission, xs_ref, us_ref, *, horizon: int = 35, dt: float = 0.02
     unstable with one iteration per tick. A 0.7 s horizon that cannot see the task is the
     formulation's limit: prefer Rail-MPC for long legs.
     """
+    free_flight_only(mission, "weighted_mpc")
     model = mission.model
     dtype = model.dtype
     cfg = MPCConfig(ControllerKind.WEIGHTED, horizon, iterations, dt, mission.spec.integrator)

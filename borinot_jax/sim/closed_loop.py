@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..mpc import MPC, state_at, tracking_control
+from ..mpc.reference import bounds_at
 from .mujoco_model import Surface, scene_of
 
 
@@ -77,7 +78,11 @@ def run_closed_loop(mpc: MPC, plant, duration_s: float, *, mpc_rate_hz: float = 
         mpc.compile(x, t0)
     state = mpc.init(x, t0)
     cfg = mpc.config
-    track = jax.jit(lambda xs, us, K, tp, x, t: tracking_control(xs, us, K, tp, cfg.dt, x, t, mpc.params.u_lb, mpc.params.u_ub, tracking_mode))
+    def track_at(xs, us, K, tp, x, t):  # the plan's stage bounds too (a stage's pinned thrust)
+        lb_t, ub_t = bounds_at(mpc.params.reference, t[None], mpc.params.u_lb, mpc.params.u_ub)
+        return tracking_control(xs, us, K, tp, cfg.dt, x, t, lb_t[0], ub_t[0], tracking_mode)
+
+    track = jax.jit(track_at)
     ref_at = jax.jit(lambda t: state_at(mpc.params.reference, t))
     dt_plant = plant.options.timestep_s
     n = int(round(duration_s / dt_plant))
@@ -126,35 +131,53 @@ def contact_tracking(mission, xs, us, result: ClosedLoopResult, touch_threshold_
     contacts on its plant's surfaces, :func:`~borinot_jax.sim.mujoco_model.scene_of`; a rail
     has no force log and is left out).
 
-    Per surface (the mission's contact of that name): ``touch_s`` the planned and measured
-    first contact times [s] (measured: the plant's force first above ``touch_threshold_n``) and
-    their difference; during the planned contact phase, the RMS and max of |F_plant - F_plan|
-    [N] (world force on the robot; the plan's force at the node containing t) and the mean
-    normal force of both; ``contact_fraction`` the share of the planned phase with the plant
-    touching. xs, us: the plan (trimmed). Returns {contact name: metrics}.
+    Per surface (the mission's contact of that name): the planned touch-down (the first
+    contact phase that follows a free one; a contact held from t = 0 has none) and the
+    measured one (the plant's force first above ``touch_threshold_n`` after the free phase
+    began) [s] and their difference (NaN without a touch-down); during the planned contact
+    phases, the RMS and max of |F_plant - F_plan| [N]
+    (world force on the robot; the plan's at the node containing t), the mean normal force of
+    both, and ``contact_fraction``, the share of the planned phase with the plant touching.
+    xs, us: the plan (trimmed). Returns {contact name: metrics}.
     """
-    forces, active = mission.contact_forces(xs, us)
-    dt = mission.spec.dt
-    k = np.clip(np.floor(result.t / dt + 1e-6).astype(int), 0, mission.n_nodes - 1)
-    out = {}
-    table = {row[0]: row for row in mission.contact_table()}
     surfaces = [sf for sf in scene_of(mission.spec) if isinstance(sf, Surface)]  # as the plant orders them
-    for s, sf in enumerate(surfaces):
-        _, _, _, _, first, dim = table[sf.name]
-        rows = slice(first, first + dim)
-        planned = np.any(active[:, rows] > 0, axis=1)  # per node
-        if not planned.any():
+    k = np.clip(np.floor(result.t / mission.spec.dt + 1e-6).astype(int), 0, mission.n_nodes - 1)
+    out = {}
+    for s, (name, tp, fp, held_plan, n) in enumerate(plan_contacts(mission, xs, us, surfaces)):
+        if not held_plan.any():
             continue
-        held = planned[k]
-        f_plan, f_meas = forces[k, rows], result.surface_forces[:, s]
+        held = held_plan[k]
+        f_plan, f_meas = fp[k], result.surface_forces[:, s]
         err = np.linalg.norm(f_meas - f_plan, axis=1)[held]
         touching = np.linalg.norm(f_meas, axis=1) > touch_threshold_n
-        t_plan = float(np.argmax(planned) * dt)
-        t_meas = float(result.t[np.argmax(touching)]) if touching.any() else float("nan")
-        n = np.asarray(sf.normal)
-        out[sf.name] = {"touch_planned_s": t_plan, "touch_measured_s": t_meas, "touch_error_s": t_meas - t_plan,
-                        "force_error_rms_n": float(np.sqrt(np.mean(err**2))), "force_error_max_n": float(err.max()),
-                        "normal_force_plan_mean_n": float(np.mean(f_plan[held] @ n)),
-                        "normal_force_plant_mean_n": float(np.mean(f_meas[held] @ n)),
-                        "contact_fraction": float(np.mean(touching[held]))}
+        starts = np.flatnonzero(held_plan[1:] & ~held_plan[:-1]) + 1  # touch-downs after a free phase
+        t_plan = t_meas = float("nan")
+        if starts.size:
+            free_from = tp[np.flatnonzero(~held_plan[: starts[0]])[0]]
+            t_plan = float(tp[starts[0]])
+            after = touching & (result.t >= free_from)
+            t_meas = float(result.t[np.argmax(after)]) if after.any() else float("nan")
+        out[name] = {"touch_planned_s": t_plan, "touch_measured_s": t_meas, "touch_error_s": t_meas - t_plan,
+                     "force_error_rms_n": float(np.sqrt(np.mean(err**2))), "force_error_max_n": float(err.max()),
+                     "normal_force_plan_mean_n": float(np.mean(f_plan[held] @ n)),
+                     "normal_force_plant_mean_n": float(np.mean(f_meas[held] @ n)),
+                     "contact_fraction": float(np.mean(touching[held]))}
+    return out
+
+
+def plan_contacts(mission, xs, us, surfaces) -> list:
+    """The plan's side of a closed loop's contacts (:func:`contact_tracking`, the contact
+    figure of :func:`~borinot_jax.plots.closed_loop_figures`): per surface (name, node times
+    (N,) [s], planned force on the robot (N, 3) [N, world: a surface's contact has world
+    axes], held (N,) bool, normal (3,))."""
+    if not surfaces:
+        return []
+    forces, active = mission.contact_forces(xs, us)
+    table = {row[0]: row for row in mission.contact_table()}
+    t = np.arange(mission.n_nodes) * mission.spec.dt
+    out = []
+    for sf in surfaces:
+        first, dim = table[sf.name][4], table[sf.name][5]
+        rows = slice(first, first + dim)
+        out.append((sf.name, t, forces[:, rows], np.any(active[:, rows] > 0, axis=1), np.asarray(sf.normal)))
     return out

@@ -97,10 +97,15 @@ class Rail:
 SURFACE_SOLREF = (0.004, 1.0)
 
 
+#: The rails' weld impedance (MuJoCo solimp): near-hard (the default 0.9-0.95 let the base
+#: wander 2 cm off a rail under the jump's 20 N reaction forces).
+RAIL_SOLIMP = (0.999, 0.9999, 0.001)
+
+
 def scene_of(spec) -> tuple[Surface | Rail, ...]:
     """The MuJoCo surroundings of a mission's contacts (a :class:`~borinot_jax.missions.schema.MissionSpec`).
 
-    A point contact is a :class:`Surface`: it needs a ``friction_cone`` term (the surface's
+    A point contact (world axes) is a :class:`Surface`: it needs a ``friction_cone`` term (the surface's
     normal and friction come from it: its effective coefficient, the one the plan respects);
     its point is the contact's ``position_m`` (default: the frame's position at x0). A
     placement contact on the base frame with one free translation axis is a :class:`Rail`
@@ -125,13 +130,14 @@ def scene_of(spec) -> tuple[Surface | Rail, ...]:
             axis = np.eye(3)[c.free_axes[0]]
             out.append(Rail(c.name, axis, np.array(M.translation), np.asarray(spec.x0[3:7], float)))
             continue
+        if c.axes != "world":
+            raise ValueError(f"contact {c.name!r}: a surface's point contact needs axes: world (its forces are compared "
+                             "with the plant's world forces)")
         cones = [t for st in spec.stages for t in st.terms if t.kind == "friction_cone" and t.frame == c.frame]
         if not cones:
             raise ValueError(f"contact {c.name!r}: no friction_cone term gives its surface's normal and friction")
         ref = np.asarray(cones[0].ref, float)
         mu, normal = float(ref[0]), ref[1:].reshape(3, 3)[:, 2]
-        if c.axes != "world":
-            normal = np.asarray(M.rotation) @ normal
         point = np.array(M.translation) if c.position is None else np.asarray(c.position, float)
         out.append(Surface(c.name, c.frame, point, normal / np.linalg.norm(normal), mu))
     return tuple(out)
@@ -214,8 +220,8 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
                  f'      <joint name="rail_{r.name}" type="slide" axis="{_fmt(_rotate_xyzw(r.orientation, r.axis, inverse=True))}" '
                  'limited="false" damping="0"/>\n'
                  '      <inertial pos="0 0 0" mass="1e-4" diaginertia="1e-8 1e-8 1e-8"/>\n    </body>' for r in rails]
-    welds = [f'    <weld body1="base" body2="rail_{r.name}" relpose="0 0 0 1 0 0 0" solref="{_fmt(SURFACE_SOLREF)}"/>'
-             for r in rails]
+    welds = [f'    <weld body1="base" body2="rail_{r.name}" relpose="0 0 0 1 0 0 0" solref="{_fmt(SURFACE_SOLREF)}" '
+             f'solimp="{_fmt(RAIL_SOLIMP)}"/>' for r in rails]
     return "\n".join([
         f'<mujoco model="{desc.name}">',
         f'  <option timestep="{timestep:.17g}" gravity="{_fmt(g)}" integrator="{integrator}" cone="elliptic">',

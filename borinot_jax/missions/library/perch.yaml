@@ -30,6 +30,8 @@ stages:
     contacts: [tip]
     costs:
       tip_position: {kind: frame_translation, frame: flying_arm_2__ee, weight: 5000, position_m: [0.40, -0.0593, -0.30]}
+      # the wall only pushes from the first contact node on (without it the plan pulled 27 N here)
+      no_slip: {kind: friction_cone, contact: tip, weight: 1000, friction_coefficient: 0.5, normal: [-1, 0, 0], min_normal_force_n: 1}
   - name: perch
     duration_s: 1.0
     kind: task

@@ -186,9 +186,13 @@ def closed_loop_figures(res, out_dir, title: str, model, plan_contacts=()) -> li
     ax[1].plot(res.t, 100 * res.position_error)
     ax[1].set_ylabel("position error [cm]")
     ax[1].set_xlabel("time [s]")
-    ax[0].set_title(f"{title}: tracking")
+    ax[0].set_title(f"{title}: tracking" + (" (planned contact: green)" if plan_contacts else ""))
     for a in ax:
         a.grid(alpha=0.3)
+        for _, tp, _, held, _ in plan_contacts:  # the plan's contact phases
+            dtp = tp[1] - tp[0] if len(tp) > 1 else 0.0
+            for k in np.nonzero(held)[0]:
+                a.axvspan(tp[k], tp[k] + dtp, color="tab:green", alpha=0.08, lw=0, zorder=0)
     paths.append(_save(fig, out / "tracking.png"))
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     nr = model.nr

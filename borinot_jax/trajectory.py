@@ -56,11 +56,15 @@ solve_ms  (M,)             wall-clock MPC solve times [ms]
 status    (M,)             solver :class:`~borinot_jax.solvers.Status` code per tick
 fallback  (M,)             bool, the solve failed and the previous plan was kept
 saturated (L,)             bool, a control hit a bound at that tracking update
+surface_  (K, S, 3)        optional (a plant with contact surfaces): the world force [N]
+forces                     each of the S surfaces exerts on the robot after each step
 ========= ================ ===========================================================
 
 with metadata ``mission``, ``source``, ``robot``, ``controller``, ``mpc_period_s`` and the
 run's summary (``pos_rms_m``, ``pos_max_m``, ``solve_ms`` percentiles, ``overruns``,
-``ticks``, ``fallbacks``, ``saturation_fraction``, ``status``, ...).
+``ticks``, ``fallbacks``, ``saturation_fraction``, ``status``, ...; through contacts
+``contacts``: per surface the touch-down, force and contact-fraction metrics of
+:func:`~borinot_jax.sim.closed_loop.contact_tracking`).
 
 Readers ignore keys they do not know. Files are written atomically (a temporary file in the
 same folder, then ``os.replace``): a reader never sees a half-written file. A wrong,
@@ -124,6 +128,7 @@ class ClosedLoopLog:
     Attributes:
       t, xs, us, x_ref: plant-rate logs. mpc_t, solve_ms, status, fallback: per MPC tick.
       saturated: per tracking update. metadata: JSON metadata, with ``format_version`` added.
+      surface_forces: (K, S, 3) or None (a plant without contact surfaces).
     """
 
     t: np.ndarray
@@ -136,6 +141,7 @@ class ClosedLoopLog:
     fallback: np.ndarray
     saturated: np.ndarray
     metadata: dict
+    surface_forces: np.ndarray | None = None
 
 
 # -- trajectories ------------------------------------------------------------------------------
@@ -252,6 +258,8 @@ def save_closed_loop(path, result, metadata: dict | None = None) -> Path:
       metadata: JSON-serialisable mapping (mission, controller, summary, ...).
     """
     arrays = {k: np.asarray(getattr(result, k)) for k in _CLOSED_LOOP_PLANT + _CLOSED_LOOP_TICKS + ("saturated",)}
+    if getattr(result, "surface_forces", None) is not None:
+        arrays["surface_forces"] = np.asarray(result.surface_forces, float)
     problem = _closed_loop_shape_problem(arrays)
     if problem:
         raise ValueError(f"save_closed_loop: {problem[0]}: {problem[1]}")
@@ -261,11 +269,12 @@ def save_closed_loop(path, result, metadata: dict | None = None) -> Path:
 def load_closed_loop(path) -> ClosedLoopLog:
     """Read a file written by :func:`save_closed_loop` (``borinot simulate --out``)."""
     keys = _CLOSED_LOOP_PLANT + _CLOSED_LOOP_TICKS + ("saturated",)
-    arrays, metadata = _read(path, CLOSED_LOOP_FORMAT, CLOSED_LOOP_FORMAT_VERSION, required=keys)
+    arrays, metadata = _read(path, CLOSED_LOOP_FORMAT, CLOSED_LOOP_FORMAT_VERSION, required=keys,
+                             optional=("surface_forces",))
     problem = _closed_loop_shape_problem(arrays)
     if problem:
         raise TrajectoryFileError(path, *problem)
-    return ClosedLoopLog(**{k: arrays[k] for k in keys}, metadata=metadata)
+    return ClosedLoopLog(**{k: arrays[k] for k in keys}, metadata=metadata, surface_forces=arrays.get("surface_forces"))
 
 
 def _closed_loop_shape_problem(a: dict) -> tuple[str, str] | None:
@@ -284,6 +293,9 @@ def _closed_loop_shape_problem(a: dict) -> tuple[str, str] | None:
             return key, f"expected M = {m[0]} values (one per MPC tick), got {_describe(a[key])}"
     if a["saturated"].ndim != 1:
         return "saturated", f"expected one flag per tracking update (L,), got {_describe(a['saturated'])}"
+    f = a.get("surface_forces")
+    if f is not None and (f.ndim != 3 or f.shape[0] != n[0] or f.shape[2] != 3):
+        return "surface_forces", f"expected (K = {n[0]}, S, 3) forces (one per plant time and surface), got {_describe(f)}"
     return None
 
 

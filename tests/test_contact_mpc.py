@@ -119,14 +119,16 @@ def test_mission_cost_controllers_refuse_contact_phases(borinot):
 
 
 @pytest.mark.timeout(1500)
-def test_perch_closed_loop_in_mujoco_keeps_the_wall_contact(borinot):
+def test_perch_closed_loop_in_mujoco_keeps_the_wall_contact(borinot, tmp_path):
     """perch tracked by the Rail-MPC through its contact phase in MuJoCo (the wall a plane,
     the tip a sphere): the tip touches down within 80 ms of the plan (measured: 37 ms late),
     stays on the wall for most of the planned second (96 %), pushes about the plan's normal
     force (3.5 N against 4.35 N), the base stays within 4 cm of the plan (1.9 cm), no tick
-    falls back. A new plan of the same structure (forces, schedule) reuses the compiled tick."""
+    falls back. A new plan of the same structure (forces, schedule) reuses the compiled tick.
+    The closed-loop figures gain the contact forces, plant against plan."""
     from borinot_jax import mpc as bm
-    from borinot_jax.sim.closed_loop import contact_tracking, run_closed_loop
+    from borinot_jax.plots import closed_loop_figures
+    from borinot_jax.sim.closed_loop import contact_tracking, plan_contacts, run_closed_loop
     from borinot_jax.sim.plant import MujocoPlant
 
     from .helpers import solve_bundled
@@ -145,6 +147,8 @@ def test_perch_closed_loop_in_mujoco_keeps_the_wall_contact(borinot):
     assert tip["contact_fraction"] > 0.85
     assert abs(tip["normal_force_plant_mean_n"] - tip["normal_force_plan_mean_n"]) < 1.5
     assert summary["pos_max_m"] < 0.04
+    paths = closed_loop_figures(res, tmp_path, "perch", m.model, plan_contacts(m, xs, us, plant.surfaces))
+    assert tmp_path / "contact_forces.png" in paths and (tmp_path / "contact_forces.png").stat().st_size > 10_000
     ref = ctrl.params.reference
     ctrl.params = ctrl.params.replace(reference=ref.replace(forces=0.5 * ref.forces, t0=ref.t0 + 0.1))
     out = ctrl.step(ctrl.init(xs[0]), xs[0], 0.0)  # the AOT-compiled tick: a structure change would raise

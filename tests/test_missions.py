@@ -345,7 +345,8 @@ def _residual_cases(model):
     x_ref[3:7] = quat
     cases = [(make_residual("state"), x_ref), (make_residual("control"), np.linspace(1, 2, model.nu)),
              (make_residual("com_position"), np.array([0.1, 0.2, 0.3])), (make_residual("joint_position"), np.array([0.1, -0.2])),
-             (make_residual("joint_velocity"), np.array([0.3, 0.1]))]
+             (make_residual("joint_velocity"), np.array([0.3, 0.1])),
+             (make_residual("centroidal_momentum"), np.array([0.2, -0.1, 0.3, 0.05, -0.02, 0.01]))]
     for f in (base, ee, l1):
         cases += [(make_residual("frame_placement", f), np.concatenate([[0.2, 0.1, -0.3], quat])),
                   (make_residual("frame_translation", f), np.array([0.2, 0.1, -0.3])),

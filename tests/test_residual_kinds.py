@@ -70,3 +70,28 @@ def test_every_kind_reads_a_minimal_term(kind, borinot_desc, borinot):
 def test_an_unknown_kind_lists_the_registered_ones():
     with pytest.raises(ValueError, match="expected one of state, control"):
         rs.make_residual("flux_capacitor")
+
+
+def test_centroidal_momentum_is_pinocchios(borinot_desc, borinot):
+    """The centroidal_momentum residual against Pinocchio on random states: its value is
+    ``computeCentroidalMomentum`` (minus the reference), its velocity Jacobian the centroidal
+    map A_G of ``ccrba``."""
+    import jax
+    import jax.numpy as jnp
+    import pinocchio as pin
+
+    from .helpers import random_states
+
+    pm = borinot_desc.pin_model
+    pd = pm.createData()
+    res = rs.make_residual("centroidal_momentum")
+    ref = np.array([0.1, -0.2, 0.3, 0.01, 0.02, -0.03])
+    u = jnp.zeros(borinot.nu)
+    jac = jax.jit(lambda x: res.jacobians(borinot, x, u, jnp.asarray(ref)))
+    for x in random_states(pm, 4, seed=12):
+        q, v = x[: pm.nq], x[pm.nq :]
+        hg = pin.computeCentroidalMomentum(pm, pd, q, v)
+        r, Rx, _ = (np.asarray(a) for a in jac(jnp.asarray(x)))
+        np.testing.assert_allclose(r, np.concatenate([hg.linear, hg.angular]) - ref, atol=1e-12)
+        Ag = pin.ccrba(pm, pd, q, v)
+        np.testing.assert_allclose(Rx[:, pm.nv :], Ag, atol=1e-12)

@@ -152,6 +152,14 @@ def test_closed_loop_round_trip_and_refusals(tmp_path):
     xs, us, _ = arrays()
     with pytest.raises(tr.TrajectoryFileError, match="format: expected 'borinot_jax.closed_loop'"):
         tr.load_closed_loop(tr.save_trajectory(tmp_path / "t.npz", xs, us, 0.02))
+    assert back.surface_forces is None
+    res.surface_forces = np.random.default_rng(2).normal(size=(40, 2, 3))  # a plant with two contact surfaces
+    np.testing.assert_array_equal(tr.load_closed_loop(tr.save_closed_loop(tmp_path / "cf.npz", res)).surface_forces,
+                                  res.surface_forces)
+    res.surface_forces = res.surface_forces[1:]
+    with pytest.raises(ValueError, match=r"surface_forces: expected \(K = 40, S, 3\) forces"):
+        tr.save_closed_loop(tmp_path / "bad.npz", res)
+    res.surface_forces = None
     res.fallback = res.fallback[:-1]
     with pytest.raises(ValueError, match="fallback: expected M = 4 values"):
         tr.save_closed_loop(tmp_path / "bad.npz", res)

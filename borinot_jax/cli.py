@@ -540,7 +540,8 @@ def cmd_simulate(args) -> int:
     kw = dict(iterations=args.iters, horizon=args.horizon)
     if args.controller == "rail":
         ctrl = bm.rail_mpc(mission.model, xs, us, spec.dt, mission.u_hover, integrator=spec.integrator,
-                           contact_plan=mission.contact_plan(xs, us), control_bounds=mission.control_bounds(), **kw)
+                           contact_plan=mission.contact_plan(xs, us),
+                           control_bounds=mission.control_bounds() if args.bounds == "plan" else None, **kw)
     elif args.controller == "weighted":
         ctrl = bm.weighted_mpc(mission, xs, us, **kw)
     elif args.controller == "carrot":
@@ -759,6 +760,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MPC nodes of 20 ms, 2 to 1000 (default %(default)s)")
     m.add_argument("--tracking", choices=["riccati", "pd"], default="riccati",
                    help="400 Hz tracking feedback (default %(default)s)")
+    m.add_argument("--bounds", choices=["plan", "actuator"], default="plan",
+                   help="controls the Rail-MPC and its tracking keep: the plan's per-stage bounds (a stage's "
+                        "thrust_bounds_n, e.g. the E4 jumps' held thrust) or the actuators' only (default %(default)s)")
     m.add_argument("--mass-scale", type=float, default=1.0, metavar="S",
                    help="plant mass and inertia / model's, > 0 (1.05: +5 %%; default %(default)s)")
     m.add_argument("--rotor-lag", type=float, default=0.0, metavar="TAU",

@@ -209,6 +209,7 @@ def test_bad_output_paths_exit_2_before_solving(no_jax, tmp_path, capsys):
     (["--iters", "0"], "argument --iters: expected an integer from 1 to 1000, got 0"),
     (["--integrator", "rk2"], "argument --integrator: invalid choice: 'rk2'"),
     (["--controller", "tasks"], "argument --controller: invalid choice: 'tasks'"),
+    (["--bounds", "stage"], "argument --bounds: invalid choice: 'stage'"),
 ])
 def test_bad_plant_and_mpc_options_exit_2_before_solving(no_jax, capsys, options, message):
     assert cli.main(["simulate", "hover", *options]) == cli.EXIT_BAD_INPUT

@@ -54,7 +54,7 @@ stages:
     contacts: [rail, foot]
     thrust_bounds_n: [5.3570, 5.3570]
     costs:
-      foot_on_ground: {kind: frame_translation, frame: flying_arm_2__ee, weight: 10000, position_m: [0, 0, 0],
+      foot_on_ground: {kind: frame_translation, frame: flying_arm_2__ee, weight: 300000, position_m: [0, 0, 0],
                        activation_weights: [0, 0, 1]}
   - name: land                      # the leg near semi-folded, the ground only pushing
     duration_s: 0.3
@@ -64,6 +64,10 @@ stages:
     costs:
       leg: {kind: joint_position, weight: 10, ref_rad: [0.5, -1.0]}
       ground: {kind: friction_cone, contact: foot, weight: 1000, friction_coefficient: 1.0}
+      # the foot stays on the ground: the velocity-only Baumgarte term lets a 10 ms Euler
+      # step drift it (3 cm over the landing without this term)
+      foot_on_ground: {kind: frame_translation, frame: flying_arm_2__ee, weight: 30000, position_m: [0, 0, 0],
+                       activation_weights: [0, 0, 1]}
       settle: {kind: frame_velocity, frame: borinot__base_link, weight: 10}
 solver: {max_iter: 300}
 initial_guess: jump_90_guess.npz   # the paper's policy rolled out (benchmarks/paper_e4.py --write-guesses)

@@ -15,6 +15,7 @@ number of distinct compiled programs small, so that missions share compiled solv
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -210,12 +211,10 @@ class CompiledMission:
         contacts."""
         if self.problem.modes is None:
             return None
-        from ..dynamics.contact import contact_forces
-
-        n, dyn = self.n_nodes, self.problem.dynamics
+        n = self.n_nodes
         states = jax.tree_util.tree_map(lambda a: a[:n], self.problem.modes.state)
-        f = jax.jit(jax.vmap(lambda x, u, s: contact_forces(self.model, dyn.contacts, s, x, u)))(
-            jnp.asarray(xs[:n], self.model.dtype), jnp.asarray(us, self.model.dtype), states)
+        f = _node_forces_program(self.problem.dynamics.contacts)(
+            self.model, jnp.asarray(xs[:n], self.model.dtype), jnp.asarray(us, self.model.dtype), states)
         return np.asarray(f, float), np.asarray(states.active, float)
 
     def stage_tables(self) -> StageTables:
@@ -398,6 +397,14 @@ def compile_for_store(spec: MissionSpec, solver, store, model: RobotModel | None
         mission = compile_mission(spec, model, bucket=bucket, extra_slots=chosen, u_hover=u_hover)
     store.add_family_member(family, *chosen)
     return mission
+
+
+@functools.cache
+def _node_forces_program(contacts: _contact.ContactModel):
+    """The jitted per-node contact forces of a contact model (one program per model, reused:
+    a new closure per call traced and compiled again, 4.4 s each for perch)."""
+    return jax.jit(jax.vmap(lambda model, x, u, s: _contact.contact_forces(model, contacts, s, x, u),
+                            in_axes=(None, 0, 0, 0)))
 
 
 def union_slots(specs) -> tuple[set[str], set[str]]:

@@ -158,21 +158,37 @@ def test_commands_beyond_the_bounds_are_clamped(hover_flight, tmp_path, monkeypa
 
 def test_dead_vehicle_is_noticed_within_the_odometry_timeout(hover_flight, tmp_path):
     """Timed by the flight log's stamps (the runtime clock), not by a polling thread:
-    the flight ends at SAFE, possibly before such a thread runs again (seen in CI)."""
+    the flight ends at SAFE, possibly before such a thread runs again (seen in CI).
+
+    The vehicle is killed once the mission has started. With the robot's watchdogs on a VM
+    shared with another test worker, a flight can end in the safe action before the mission
+    starts (a scheduling stall; seen once in CI): such an attempt tests nothing about a dead
+    vehicle, so it is reported and flown once more; a second one that ends early fails."""
     from borinot_runtime.log import read_log
 
-    seen = {}
-    killed = threading.Event()
+    voided = []
+    for attempt in range(2):
+        seen = {}
+        killed = threading.Event()
+        done = threading.Event()
 
-    def kill_vehicle(flight, vehicle):
-        while flight.supervisor.state.value != "mission":
-            time.sleep(0.01)
-        seen["t"] = flight.clock.now()
-        vehicle.kill()
-        killed.set()
+        def kill_vehicle(flight, vehicle, seen=seen, killed=killed, done=done):
+            while flight.supervisor.state.value != "mission":
+                if done.is_set():
+                    return
+                time.sleep(0.01)
+            seen["t"] = flight.clock.now()
+            vehicle.kill()
+            killed.set()
 
-    s = fly(hover_flight, tmp_path, fault=kill_vehicle)
-    assert killed.wait(5.0)
+        s = fly(hover_flight, tmp_path, log_path=tmp_path / f"flight{attempt}.mcap", fault=kill_vehicle)
+        done.set()
+        if killed.wait(5.0):
+            break
+        voided.append((s["final_state"], s["last_events"]))
+        print(f"attempt {attempt}: the flight ended ({s['final_state']}) before its mission started: "
+              f"{s['last_events']}")
+    assert killed.is_set(), voided
     assert s["final_state"] == "safe" and events(s)["odometry_stale"] >= 1
     stale = [t for t, r in read_log(s["log"]).topic("/supervisor")
              if t >= seen["t"] and any(e.startswith("odometry_stale") for e in r["events"])]

@@ -23,6 +23,11 @@ MAX_RUNNING_NODES = 100_000
 MAX_ITERATIONS = 10_000
 
 
+class InsufficientMemoryError(MemoryError):
+    """A solve would not fit in the device's memory (raised before any compile, with the
+    numbers: :mod:`borinot_jax.solvers.memory`)."""
+
+
 class ConfigError(ValueError):
     """A user file is invalid. ``str(err)`` is ``"<file>: <key path>: <message>"``."""
 

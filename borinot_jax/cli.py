@@ -315,6 +315,35 @@ def _controls_within_bounds(model, us):
     return clipped, float(excess[k, i]), (int(k), int(i))
 
 
+def _failure_hint(status, model, us, u_lb, u_ub) -> str | None:
+    """A hint for a solve that did not converge: where the controls sat on their bounds
+    (an unreachable waypoint or target under the thrust / torque limits looks like this)."""
+    import numpy as np
+
+    from . import solvers
+
+    if status in (solvers.Status.CONVERGED, solvers.Status.INTERRUPTED):
+        return None
+    if status == solvers.Status.NONFINITE:
+        return ("hint: NaN or inf appeared in the problem: check the mission's references and weights "
+                "(a frame target the robot cannot express, a zero quaternion), or solve with --float32 off")
+    us, lb, ub = (np.asarray(a, float) for a in (us, u_lb, u_ub))
+    span = np.maximum(ub - lb, 1e-12)
+    at_bound = (us - lb < 1e-3 * span) | (ub - us < 1e-3 * span)
+    nr = model.nr
+    parts = []
+    for name, cols in (("a rotor thrust", slice(0, nr)), ("a joint torque", slice(nr, None))):
+        frac = float(np.mean(np.any(at_bound[:, cols], axis=1))) if at_bound[:, cols].size else 0.0
+        if frac >= 0.25:
+            parts.append(f"{name} is at its bound on {100 * frac:.0f} % of the nodes")
+    if parts:
+        return ("hint: " + " and ".join(parts) + ": a waypoint or target may be unreachable within the "
+                "actuator limits in the time given (lengthen the stage, move the target, or check the limits)")
+    if status == solvers.Status.MAX_ITERATIONS:
+        return "hint: raise --max-iter, or warm-start the mission (initial_guess)"
+    return None
+
+
 def cmd_solve(args) -> int:
     from ._validate import ConfigError
 
@@ -384,6 +413,21 @@ def cmd_solve(args) -> int:
         f"stop {float(sol.stop):.2e}, max gap {float(sol.gap):.2e}")
     if status != solvers.Status.CONVERGED:
         log(f"warning: {status.message}")
+        hint = _failure_hint(status, m, us, *(np.asarray(b)[: mission.n_nodes] for b in (mission.problem.u_lb,
+                                                                                         mission.problem.u_ub)))
+        if hint:
+            log(hint)
+    from .missions.task_report import DEFAULT_MISS_TOLERANCE_M, task_misses
+
+    misses = task_misses(spec, xs)  # a converged compromise is not a reached target
+    for miss in misses:
+        log(f"warning: target missed by more than {DEFAULT_MISS_TOLERANCE_M:g} m: {miss.line()}")
+    if misses and status == solvers.Status.CONVERGED:
+        hint = _failure_hint(solvers.Status.MAX_ITERATIONS, m, us, *(np.asarray(b)[: mission.n_nodes] for b in (
+            mission.problem.u_lb, mission.problem.u_ub)))
+        log("the solver converged to a compromise: the mission's targets are not all reachable as weighted"
+            + (f"; {hint}" if hint and "bound" in hint else ""))
+    metadata["task_misses"] = [dataclasses.asdict(miss) for miss in misses]
     clipped = excess > 1e-9
     if clipped:
         names = list(m.rotor_names) + list(m.joint_names)
@@ -429,12 +473,14 @@ def cmd_solve(args) -> int:
         except OSError as err:
             return _fail(f"--plot: cannot write the figures into {plot_dir}: {err.strerror or err}", EXIT_BAD_INPUT)
         log(f"figures: {', '.join(plots)}")
+    verdict = "task_missed" if misses and status == solvers.Status.CONVERGED else status.name.lower()
     if args.json:
-        print(json.dumps({"status": status.name.lower(), "cost": float(sol.cost), "iterations": int(sol.iterations),
+        print(json.dumps({"status": verdict, "cost": float(sol.cost), "iterations": int(sol.iterations),
                           "nodes": spec.n_nodes, "compile_s": compile_s, "solve_s": solve_s, "out": str(out),
                           "plots": plots, "mission": spec.name, "stop": float(sol.stop), "gap": float(sol.gap),
-                          "solver": str(spec.solver_kind), "controls_clipped_by": excess, **summary}))
-    return EXIT_OK if status == solvers.Status.CONVERGED and not clipped else EXIT_NOT_CONVERGED
+                          "bound_violation": float(sol.bound_violation), "solver": str(spec.solver_kind),
+                          "controls_clipped_by": excess, "task_misses": metadata["task_misses"], **summary}))
+    return EXIT_OK if status == solvers.Status.CONVERGED and not clipped and not misses else EXIT_NOT_CONVERGED
 
 
 # PlantOptions fields -> the simulate options that set them (for messages)
@@ -721,8 +767,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("solve", help="solve a mission (bundled name or YAML path)", formatter_class=fmt,
                        description="Solve a mission with its solver (default box-FDDP) and save the trajectory.\n\n"
                                    f"bundled missions:\n{bundled}",
-                       epilog=_exit_codes("converged", "not converged, or controls clipped to their bounds (fddp/ddp); "
-                                          "the trajectory is still saved",
+                       epilog=_exit_codes("converged", "not converged, a frame target missed by more than 0.1 m (a converged "
+                                          "compromise: an unreachable waypoint), or controls clipped to their bounds "
+                                          "(fddp/ddp); the trajectory is still saved",
                                           "; the last completed iterate is saved with status interrupted"))
     s.add_argument("mission", help="a bundled mission name (listed above; 'borinot missions') or a mission .yaml file")
     s.add_argument("--out", metavar="FILE",
@@ -820,11 +867,16 @@ def main(argv=None) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # --help / --version (0) or a bad option (2, one line printed)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_BAD_INPUT)
+    from . import _validate
+
     try:
         return args.func(args)
     except KeyboardInterrupt:
         print("interrupted (nothing saved)", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except _validate.InsufficientMemoryError as err:  # refused before compiling (solvers.memory)
+        print(f"error: borinot {args.command}: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except Exception as err:  # a bug: one line, unless asked for the traceback
         if os.environ.get("BORINOT_DEBUG"):
             raise

@@ -237,7 +237,8 @@ def fake_solver(us_offset=0.0):
         N, nu = us.shape
         z = lambda v: jnp.asarray(v, xs.dtype)  # noqa: E731
         sol = Solution(xs=xs, us=us + us_offset, K=jnp.zeros((N, nu, xs.shape[-1] - 1), xs.dtype),
-                       k=jnp.zeros((N, nu), xs.dtype), cost=z(1.0), stop=z(0.0), gap=z(0.0), iterations=jnp.asarray(1),
+                       k=jnp.zeros((N, nu), xs.dtype), cost=z(1.0), stop=z(0.0), gap=z(0.0), bound_violation=z(0.0),
+                       iterations=jnp.asarray(1),
                        status=jnp.asarray(0), feasible=jnp.asarray(True), reg=z(1e-9), log=IterationLog.empty(1, xs.dtype))
         return ProgressSolution(sol, 0.5, 0.01)
 
@@ -461,3 +462,20 @@ def test_an_internal_error_is_one_line_not_a_traceback(capsys, monkeypatch):
     monkeypatch.setenv("BORINOT_DEBUG", "1")
     with pytest.raises(ZeroDivisionError):
         cli.main(["validate", "hover"])
+
+
+@pytest.mark.slow
+def test_an_unreachable_waypoint_ends_not_converged_with_a_hint(tmp_path, capsys):
+    """40 m up in 1.5 s needs ~45 m/s^2 of climb, the rotors give ~23 m/s^2 beyond g: the
+    solver stops short, the exit code says so (3) and the hint names the saturated thrust."""
+    hover = (Path(cli.__file__).parent / "missions" / "library" / "hover.yaml").read_text()
+    assert "position_m: [0, 0, 1]" in hover
+    mission = tmp_path / "too_high.yaml"
+    mission.write_text(hover.replace("position_m: [0, 0, 1]", "position_m: [0, 0, 40]").replace("name: hover", "name: too_high"))
+    code = cli.main(["solve", str(mission), "--max-iter", "30", "--quiet", "--json", *cache_args(),
+                     "--out", str(tmp_path / "t.npz")])
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    assert code == cli.EXIT_NOT_CONVERGED and summary["status"] != "converged", summary["status"]
+    assert "hint: a rotor thrust is at its bound on" in captured.err, captured.err[-1500:]
+    assert "Traceback" not in captured.err

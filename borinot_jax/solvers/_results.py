@@ -19,6 +19,7 @@ class Status(enum.IntEnum):
     LINE_SEARCH_FAILED = 3
     BACKWARD_PASS_FAILED = 4
     INTERRUPTED = 5  # only from the host-driven loop (solve_with_progress): Ctrl-C
+    INFEASIBLE = 6  # the stop criterion held, the final check of the trajectory did not
 
     @property
     def message(self) -> str:
@@ -32,6 +33,8 @@ _MESSAGES = {
     Status.LINE_SEARCH_FAILED: "no step length was accepted and the regularization reached reg_max",
     Status.BACKWARD_PASS_FAILED: "the backward pass failed (Quu not positive definite) even at reg_max",
     Status.INTERRUPTED: "interrupted (Ctrl-C): the result is the last completed iterate",
+    Status.INFEASIBLE: ("the stopping criterion held, but the final trajectory does not satisfy the dynamics "
+                        "(max defect above th_gap) or the control bounds: not a solution"),
 }
 
 
@@ -67,9 +70,14 @@ class Solution:
       xs: (N+1, nx) optimal states. us: (N, nu) optimal controls.
       K: (N, nu, ndx) feedback gains, u = us[k] + K[k] (x (-) xs[k]) near the optimum.
       k: (N, nu) last feed-forward step (for diagnostics).
-      cost: objective value. stop: last stopping criterion. gap: max dynamic defect.
-      iterations: number of iterations run. status: a :class:`Status` code (int).
-      feasible: whether the trajectory satisfies the dynamics (gaps closed).
+      cost: objective value. stop: last stopping criterion.
+      gap: max-norm of the dynamic defects of (xs, us), evaluated after the solve (the
+        solver's own ``verify``; without it 0 when the solver's flag says feasible).
+      bound_violation: how far us leaves [u_lb, u_ub] at most (0 inside; in control units).
+      iterations: number of iterations run. status: a :class:`Status` code (int);
+        ``CONVERGED`` only when the stop criterion held *and* the final check found the
+        defects below the solver's ``th_gap`` and (box solvers) the controls in their bounds.
+      feasible: the solver's flag: the last accepted step closed the gaps.
       reg: final regularization. log: :class:`IterationLog`.
     """
 
@@ -80,6 +88,7 @@ class Solution:
     cost: jax.Array
     stop: jax.Array
     gap: jax.Array
+    bound_violation: jax.Array
     iterations: jax.Array
     status: jax.Array
     feasible: jax.Array

@@ -79,6 +79,12 @@ class FDDP:
       branch_free: the backward pass computes both the unconstrained and the box-QP gains at
         every node and selects, instead of branching (a GPU reads a branch's predicate on the
         host, a synchronisation per node; under ``vmap`` a branch is a select anyway) (static).
+      th_gap: the final check's tolerance on the max dynamic defect and on a control's bound
+        violation (traced); the check allows ``1000 eps (1 + max |x|)`` more for rounding
+        (float32: 1.2e-4 (1 + max |x|)).
+      verify: after the solve, evaluate the defects of the final trajectory (N dynamics
+        steps) and its bound violation, and report ``INFEASIBLE`` instead of ``CONVERGED``
+        when either fails (static; the MPC ticks turn it off: their latency).
       verbose: print one line per iteration (cost, stop, step, reg, gap) from inside the
         compiled loop, through ``jax.debug.callback`` (static).
       unrolled: fixed-count loops only (parallel line search, fixed box-QP iterations, no
@@ -96,6 +102,7 @@ class FDDP:
     reg_min: float = 1e-9
     reg_max: float = 1e9
     reg_factor: float = 10.0
+    th_gap: float = 1e-9
     max_iter: int = static_field(default=100)
     box: bool = static_field(default=True)
     multiple_shooting: bool = static_field(default=True)
@@ -109,6 +116,7 @@ class FDDP:
     sweep_unroll: int = static_field(default=1)
     branch_free: bool = static_field(default=False)
     unrolled: bool = static_field(default=False)
+    verify: bool = static_field(default=True)
     verbose: bool = static_field(default=False)
 
     def __post_init__(self):
@@ -338,12 +346,26 @@ def finish(problem: Problem, solver: FDDP, s: SolverState) -> Solution:
         converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop)
         s = s.replace(status=jnp.where(converged, Status.CONVERGED, s.status))
     status = jnp.where(s.status == RUNNING, Status.MAX_ITERATIONS, s.status)
-    # a feasible trajectory has no gaps: skip the N dynamics evaluations then
-    gap = jax.lax.cond(s.is_feasible, lambda: jnp.zeros((), s.cost.dtype), lambda: jnp.max(jnp.abs(gaps(problem, s.xs, s.us))))
+    violation = bound_violation(problem, s.us)
+    if solver.verify:  # the final check: the trajectory itself, not the solver's flags
+        gap = jnp.max(jnp.abs(gaps(problem, s.xs, s.us)))
+        eps = jnp.finfo(s.xs.dtype).eps
+        tol = solver.th_gap + 1e3 * eps * (1.0 + jnp.max(jnp.abs(s.xs)))
+        bad = ~(gap <= tol) | (jnp.asarray(solver.box) & ~(violation <= tol))
+        status = jnp.where((status == Status.CONVERGED) & bad, Status.INFEASIBLE, status)
+    else:  # a feasible trajectory has no gaps: skip the N dynamics evaluations then
+        gap = jax.lax.cond(s.is_feasible, lambda: jnp.zeros((), s.cost.dtype),
+                           lambda: jnp.max(jnp.abs(gaps(problem, s.xs, s.us))))
     return Solution(
-        xs=s.xs, us=s.us, K=s.K, k=s.k, cost=s.cost, stop=s.stop, gap=gap, iterations=s.iteration,
-        status=status, feasible=s.is_feasible, reg=s.reg, log=s.log,
+        xs=s.xs, us=s.us, K=s.K, k=s.k, cost=s.cost, stop=s.stop, gap=gap, bound_violation=violation,
+        iterations=s.iteration, status=status, feasible=s.is_feasible, reg=s.reg, log=s.log,
     )
+
+
+def bound_violation(problem: Problem, us):
+    """max(0, u_lb - u, u - u_ub) over every node and control (0 inside the bounds)."""
+    excess = jnp.maximum(problem.u_lb - us, us - problem.u_ub)
+    return jnp.maximum(jnp.max(excess), 0.0).astype(us.dtype)
 
 
 def step(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 from ..problem import Problem
 from . import fddp
 from ._results import Solution, Status
+from .memory import check_fits
 from .programs import ProgramStore, host_programs
 
 
@@ -116,6 +117,7 @@ def solve_with_progress(
     Returns:
       :class:`ProgressSolution` ``(solution, compile_s, solve_s)``.
     """
+    check_fits(problem, solver)  # before any compile
     t0 = time.perf_counter()
     init, step, finish = host_programs(problem, solver, xs_init, us_init, store)
     state = jax.block_until_ready(init(problem, solver, xs_init, us_init))  # compiles a loaded program

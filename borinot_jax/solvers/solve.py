@@ -28,6 +28,7 @@ from ..problem import Problem
 from ._adjoint import implicit_gradient
 from ._results import Solution
 from .fddp import FDDP, BoxFDDP, run
+from .memory import check_fits
 from .pool import solve_pool
 
 
@@ -110,8 +111,13 @@ def solve(
 
     Returns:
       :class:`~borinot_jax.solvers.Solution`; failures are status codes, never exceptions.
+
+    Raises:
+      :class:`~borinot_jax.solvers.memory.InsufficientMemoryError` before any compile when
+      the solve's estimated memory exceeds what the device has free (with the numbers).
     """
     solver = BoxFDDP() if solver is None else solver
+    check_fits(problem, solver)
     xs, us = _guess(problem, xs_init, us_init)
     return _solve_jit(problem, solver, xs, us, is_feasible, adjoint)
 
@@ -163,9 +169,17 @@ def solve_batch(
         devices (not measured on a GPU yet).
       chunk: the most iterations between two looks of the host at the pool (it looks, and
         refills, as soon as a slot's element stops); default ``solver.max_iter``.
+
+    Raises:
+      :class:`~borinot_jax.solvers.memory.InsufficientMemoryError` before any compile when
+      a device's share of the batch would not fit in its free memory.
     """
     solver = BoxFDDP() if solver is None else solver
     B = jax.tree_util.tree_leaves(problems)[0].shape[0]
+    devices_ = jax.devices() if devices is None else list(devices)
+    # the batch is split over the devices (the pool holds at most pool_width at once)
+    per_device = -(-B // len(devices_)) if schedule != BatchSchedule.POOL else min(B, pool_width or B)
+    check_fits(problems, solver, batch=per_device, device=devices_[0])
     if xs_init is None or us_init is None:
         xs0, us0 = jax.vmap(default_guess)(problems)
         xs_init = xs0 if xs_init is None else xs_init

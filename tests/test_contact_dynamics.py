@@ -133,7 +133,9 @@ def test_constrained_dynamics_and_forces_match_crocoddyl(borinot_desc, batch, ev
         xn, Fx, Fu = (J[k] for J in res["step_jac"])
         iam.calc(idata, x, u)
         iam.calcDiff(idata, x, u)
-        assert np.abs(bd.difference(idata.xnext, xn)).max() < 1e-12, case
+        # relative to the state's size: joint velocities of 100-300 rad/s after a random step
+        # differ by 3e-11 on some hosts (rounding of a dt x a product; seen in CI)
+        assert np.abs(bd.difference(idata.xnext, xn)).max() < 1e-12 * max(1.0, np.abs(xn).max()), case
         assert rel_err(Fx, idata.Fx) < 1e-8, case
         assert rel_err(Fu, idata.Fu) < 1e-8, case
     # the forces hold the constraint: J a + a0 = 0

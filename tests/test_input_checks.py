@@ -262,7 +262,8 @@ def test_warm_start_rolls_the_stages_reference_controls_out(tmp_path, borinot):
     np.testing.assert_allclose(us[30:], np.tile(m.u_hover, (34, 1)))  # padding
     assert np.abs(np.asarray(gaps(m.problem, m.xs_init, m.us_init))).max() < 1e-12
     assert xs[30, 2] > 0.05 and abs(xs[20, 2]) < 1e-6  # hovers, then climbs (42 N > 2.6 kg g)
-    np.testing.assert_array_equal(xs[30:], np.tile(xs[30], (35, 1)))  # dt = 0 padding nodes
+    # dt = 0 padding nodes hold the state (to the quaternion renormalisation's last bit: seen in CI)
+    np.testing.assert_allclose(xs[30:], np.tile(xs[30], (35, 1)), rtol=0, atol=1e-15)
 
 
 # -- plant options ---------------------------------------------------------------------------

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from borinot_jax import cli
+from borinot_jax.missions import task_report
 from borinot_jax.trajectory import FORMAT_VERSION, load_trajectory
 
 
@@ -249,6 +250,9 @@ def test_out_folder_and_suffix_and_the_reported_path(tmp_path, capsys, monkeypat
     from borinot_jax import solvers
 
     monkeypatch.setattr(solvers, "solve_with_progress", fake_solver())
+    # the fake returns the warm start, whose targets are missed: not what this test is about
+    # (the task_missed verdict: test_an_unreachable_waypoint_ends_not_converged_with_a_hint)
+    monkeypatch.setattr(task_report, "task_misses", lambda spec, xs: [])
     for out, written in ((str(tmp_path), tmp_path / "hover.npz"),            # an existing folder
                          (str(tmp_path / "new") + "/", tmp_path / "new" / "hover.npz"),  # a folder to create
                          (str(tmp_path / "traj"), tmp_path / "traj.npz")):   # .npz appended
@@ -265,6 +269,9 @@ def test_a_contact_mission_saves_its_contact_forces_and_plots_them(tmp_path, cap
     from borinot_jax import solvers
 
     monkeypatch.setattr(solvers, "solve_with_progress", fake_solver())
+    # the fake returns the warm start, whose targets are missed: not what this test is about
+    # (the task_missed verdict: test_an_unreachable_waypoint_ends_not_converged_with_a_hint)
+    monkeypatch.setattr(task_report, "task_misses", lambda spec, xs: [])
     out = tmp_path / "perch.npz"
     assert cli.main(["solve", "perch", "--out", str(out), "--plot", str(tmp_path / "fig"), "--json", "--quiet"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

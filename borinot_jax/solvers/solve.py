@@ -176,25 +176,25 @@ def solve_batch(
     """
     solver = BoxFDDP() if solver is None else solver
     B = jax.tree_util.tree_leaves(problems)[0].shape[0]
-    devices_ = jax.devices() if devices is None else list(devices)
-    # the batch is split over the devices (the pool holds at most pool_width at once)
-    per_device = -(-B // len(devices_)) if schedule != BatchSchedule.POOL else min(B, pool_width or B)
-    check_fits(problems, solver, batch=per_device, device=devices_[0])
+    devices = jax.devices() if devices is None else list(devices)
+    schedule = parse(BatchSchedule, schedule)
+    traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves((problems, xs_init, us_init)))
+    if schedule is BatchSchedule.AUTO:
+        schedule = BatchSchedule.POOL if not traced and len(devices) == 1 else BatchSchedule.FUSED
+    # before any work: a device's share of a fused batch, or the pool's slots, must fit
+    width = pool_width or (1 if devices[0].platform == "cpu" else B)
+    per_device = min(B, width) if schedule is BatchSchedule.POOL else -(-B // len(devices))
+    check_fits(problems, solver, batch=per_device, device=devices[0])
     if xs_init is None or us_init is None:
         xs0, us0 = jax.vmap(default_guess)(problems)
         xs_init = xs0 if xs_init is None else xs_init
         us_init = us0 if us_init is None else us_init
-    devices = jax.devices() if devices is None else list(devices)
     args = (problems, jnp.asarray(xs_init), jnp.asarray(us_init))
-    schedule = parse(BatchSchedule, schedule)
-    traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args))
-    if schedule is BatchSchedule.AUTO:
-        schedule = BatchSchedule.POOL if not traced and len(devices) == 1 else BatchSchedule.FUSED
+    traced = traced or any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args))
     if schedule is BatchSchedule.POOL:
         if traced:
             raise ValueError("schedule='pool' drives its loop from the host: it cannot run under jax.jit, "
                              "jax.grad or jax.vmap; use schedule='fused'")
-        width = pool_width or (1 if devices[0].platform == "cpu" else B)
         return solve_pool(*args[:1], solver, *args[1:], width=width, chunk=chunk, is_feasible=is_feasible)
     if len(devices) > 1:
         pad = (-B) % len(devices)

@@ -315,30 +315,36 @@ def _controls_within_bounds(model, us):
     return clipped, float(excess[k, i]), (int(k), int(i))
 
 
-def _failure_hint(status, model, us, u_lb, u_ub) -> str | None:
-    """A hint for a solve that did not converge: where the controls sat on their bounds
-    (an unreachable waypoint or target under the thrust / torque limits looks like this)."""
+def _saturation_hint(model, us, u_lb, u_ub) -> str | None:
+    """Where the controls sat on their bounds, as a hint (an unreachable waypoint or target
+    under the thrust / torque limits looks like this), or None."""
     import numpy as np
 
+    us, lb, ub = (np.asarray(a, float) for a in (us, u_lb, u_ub))
+    span = np.maximum(ub - lb, 1e-12)
+    at_bound = (us - lb < 1e-3 * span) | (ub - us < 1e-3 * span)
+    parts = []
+    for name, cols in (("a rotor thrust", slice(0, model.nr)), ("a joint torque", slice(model.nr, None))):
+        frac = float(np.mean(np.any(at_bound[:, cols], axis=1))) if at_bound[:, cols].size else 0.0
+        if frac >= 0.25:
+            parts.append(f"{name} is at its bound on {100 * frac:.0f} % of the nodes")
+    if not parts:
+        return None
+    return ("hint: " + " and ".join(parts) + ": a waypoint or target may be unreachable within the "
+            "actuator limits in the time given (lengthen the stage, move the target, or check the limits)")
+
+
+def _failure_hint(status, saturation: str | None) -> str | None:
+    """A hint for a solve that did not converge (``saturation``: :func:`_saturation_hint`'s)."""
     from . import solvers
 
     if status in (solvers.Status.CONVERGED, solvers.Status.INTERRUPTED):
         return None
     if status == solvers.Status.NONFINITE:
         return ("hint: NaN or inf appeared in the problem: check the mission's references and weights "
-                "(a frame target the robot cannot express, a zero quaternion), or solve with --float32 off")
-    us, lb, ub = (np.asarray(a, float) for a in (us, u_lb, u_ub))
-    span = np.maximum(ub - lb, 1e-12)
-    at_bound = (us - lb < 1e-3 * span) | (ub - us < 1e-3 * span)
-    nr = model.nr
-    parts = []
-    for name, cols in (("a rotor thrust", slice(0, nr)), ("a joint torque", slice(nr, None))):
-        frac = float(np.mean(np.any(at_bound[:, cols], axis=1))) if at_bound[:, cols].size else 0.0
-        if frac >= 0.25:
-            parts.append(f"{name} is at its bound on {100 * frac:.0f} % of the nodes")
-    if parts:
-        return ("hint: " + " and ".join(parts) + ": a waypoint or target may be unreachable within the "
-                "actuator limits in the time given (lengthen the stage, move the target, or check the limits)")
+                "(a frame target the robot cannot express, a zero quaternion)")
+    if saturation:
+        return saturation
     if status == solvers.Status.MAX_ITERATIONS:
         return "hint: raise --max-iter, or warm-start the mission (initial_guess)"
     return None
@@ -411,22 +417,21 @@ def cmd_solve(args) -> int:
 
     log(f"{status.name.lower()} after {int(sol.iterations)} iterations in {solve_s:.3f} s: cost {float(sol.cost):.6g}, "
         f"stop {float(sol.stop):.2e}, max gap {float(sol.gap):.2e}")
-    if status != solvers.Status.CONVERGED:
-        log(f"warning: {status.message}")
-        hint = _failure_hint(status, m, us, *(np.asarray(b)[: mission.n_nodes] for b in (mission.problem.u_lb,
-                                                                                         mission.problem.u_ub)))
-        if hint:
-            log(hint)
     from .missions.task_report import DEFAULT_MISS_TOLERANCE_M, task_misses
 
+    u_lb, u_ub = mission.control_bounds()
+    saturation = _saturation_hint(m, us, u_lb, u_ub)
+    if status != solvers.Status.CONVERGED:
+        log(f"warning: {status.message}")
+        hint = _failure_hint(status, saturation)
+        if hint:
+            log(hint)
     misses = task_misses(spec, xs)  # a converged compromise is not a reached target
     for miss in misses:
         log(f"warning: target missed by more than {DEFAULT_MISS_TOLERANCE_M:g} m: {miss.line()}")
     if misses and status == solvers.Status.CONVERGED:
-        hint = _failure_hint(solvers.Status.MAX_ITERATIONS, m, us, *(np.asarray(b)[: mission.n_nodes] for b in (
-            mission.problem.u_lb, mission.problem.u_ub)))
         log("the solver converged to a compromise: the mission's targets are not all reachable as weighted"
-            + (f"; {hint}" if hint and "bound" in hint else ""))
+            + (f"; {saturation}" if saturation else ""))
     metadata["task_misses"] = [dataclasses.asdict(miss) for miss in misses]
     clipped = excess > 1e-9
     if clipped:

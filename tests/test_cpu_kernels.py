@@ -82,7 +82,9 @@ def test_the_linearization_is_one_kernel_and_equals_the_vectorized_one(robot, in
     got = sequential(problem, xs, us)
     for name, a, b in zip(("x_next", "Fx", "Fu", "fs"), (got.x_next, got.Fx, got.Fu, got.fs),
                           (vectorized.x_next, vectorized.Fx, vectorized.Fu, vectorized.fs), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=name)
+        # Rounding of two differently fused programs: seen 2.8e-12 on a Fu entry of 0.56
+        # (rk4, clean-clone CI of 65b4bb6), so the bound scales with the array and allows 1e-11.
+        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11 * max(1.0, float(jnp.max(jnp.abs(b)))), err_msg=name)
     for name in ("l", "lx", "lu", "lxx", "lxu", "luu", "l_T", "lx_T", "lxx_T"):
         a, b = getattr(got.costs, name), getattr(vectorized.costs, name)
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, float(jnp.max(jnp.abs(b)))), err_msg=name)

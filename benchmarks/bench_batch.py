@@ -93,6 +93,14 @@ def timed_calls(fn, repeats: int):
     return first, _common.median(ts), out
 
 
+def status_counts(status_enum, status) -> dict:
+    """{status name: how many elements} of a batch's status codes."""
+    import numpy as np
+
+    codes, counts = np.unique(np.asarray(status), return_counts=True)
+    return {status_enum(int(c)).name: int(n) for c, n in zip(codes, counts, strict=True)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("part", choices=["loops", "schedules", "dtypes", "scan"])
@@ -102,6 +110,8 @@ def main() -> None:
     ap.add_argument("--batch", type=int, nargs="+", default=[1, 1024], help="batch sizes (loops, schedules, dtypes)")
     ap.add_argument("--batch-mission", type=int, nargs="+", default=None, help="batch sizes for bench_sagittal")
     ap.add_argument("--variants", nargs="+", default=["base", "parallel_ls", "sync_free", "sync_free_u8"])
+    ap.add_argument("--th-stop-float32", type=float, default=5e-5, help="dtypes: float32's th_stop (float64: 5e-5; "
+                    "5e-4 let 3 of 1024 tracking problems stop at 12-67x the optimum, RESULTS.md)")
     ap.add_argument("--variant", default="base", help="solver variant of schedules / dtypes")
     ap.add_argument("--schedules", nargs="+", default=["fused", "pool"],
                     help="fused | pool | pool:W (W slots; pool: the default width) | serial (solve() one by one)")
@@ -253,13 +263,15 @@ def main() -> None:
                     dtype = jnp.dtype(dt)
                     base, xs_b, us_b = cases[dt][prob]
                     probs, xs, us = bench_problems.batch_of(prob, base, xs_b, us_b, B, dtype)
-                    th = 5e-5 if dt == "float64" else 5e-4
+                    th = 5e-5 if dt == "float64" else args.th_stop_float32
                     solver = solvers.BoxFDDP(max_iter=MAX_ITER, th_stop=th, **opts)
                     first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us), args.repeats)
                     sols[dt] = jax.tree_util.tree_map(np.asarray, sol)
                     record({"problem": prob, "batch": B, "dtype": dt, "th_stop": th, "compile_s": first - run_s, "solve_s": run_s,
                             "problems_per_s": B / run_s, "converged": int(np.sum(sol.status == 0)),
-                            "iterations_median": float(np.median(np.asarray(sol.iterations)))})
+                            "iterations_median": float(np.median(np.asarray(sol.iterations))),
+                            "statuses": status_counts(solvers.Status, sol.status),
+                            "gap_max": float(np.max(sol.gap)), "bound_violation_max": float(np.max(sol.bound_violation))})
                 a, b = sols["float64"], sols["float32"]
                 both = (a.status == 0) & (b.status == 0)
                 rel = np.abs(b.cost.astype(float) - a.cost) / np.abs(a.cost)
@@ -269,7 +281,12 @@ def main() -> None:
                         "only_float32": int(np.sum((a.status != 0) & (b.status == 0))),
                         "cost_rel_median": float(np.median(rel[both])) if both.any() else None,
                         "cost_rel_max": float(np.max(rel[both])) if both.any() else None,
-                        "us_rel_max": float(np.max(du[both])) if both.any() else None})
+                        "us_rel_max": float(np.max(du[both])) if both.any() else None,
+                        # the tail: how many land on the same optimum, and where two differ which is lower
+                        "cost_rel_p99": float(np.quantile(rel[both], 0.99)) if both.any() else None,
+                        "same_optimum_1e-3": int(np.sum(rel[both] <= 1e-3)),
+                        "float32_lower_where_differ": int(np.sum((rel > 1e-3) & both & (b.cost < a.cost))),
+                        "worst_index": int(np.argmax(np.where(both, rel, -1.0))) if both.any() else None})
         cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("dtype", "dtype", "s"), ("solve_s", "solve [s]", ".3f"),
                 ("problems_per_s", "problems/s", ".1f"), ("converged", "converged", "d"), ("both_converged", "both converged", "d"),
                 ("only_float64", "only f64", "d"), ("only_float32", "only f32", "d"), ("cost_rel_median", "|dJ|/J median", ".2e"),

@@ -444,7 +444,7 @@ def main(argv=None) -> None:
 
     from borinot_jax._cpu import configure_cpu_process
 
-    configure_cpu_process(1)
+    configure_cpu_process()  # the first CPU allowed: run parts side by side under taskset -c 0 / -c 1
     import jax
 
     jax.config.update("jax_enable_x64", True)

@@ -31,6 +31,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ._choices import parse
+from ._precision import full_float32
 from ._struct import static_field, struct
 from .costs.cost import Cost, CostData
 from .costs.cost import total_cost as _total_cost
@@ -208,11 +209,13 @@ class Problem:
         return self.u_lb.shape[-1]
 
 
+@full_float32
 def total_cost(problem: Problem, xs, us):
     """Objective value of a trajectory xs (N+1, nx), us (N, nu)."""
     return _total_cost(problem.cost, problem.params, xs, us, problem.dt)
 
 
+@full_float32
 def rollout(problem: Problem, us):
     """States (N+1, nx) obtained by integrating the dynamics from x0 under controls us."""
 
@@ -225,6 +228,7 @@ def rollout(problem: Problem, us):
     return jnp.concatenate([problem.x0[None], xs], axis=0)
 
 
+@full_float32
 def gaps(problem: Problem, xs, us):
     """Dynamic defects (N+1, ndx): fs_0 = x0 (-) xs_0, fs_{k+1} = f(xs_k, us_k) (-) xs_{k+1}."""
     nxt = jax.vmap(lambda x, u, dt, mode: problem.dynamics.step(problem.params, x, u, dt, mode))(

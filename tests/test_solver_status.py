@@ -66,7 +66,7 @@ def test_a_defect_left_in_the_final_trajectory_is_not_called_converged(pendulum_
 def test_controls_outside_the_box_are_not_called_converged_by_a_box_solver(make, verdict):
     """A box solver promises the bounds; an unconstrained one reports the violation only."""
     problem = lqr_problem(seed=1, bounds=0.3)
-    solver = make(max_iter=20)
+    solver = make(max_iter=30)  # 21 iterations: the 20th claims at reg 0.1, the 21st confirms at reg_min
     s = final_state(problem, solver)
     assert int(s.status) == Status.CONVERGED
     ub = np.asarray(problem.u_ub)
@@ -150,3 +150,23 @@ def test_task_distances_measure_frame_targets_with_pinocchio():
     xs[:, 0] += 5.0  # 5 m along x: not a target component of the z-only term
     assert all(m.distance_m < 1e-6 for m in task_distances(jump, xs) if m.term == "foot_on_ground")
     assert [m.target_m[:2] for m in task_distances(jump, xs) if m.term == "foot_on_ground"][0] == (None, None)
+
+
+@pytest.mark.parametrize("which", ["pendulum", "lqr"])
+def test_a_stop_under_heavy_damping_is_rechecked_undamped(which):
+    """A Levenberg-damped direction is short, so its expected improvement |d0 + d1/2| is small
+    far from any optimum (the campaign's false convergence, issue 19: a claim at reg = 1e6
+    with 66x Crocoddyl's cost). Started at reg = 1e8, the stop held at the second iteration
+    (before the re-check: pendulum cost 682 for an optimum of 627, LQR 79 for 54). The claim
+    is re-checked from reg_min, and the solve ends at the undamped start's optimum."""
+    assert solvers.BoxFDDP().reg_recheck < 1e8
+    problem = pendulum_problem().replace(x0=jnp.array([2.5, 0.0])) if which == "pendulum" else lqr_problem()
+    reference = solvers.solve(problem, solvers.BoxFDDP(max_iter=200))
+    damped_start = solvers.solve(problem, solvers.BoxFDDP(max_iter=200, reg_init=1e8))
+    assert int(reference.status) == int(damped_start.status) == Status.CONVERGED
+    assert float(damped_start.cost) == pytest.approx(float(reference.cost), rel=1e-6)
+    np.testing.assert_allclose(damped_start.us, reference.us, atol=1e-3 * float(jnp.max(jnp.abs(reference.us))))
+    # the stop that ended it was computed with at most reg_recheck: the log's last regularization
+    last = int(damped_start.iterations) - 1
+    assert float(damped_start.log.reg[last]) <= solvers.BoxFDDP().reg_recheck * (1 + 1e-12)
+    assert float(damped_start.log.reg[0]) == 1e8  # it did start damped

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import linalg
+from .._precision import full_float32
 from ..costs.cost import node_cost, terminal_cost
 from ..problem import Problem
 
@@ -63,6 +64,7 @@ def _terminal_fn(problem: Problem, x):
     return lambda dx: terminal_cost(problem.cost, problem.params, problem.dynamics.integrate(x, dx))
 
 
+@full_float32
 def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = True):
     """Cotangent of the problem given cotangents on the optimal (xs, us) and cost.
 

@@ -16,7 +16,15 @@ Tassa et al. 2014, "Control-limited differential dynamic programming"):
    direction (dVexp < 0, possible while closing gaps) if dV > th_acceptnegstep dVexp;
 4. reg /= reg_factor if alpha > th_stepdec, reg *= reg_factor if alpha <= th_stepinc
    (failure when it reaches reg_max);
-5. stop when the trajectory was feasible and |d0 + d1/2| < th_stop.
+5. stop when the trajectory was feasible and |d0 + d1/2| < th_stop, computed with the
+   little regularization: a damped direction is short, so its
+   expected improvement is small far from any optimum (seen: a claim at reg = 1e6 and a cost
+   66x Crocoddyl's, ``tests/test_solver_status.py``). A claim made while the iteration
+   started above ``reg_recheck`` (1e-6) is re-checked: the next iteration starts at
+   ``reg_min`` (Crocoddyl stops on the damped value). Below ``reg_recheck`` the claim stands,
+   as in Crocoddyl: a step shortened by reg / (reg + eig(Quu)) that little is a Newton step,
+   and re-checking it would only take Crocoddyl's solves one iteration further (seen: the
+   perched contact problem stopping at reg = 1e-8).
 
 Failures are :class:`~borinot_jax.solvers.Status` codes in the solution, never exceptions.
 """
@@ -29,6 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from .._choices import parse
+from .._precision import full_float32
 from .._struct import static_field, struct
 from ..costs.derivatives import Hessian
 from ..problem import Problem, gaps
@@ -58,6 +67,9 @@ class FDDP:
       th_acceptstep, th_acceptnegstep, th_grad: line-search acceptance thresholds.
       th_stepdec, th_stepinc: step lengths that decrease / increase the regularization.
       reg_init, reg_min, reg_max, reg_factor: Levenberg regularization schedule.
+      reg_recheck: a stop claimed by an iteration that started with more regularization
+        than this (and than reg_min) is re-checked by an iteration from reg_min (module
+        docstring, 5); at or below it a claim stands, as in Crocoddyl.
       max_iter: iteration limit (static).
       box: enforce the control bounds (box-QP gains, clamped rollouts) (static).
       multiple_shooting: FDDP gap-closing rollouts (True) or DDP single shooting (static).
@@ -102,6 +114,7 @@ class FDDP:
     reg_min: float = 1e-9
     reg_max: float = 1e9
     reg_factor: float = 10.0
+    reg_recheck: float = 1e-6
     th_gap: float = 1e-9
     max_iter: int = static_field(default=100)
     box: bool = static_field(default=True)
@@ -164,6 +177,7 @@ class SolverState:
     reg: jax.Array
     cost: jax.Array
     stop: jax.Array
+    damped: jax.Array  # the last iteration started above reg_recheck (its stop is not a proof)
     iteration: jax.Array
     status: jax.Array
     # logging
@@ -268,6 +282,7 @@ def print_iteration(i, cost, stop, step, reg, gap):
     print(format_iteration(i, cost, stop, step, reg, gap), flush=True)
 
 
+@full_float32
 def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     """One FDDP iteration (see the module docstring)."""
     lin = jax.lax.cond(s.recalc, lambda: linearize(problem, s.xs, s.us, solver.hessian, solver.node_loop), lambda: s.lin)
@@ -293,10 +308,14 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     increase = alpha <= solver.th_stepinc
     reg_after = jnp.where(increase, jnp.minimum(reg * solver.reg_factor, solver.reg_max), reg_after)
     stop = jnp.abs(d0 + 0.5 * d1)
+    # A stop under damping is re-checked by an iteration from reg_min (module docstring, 5).
+    damped = s.reg > jnp.maximum(solver.reg_recheck, solver.reg_min)
+    claim = was_feasible & (stop < solver.th_stop)
+    reg_after = jnp.where(claim & damped, jnp.asarray(solver.reg_min, reg_after.dtype), reg_after)
 
     status = jnp.asarray(RUNNING)
     status = jnp.where(increase & (reg_after >= solver.reg_max), Status.LINE_SEARCH_FAILED, status)
-    status = jnp.where(was_feasible & (stop < solver.th_stop), Status.CONVERGED, status)
+    status = jnp.where(claim & ~damped, Status.CONVERGED, status)
     status = jnp.where(~bw.ok, Status.BACKWARD_PASS_FAILED, status)
     status = jnp.where(~finite, Status.NONFINITE, status)
     failed = ~finite | ~bw.ok
@@ -315,11 +334,12 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     return SolverState(
         xs=keep(xs, s.xs), us=keep(us, s.us), k=keep(bw.k, s.k), K=keep(bw.K, s.K), lin=lin,
         recalc=ok & ~failed, is_feasible=keep(is_feasible, s.is_feasible), was_feasible=keep(was_feasible, s.was_feasible),
-        reg=keep(reg_after, s.reg), cost=keep(new_cost, s.cost), stop=stop, iteration=i + 1,
+        reg=keep(reg_after, s.reg), cost=keep(new_cost, s.cost), stop=stop, damped=damped, iteration=i + 1,
         status=status, log=log,
     )
 
 
+@full_float32
 def initial_state(problem: Problem, solver: FDDP, xs, us, is_feasible) -> SolverState:
     # A placeholder: iteration 0 linearizes (recalc=True), so linearize is traced once.
     N, nu = us.shape
@@ -330,7 +350,7 @@ def initial_state(problem: Problem, solver: FDDP, xs, us, is_feasible) -> Solver
         xs=xs, us=us, k=jnp.zeros((N, nu), dtype), K=jnp.zeros((N, nu, ndx), dtype), lin=lin,
         recalc=jnp.asarray(True), is_feasible=jnp.asarray(is_feasible), was_feasible=jnp.asarray(False),
         reg=jnp.asarray(solver.reg_init, dtype), cost=lin.cost, stop=jnp.asarray(jnp.inf, dtype),
-        iteration=jnp.asarray(0), status=jnp.asarray(RUNNING), log=IterationLog.empty(solver.max_iter, dtype),
+        damped=jnp.asarray(False), iteration=jnp.asarray(0), status=jnp.asarray(RUNNING), log=IterationLog.empty(solver.max_iter, dtype),
     )
 
 
@@ -340,10 +360,11 @@ def is_running(solver: FDDP, s: SolverState):
     return ~done & (s.iteration < solver.max_iter)
 
 
+@full_float32
 def finish(problem: Problem, solver: FDDP, s: SolverState) -> Solution:
     """The :class:`Solution` of a final loop state."""
     if not solver.terminate or solver.unrolled:
-        converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop)
+        converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop) & ~s.damped
         s = s.replace(status=jnp.where(converged, Status.CONVERGED, s.status))
     status = jnp.where(s.status == RUNNING, Status.MAX_ITERATIONS, s.status)
     violation = bound_violation(problem, s.us)
@@ -376,6 +397,7 @@ def step(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     return s
 
 
+@full_float32
 def run(problem: Problem, solver: FDDP, xs, us, is_feasible=False) -> Solution:
     """Solve from the warm start (xs (N+1, nx), us (N, nu)); a pure, jittable function.
 

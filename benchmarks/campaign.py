@@ -385,10 +385,14 @@ def worst_cases(rows: list[dict], k: int) -> list[dict]:
     return by_ratio + ours_only
 
 
-def print_summary(rows: list[dict], compile_info: dict) -> list[dict]:
+def print_summary(rows: list[dict], compile_info: dict, refused=()) -> list[dict]:
     import _common
 
     table = summarize(rows)
+    if refused:
+        print(f"\n{len(refused)} drawn missions refused by the mission validator (not solved by either side): "
+              + "; ".join(f"#{r['index']} {r['error'].split(': ', 2)[-1][:90]}" for r in refused[:5])
+              + (" ..." if len(refused) > 5 else ""))
     print("\nOutcomes (ours | Crocoddyl c.*), ratios ours / Crocoddyl where both converge "
           "(J: cost, it: iterations, t: solve time; (all): every problem, whatever its statuses):")
     _common.print_table(table, COLUMNS)
@@ -418,12 +422,13 @@ def main(argv=None) -> None:
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     if args.summarize:
-        rows, comp = [], {}
+        rows, comp, refused = [], {}, []
         for f in args.summarize:
             d = json.loads(Path(f).read_text())
             rows += d["rows"]
+            refused += d.get("refused", [])
             comp.update({f"{k} ({Path(f).name})": v for k, v in d.get("compile", {}).items()})
-        print_summary(rows, comp)
+        print_summary(rows, comp, refused)
         return
 
     import _common
@@ -450,14 +455,22 @@ def main(argv=None) -> None:
     jax.config.update("jax_enable_x64", True)
     # one structure at a time: its compile once, then its problems
     order = sorted(range(len(problems)), key=lambda k: (used.index(problems[k]["meta"]["structure"]), k))
-    rows, compile_info = [], {}
+    from borinot_jax._validate import ConfigError
+
+    rows, compile_info, refused = [], {}, []
     started = time.perf_counter()
     for done, k in enumerate(order, 1):
         meta = problems[k]["meta"]
         fresh = meta["structure"] not in compile_info
         if fresh:
             print(f"[{meta['structure']}] compiling our solver (first problem)...", flush=True)
-        row = solve_problem(paths[k], meta, args.max_iter, compile_info)
+        try:
+            row = solve_problem(paths[k], meta, args.max_iter, compile_info)
+        except ConfigError as err:  # the mission validator refused the drawn mission: counted, not solved
+            refused.append({**meta, "mission_file": str(paths[k]), "error": str(err)[:400]})
+            print(f"{done:4d}/{len(order)} #{meta['index']:<5d} {meta['structure']:9s} refused by the mission "
+                  f"validator: {str(err).split(': ', 2)[-1][:160]}", flush=True)
+            continue
         row["mission_file"] = str(paths[k])
         rows.append(row)
         extra = f"  (compile {compile_info[meta['structure']]['compile_s']:.1f} s)" if fresh else ""
@@ -469,9 +482,9 @@ def main(argv=None) -> None:
               f"J ratio {ratio} | end err {row['final_error_ours_m']:.3f}/{row['final_error_croc_m']:.3f} m"
               f"{extra}  [{time.perf_counter() - started:.0f} s]", flush=True)
         if done % 10 == 0:  # a partial file, should the run be cut
-            _common.write_json("campaign", _payload(args, rows, compile_info, None), out=str(out))
+            _common.write_json("campaign", _payload(args, rows, compile_info, None, refused), out=str(out))
 
-    table = print_summary(rows, compile_info)
+    table = print_summary(rows, compile_info, refused)
     worst = worst_cases(rows, args.worst)
     worst_dir.mkdir(parents=True, exist_ok=True)
     for r in worst:
@@ -479,15 +492,15 @@ def main(argv=None) -> None:
     print(f"\nworst {len(worst)} (copied to {worst_dir}): "
           + ", ".join(f"#{r['index']} ({r['status_ours']}/{r['status_croc']}, J ratio "
                       f"{'-' if r['cost_ratio'] is None else format(r['cost_ratio'], '.4g')})" for r in worst))
-    _common.write_json("campaign", _payload(args, rows, compile_info, table), out=str(out))
+    _common.write_json("campaign", _payload(args, rows, compile_info, table, refused), out=str(out))
 
 
-def _payload(args, rows, compile_info, table) -> dict:
+def _payload(args, rows, compile_info, table, refused=()) -> dict:
     import _common
 
     return {"benchmark": "campaign", "args": vars(args), "bucket": BUCKET, "structures_declared":
             [f"{i}:{h}" for i, h in STRUCTURES], "th_stop": TH_STOP, "machine": _common.machine_info(),
-            "compile": compile_info, "summary": table, "rows": rows}
+            "compile": compile_info, "summary": table, "rows": rows, "refused": list(refused)}
 
 
 if __name__ == "__main__":

@@ -21,7 +21,11 @@ Tassa et al. 2014, "Control-limited differential dynamic programming"):
    expected improvement is small far from any optimum (seen: a claim at reg = 1e6 and a cost
    66x Crocoddyl's, ``tests/test_solver_status.py``). A claim made while the iteration
    started above ``reg_recheck`` (1e-6) is re-checked: the next iteration starts at
-   ``reg_min`` (Crocoddyl stops on the damped value). Below ``reg_recheck`` the claim stands,
+   ``reg_min`` (Crocoddyl stops on the damped value); the next damped claim stands if the
+   cost fell by less than ``th_stop`` since (seen in the campaign: at a numerical optimum
+   the undamped line search accepts nothing, the regularization climbs back and the stop
+   holds again; re-checked for ever, 67 of 599 missions ran into max_iter where Crocoddyl
+   converged to the same cost). Below ``reg_recheck`` the claim stands,
    as in Crocoddyl: a step shortened by reg / (reg + eig(Quu)) that little is a Newton step,
    and re-checking it would only take Crocoddyl's solves one iteration further (seen: the
    perched contact problem stopping at reg = 1e-8).
@@ -177,7 +181,8 @@ class SolverState:
     reg: jax.Array
     cost: jax.Array
     stop: jax.Array
-    damped: jax.Array  # the last iteration started above reg_recheck (its stop is not a proof)
+    unproven: jax.Array  # the last iteration's stop was computed under damping and not yet re-checked
+    claim_cost: jax.Array  # the cost at the last stop claimed under damping (inf: none yet)
     iteration: jax.Array
     status: jax.Array
     # logging
@@ -308,14 +313,18 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     increase = alpha <= solver.th_stepinc
     reg_after = jnp.where(increase, jnp.minimum(reg * solver.reg_factor, solver.reg_max), reg_after)
     stop = jnp.abs(d0 + 0.5 * d1)
-    # A stop under damping is re-checked by an iteration from reg_min (module docstring, 5).
-    damped = s.reg > jnp.maximum(solver.reg_recheck, solver.reg_min)
+    # A stop under damping is re-checked by an iteration from reg_min (module docstring, 5);
+    # it stands when the re-check gained less than th_stop since the previous damped claim.
     claim = was_feasible & (stop < solver.th_stop)
-    reg_after = jnp.where(claim & damped, jnp.asarray(solver.reg_min, reg_after.dtype), reg_after)
+    damped = s.reg > jnp.maximum(solver.reg_recheck, solver.reg_min)
+    rechecked = s.claim_cost - s.cost < solver.th_stop
+    unproven = damped & ~rechecked
+    reg_after = jnp.where(claim & unproven, jnp.asarray(solver.reg_min, reg_after.dtype), reg_after)
+    claim_cost = jnp.where(claim & damped, s.cost, s.claim_cost)
 
     status = jnp.asarray(RUNNING)
     status = jnp.where(increase & (reg_after >= solver.reg_max), Status.LINE_SEARCH_FAILED, status)
-    status = jnp.where(claim & ~damped, Status.CONVERGED, status)
+    status = jnp.where(claim & ~unproven, Status.CONVERGED, status)
     status = jnp.where(~bw.ok, Status.BACKWARD_PASS_FAILED, status)
     status = jnp.where(~finite, Status.NONFINITE, status)
     failed = ~finite | ~bw.ok
@@ -334,7 +343,7 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     return SolverState(
         xs=keep(xs, s.xs), us=keep(us, s.us), k=keep(bw.k, s.k), K=keep(bw.K, s.K), lin=lin,
         recalc=ok & ~failed, is_feasible=keep(is_feasible, s.is_feasible), was_feasible=keep(was_feasible, s.was_feasible),
-        reg=keep(reg_after, s.reg), cost=keep(new_cost, s.cost), stop=stop, damped=damped, iteration=i + 1,
+        reg=keep(reg_after, s.reg), cost=keep(new_cost, s.cost), stop=stop, unproven=unproven, claim_cost=claim_cost, iteration=i + 1,
         status=status, log=log,
     )
 
@@ -350,7 +359,7 @@ def initial_state(problem: Problem, solver: FDDP, xs, us, is_feasible) -> Solver
         xs=xs, us=us, k=jnp.zeros((N, nu), dtype), K=jnp.zeros((N, nu, ndx), dtype), lin=lin,
         recalc=jnp.asarray(True), is_feasible=jnp.asarray(is_feasible), was_feasible=jnp.asarray(False),
         reg=jnp.asarray(solver.reg_init, dtype), cost=lin.cost, stop=jnp.asarray(jnp.inf, dtype),
-        damped=jnp.asarray(False), iteration=jnp.asarray(0), status=jnp.asarray(RUNNING), log=IterationLog.empty(solver.max_iter, dtype),
+        unproven=jnp.asarray(False), claim_cost=jnp.asarray(jnp.inf, dtype), iteration=jnp.asarray(0), status=jnp.asarray(RUNNING), log=IterationLog.empty(solver.max_iter, dtype),
     )
 
 
@@ -364,7 +373,7 @@ def is_running(solver: FDDP, s: SolverState):
 def finish(problem: Problem, solver: FDDP, s: SolverState) -> Solution:
     """The :class:`Solution` of a final loop state."""
     if not solver.terminate or solver.unrolled:
-        converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop) & ~s.damped
+        converged = (s.status == RUNNING) & s.was_feasible & (s.stop < solver.th_stop) & ~s.unproven
         s = s.replace(status=jnp.where(converged, Status.CONVERGED, s.status))
     status = jnp.where(s.status == RUNNING, Status.MAX_ITERATIONS, s.status)
     violation = bound_violation(problem, s.us)

@@ -343,8 +343,8 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     return SolverState(
         xs=keep(xs, s.xs), us=keep(us, s.us), k=keep(bw.k, s.k), K=keep(bw.K, s.K), lin=lin,
         recalc=ok & ~failed, is_feasible=keep(is_feasible, s.is_feasible), was_feasible=keep(was_feasible, s.was_feasible),
-        reg=keep(reg_after, s.reg), cost=keep(new_cost, s.cost), stop=stop, unproven=unproven, claim_cost=claim_cost, iteration=i + 1,
-        status=status, log=log,
+        reg=keep(reg_after, s.reg), cost=keep(new_cost, s.cost), stop=stop, unproven=unproven, claim_cost=claim_cost,
+        iteration=i + 1, status=status, log=log,
     )
 
 

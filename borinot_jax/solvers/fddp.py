@@ -16,19 +16,18 @@ Tassa et al. 2014, "Control-limited differential dynamic programming"):
    direction (dVexp < 0, possible while closing gaps) if dV > th_acceptnegstep dVexp;
 4. reg /= reg_factor if alpha > th_stepdec, reg *= reg_factor if alpha <= th_stepinc
    (failure when it reaches reg_max);
-5. stop when the trajectory was feasible and |d0 + d1/2| < th_stop, computed with the
-   little regularization: a damped direction is short, so its
-   expected improvement is small far from any optimum (seen: a claim at reg = 1e6 and a cost
-   66x Crocoddyl's, ``tests/test_solver_status.py``). A claim made while the iteration
-   started above ``reg_recheck`` (1e-6) is re-checked: the next iteration starts at
-   ``reg_min`` (Crocoddyl stops on the damped value); the next damped claim stands if the
-   cost fell by less than ``th_stop`` since (seen in the campaign: at a numerical optimum
-   the undamped line search accepts nothing, the regularization climbs back and the stop
-   holds again; re-checked for ever, 67 of 599 missions ran into max_iter where Crocoddyl
-   converged to the same cost). Below ``reg_recheck`` the claim stands,
-   as in Crocoddyl: a step shortened by reg / (reg + eig(Quu)) that little is a Newton step,
-   and re-checking it would only take Crocoddyl's solves one iteration further (seen: the
-   perched contact problem stopping at reg = 1e-8).
+5. stop when the trajectory was feasible and |d0 + d1/2| < th_stop. A heavily damped
+   direction is short, so its expected improvement is small anywhere (seen: a stop at
+   reg = 1e6 with 66x Crocoddyl's cost, ``tests/test_campaign_regressions.py``). So a stop
+   claimed by an iteration that started above ``reg_recheck`` (1e-6) is re-checked: the next
+   iteration starts at ``reg_min`` (Crocoddyl stops on the damped value). The next damped
+   claim stands if the cost fell by less than ``th_stop`` since the last one: at a numerical
+   optimum the undamped line search accepts nothing and the regularization climbs back (seen
+   in the campaign: re-checked for ever, 67 of 599 missions ran to max_iter where Crocoddyl
+   converged to the same cost). At or below ``reg_recheck`` a claim stands, as in Crocoddyl:
+   a step shortened by reg / (reg + eig(Quu)) that little is a Newton step (re-checking it
+   only took Crocoddyl's solves one iteration further: the perched contact problem stopping
+   at reg = 1e-8).
 
 Failures are :class:`~borinot_jax.solvers.Status` codes in the solution, never exceptions.
 """

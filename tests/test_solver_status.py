@@ -66,7 +66,7 @@ def test_a_defect_left_in_the_final_trajectory_is_not_called_converged(pendulum_
 def test_controls_outside_the_box_are_not_called_converged_by_a_box_solver(make, verdict):
     """A box solver promises the bounds; an unconstrained one reports the violation only."""
     problem = lqr_problem(seed=1, bounds=0.3)
-    solver = make(max_iter=30)  # 21 iterations: the 20th claims at reg 0.1, the 21st confirms at reg_min
+    solver = make(max_iter=30)  # converges at its 20th iteration (a claim at reg 0.1, below reg_recheck)
     s = final_state(problem, solver)
     assert int(s.status) == Status.CONVERGED
     ub = np.asarray(problem.u_ub)

@@ -19,15 +19,15 @@ Tassa et al. 2014, "Control-limited differential dynamic programming"):
 5. stop when the trajectory was feasible and |d0 + d1/2| < th_stop. A heavily damped
    direction is short, so its expected improvement is small anywhere (seen: a stop at
    reg = 1e6 with 66x Crocoddyl's cost, ``tests/test_campaign_regressions.py``). So a stop
-   claimed by an iteration that started above ``reg_recheck`` (1e-6) is re-checked: the next
+   claimed by an iteration that started above ``reg_recheck`` (1e3) is re-checked: the next
    iteration starts at ``reg_min`` (Crocoddyl stops on the damped value). The next damped
    claim stands if the cost fell by less than ``th_stop`` since the last one: at a numerical
-   optimum the undamped line search accepts nothing and the regularization climbs back (seen
-   in the campaign: re-checked for ever, 67 of 599 missions ran to max_iter where Crocoddyl
-   converged to the same cost). At or below ``reg_recheck`` a claim stands, as in Crocoddyl:
-   a step shortened by reg / (reg + eig(Quu)) that little is a Newton step (re-checking it
-   only took Crocoddyl's solves one iteration further: the perched contact problem stopping
-   at reg = 1e-8).
+   optimum the undamped line search accepts nothing and the regularization climbs back
+   (else it is re-checked for ever). At or below ``reg_recheck`` a claim stands, as in
+   Crocoddyl. The threshold is measured, not derived: false claims were seen at 1e6 (and at
+   1e8 from a damped start, ``tests/test_solver_status.py``), genuine ones up to 1e-2; with
+   1e-6 the re-checks took 67 of 599 campaign missions to max_iter before the second rule
+   above, and with both rules still slowed the bundled ``jump_50`` past its 300 iterations.
 
 Failures are :class:`~borinot_jax.solvers.Status` codes in the solution, never exceptions.
 """
@@ -72,7 +72,7 @@ class FDDP:
       reg_init, reg_min, reg_max, reg_factor: Levenberg regularization schedule.
       reg_recheck: a stop claimed by an iteration that started with more regularization
         than this (and than reg_min) is re-checked by an iteration from reg_min (module
-        docstring, 5); at or below it a claim stands, as in Crocoddyl.
+        docstring, 5); at or below it a claim stands, as in Crocoddyl (1e3: measured).
       max_iter: iteration limit (static).
       box: enforce the control bounds (box-QP gains, clamped rollouts) (static).
       multiple_shooting: FDDP gap-closing rollouts (True) or DDP single shooting (static).
@@ -117,7 +117,7 @@ class FDDP:
     reg_min: float = 1e-9
     reg_max: float = 1e9
     reg_factor: float = 10.0
-    reg_recheck: float = 1e-6
+    reg_recheck: float = 1e3
     th_gap: float = 1e-9
     max_iter: int = static_field(default=100)
     box: bool = static_field(default=True)

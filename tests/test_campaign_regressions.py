@@ -10,7 +10,9 @@ check: defects and bounds). ``campaign_s1_00002`` is the false convergence the c
 (ours "converged" at J = 642.6 under a regularization of 1e6 where Crocoddyl reaches 9.756);
 ``campaign_s100_00042`` the re-check's cycle that fix first had (at the optimum the undamped
 line search accepts nothing, the damped stop holds again: re-checked until max_iter, where
-Crocoddyl converges in 57 iterations to the same cost)."""
+Crocoddyl converges in 57 iterations to the same cost). Its damped stops sit at reg 1e-4 to
+1e-2, below today's ``reg_recheck`` (1e3): the cycle rule is exercised by solving it again
+with the threshold at 1e-6, where it was found."""
 
 from __future__ import annotations
 
@@ -85,3 +87,18 @@ def test_a_campaign_mission_solves_what_crocoddyl_solves(path):
         assert float(sol.cost) <= croc.cost * (1 + 1e-6), (float(sol.cost), croc.cost)
     if status == solvers.Status.CONVERGED:  # an honest claim: feasible, inside the bounds
         assert float(sol.gap) <= 1e-8 and float(sol.bound_violation) <= 1e-8
+
+
+def test_a_damped_stop_that_the_recheck_cannot_improve_stands():
+    """The second rule of the re-check (fddp module docstring, 5): with reg_recheck = 1e-6 the
+    claims of ``campaign_s100_00042`` at reg 1e-2 are re-checked, the undamped line search
+    accepts nothing, and the next damped claim must stand (before the rule: MAX_ITERATIONS
+    at 200, the cost unchanged since the first claim)."""
+    path = next(p for p in MISSIONS if p.stem == "campaign_s100_00042")
+    spec = load_mission(path)
+    mission = compile_mission(spec, bucket=campaign.BUCKET)
+    default = solvers.solve(mission.problem, make_solver(spec), mission.xs_init, mission.us_init)
+    strict = solvers.solve(mission.problem, make_solver(spec).replace(reg_recheck=1e-6), mission.xs_init, mission.us_init)
+    assert int(default.status) == int(strict.status) == solvers.Status.CONVERGED, solvers.Status(int(strict.status))
+    assert int(strict.iterations) < spec.max_iter
+    assert float(strict.cost) <= float(default.cost) * (1 + 1e-6)

@@ -6,6 +6,9 @@
 #   OUT=dir bash benchmarks/gpu_run.sh essential  # the most important of loops + rows in one call
 #   OUT=dir bash benchmarks/gpu_run.sh solver   # dynamics + bench_solver.py (float64, float32)
 #   OUT=dir bash benchmarks/gpu_run.sh mpc      # batched closed loops (MJX) + design sweep
+#   OUT=dir STRUCTURES="euler:100 euler:200" bash benchmarks/gpu_run.sh campaign
+#                                               # issue 19: the campaign's missions, float64 and float32
+#                                               # (benchmarks/results/campaign_bundle from campaign_precision.py bundle)
 # The GPU host has no Pinocchio/Crocoddyl: the robot comes from benchmarks/results/borinot_model.npz
 # and the closed-loop bundle (model, MJCF, offline solution) from gpu_bundle.npz, both written by
 # the CPU benchmarks; Crocoddyl's one-core times come from the CPU run's bench_solver.json.
@@ -64,5 +67,22 @@ mpc)
   timeout 120 python benchmarks/bench_design.py --gpu --model-npz $M --batch 64 --repeats 1 --no-check \
     --out "$OUT/bench_design_gpu.json" 2>&1 | tail -40
   ;;
-*) echo "unknown part $PART (loops | rows | essential | solver | mpc)"; exit 2 ;;
+campaign)  # one process per (structure, precision), all at once: their compiles run in parallel on the
+  # host's cores; they share the GPU (time-sliced), so their solve times are not throughput numbers
+  export XLA_PYTHON_CLIENT_PREALLOCATE=false
+  C="python benchmarks/campaign_precision.py"
+  for s in ${STRUCTURES:-euler:100 euler:200 euler:300}; do
+    for d in float64 float32; do
+      f="$OUT/campaign_${s/:/_}_$d"
+      timeout ${CAMPAIGN_TIMEOUT_S:-540} $C run --gpu --concurrent --bundle-dir benchmarks/results/campaign_bundle \
+        --structure $s --dtype $d --variant ${VARIANT:-sync_free} --out "$f.json" > "$f.log" 2>&1 &
+    done
+  done
+  wait
+  tail -n 1 "$OUT"/campaign_*.log
+  $C compare "$OUT"/campaign_*_float*.json --out "$OUT/campaign_precision_compare_gpu.json" 2>&1 | tail -30
+  # one archive: a device call brings back only a few files
+  (cd "$OUT" && tar czf campaign_gpu.tgz campaign_* && rm -f campaign_*.json campaign_*.log)
+  ;;
+*) echo "unknown part $PART (loops | rows | essential | solver | mpc | campaign)"; exit 2 ;;
 esac

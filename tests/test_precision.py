@@ -45,3 +45,22 @@ def test_every_product_of_a_float32_solve_is_full_precision(borinot, user_defaul
     highest = (jax.lax.Precision.HIGHEST, jax.lax.Precision.HIGHEST)
     wrong = [p for p in precisions if p != highest]
     assert not wrong, f"{len(wrong)} of {len(precisions)} products at {set(map(str, wrong))}"
+
+
+def test_every_product_of_the_pool_program_is_full_precision(borinot):
+    """The batch pool (``solve_batch``'s default on one device) traces its own program around
+    the solver's steps: its products are full float32 too."""
+    from borinot_jax.solvers import pool as _pool
+
+    problem, xs, us = _float32(tail_problem(borinot))
+    batch = jax.tree_util.tree_map(lambda a: jnp.stack([a, a]), (problem, xs, us))
+    solver = solvers.BoxFDDP(max_iter=3)
+    with jax.default_matmul_precision("tensorfloat32"):
+        empty = _pool._empty_pool(*batch[:1], solver, *batch[1:], width=2, is_feasible=False)
+        advance = lambda p, xs, us, pool: _pool._advance(p, solver, xs, us, pool, chunk=3, is_feasible=False)  # noqa: E731
+        jaxpr = jax.make_jaxpr(advance)(*batch, empty).jaxpr
+    precisions = _dot_precisions(jaxpr)
+    assert len(precisions) > 10
+    highest = (jax.lax.Precision.HIGHEST, jax.lax.Precision.HIGHEST)
+    wrong = [p for p in precisions if p != highest]
+    assert not wrong, f"{len(wrong)} of {len(precisions)} products at {set(map(str, wrong))}"

@@ -26,6 +26,7 @@ from ..costs import CostStack, TermValues, make_residual
 from ..costs.residuals import KINDS, REGISTRY
 from ..dynamics import contact as _contact
 from ..dynamics import hover_controls
+from ..dynamics.allocation import hover_allocation
 from ..dynamics.kinematics import frame_placement
 from ..dynamics.model import RobotModel, build_model
 from ..dynamics.spatial import quat_to_rot
@@ -159,7 +160,8 @@ class CompiledMission:
       model: the robot model. n_nodes: running nodes before padding.
       xs_init, us_init: warm start of the padded problem (the mission's ``initial_guess``;
         default x0 everywhere and the hover controls), controls within their bounds.
-      u_hover: (nu,) minimum-norm hover controls at x0.
+      u_hover: (nu,) hover controls at x0: the minimum-norm ones, or where those leave the
+        actuator bounds the minimum-norm ones within them (:mod:`~borinot_jax.dynamics.allocation`).
       slots: term name -> slot, per stage and for the terminal node.
     """
 
@@ -249,15 +251,19 @@ def compile_mission(spec: MissionSpec, model: RobotModel | None = None, *, bucke
       bucket: pad the running horizon to a multiple of this many nodes (1: no padding).
       extra_slots: (running, terminal) slots to include with zero weight (see module doc); slots
         of the contact-force kinds are left out of a mission without contacts.
-      u_hover: the hover controls at the mission's x0 (nu,), when already computed
-        (default: :func:`~borinot_jax.dynamics.hover_controls`).
+      u_hover: the minimum-norm hover controls at the mission's x0 (nu,), when already
+        computed (default: :func:`~borinot_jax.dynamics.hover_controls`); taken within the
+        actuator bounds here (:func:`~borinot_jax.dynamics.allocation.hover_allocation`).
     """
     if model is None:
         model = build_model(spec.robot.description)
     x0 = np.asarray(spec.x0, float)
     if u_hover is None:
         u_hover = hover_controls(model, jnp.asarray(x0, model.dtype))
-    u_hover = np.asarray(u_hover, float)
+    # within the bounds (the same generalized force; the validator refused a start where
+    # none exists, and a model passed here that cannot hover keeps the minimum-norm controls)
+    bounded = hover_allocation(model, u_star=u_hover)
+    u_hover = np.asarray(u_hover if bounded is None else bounded, float)
     running, terminal = mission_slots(spec)
     if extra_slots is not None:
         # a slot pricing a contact's force means nothing without contacts: left out

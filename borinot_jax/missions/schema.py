@@ -142,7 +142,7 @@ class InitialGuess:
     """The solver's warm start (``initial_guess`` of a mission file).
 
     Attributes:
-      controls: ``"hover"`` (the minimum-norm hover controls at x0, every node), ``"zero"``,
+      controls: ``"hover"`` (the hover controls at x0, within the bounds: :func:`check_hover`; every node), ``"zero"``,
         ``"reference"`` (each node's ``control`` term reference: a stage's commanded
         controls, e.g. a full-torque push; hover where a stage has none), a (nu,) array
         (every node) or an (N, nu) array (from a trajectory file).
@@ -442,14 +442,17 @@ def check_hover(node: Node, desc: RobotDescription, x0: np.ndarray) -> None:
     """Refuse a robot that cannot hover at x0 within its actuator bounds.
 
     The hover controls are the minimum-norm allocation ``pinv(B) b(x0)`` (numpy; equal to
-    :func:`borinot_jax.dynamics.hover_controls`): the solver's default warm start and the
-    default control reference. Outside the bounds, box-FDDP starts infeasible and fails.
+    :func:`borinot_jax.dynamics.hover_controls`) when it is within the bounds, else the
+    minimum-norm allocation of the same generalized force within them
+    (:mod:`borinot_jax.dynamics.allocation`): the solver's default warm start and the default
+    control reference. When neither exists, box-FDDP would start infeasible: refused.
     """
+    from ..dynamics.allocation import minimum_norm_within_bounds, outside_bounds
+
     u = desc.hover_controls(x0)
     lo, hi = desc.control_bounds()
-    tol = 1e-9 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
-    bad = (u > hi + tol) | (u < lo - tol)
-    if not np.any(bad):
+    bad = outside_bounds(u, lo, hi)
+    if not np.any(bad) or minimum_norm_within_bounds(desc.actuation_matrix(), u, lo, hi) is not None:
         return
     nr = len(desc.rotors)
     parts = []
@@ -464,9 +467,10 @@ def check_hover(node: Node, desc: RobotDescription, x0: np.ndarray) -> None:
         lift = sum(r.thrust_max * max(0.0, float(np.dot(r.axis, up))) for r in desc.rotors)
         r = desc.rotors[k]
         parts.append(
-            f"the minimum-norm hover allocation needs rotor thrusts of {_span(u[:nr])} N, outside the thrust bounds "
-            f"(rotor {r.name!r}: {u[k]:.4g} N, bounds [{r.thrust_min:g}, {r.thrust_max:g}] N); the robot weighs "
-            f"{weight:.4g} N and its rotors at their upper bounds lift at most {lift:.4g} N")
+            f"no allocation within the thrust bounds gives the hover force (the minimum-norm one needs rotor "
+            f"thrusts of {_span(u[:nr])} N; rotor {r.name!r}: {u[k]:.4g} N, bounds [{r.thrust_min:g}, "
+            f"{r.thrust_max:g}] N); the robot weighs {weight:.4g} N and its rotors at their upper bounds lift at "
+            f"most {lift:.4g} N")
     for j in np.flatnonzero(bad[nr:]):
         parts.append(f"joint {desc.joint_names[j]!r} needs {u[nr + j]:.4g} N m to hold its initial position, outside "
                      f"its torque bounds [{lo[nr + j]:g}, {hi[nr + j]:g}] N m")

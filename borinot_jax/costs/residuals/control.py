@@ -20,7 +20,7 @@ class Control(Residual):
     yaml_keys = ("ref",)
     slot_order = 1
     doc_residual = "u − u_ref (nr + nj)"
-    doc_keys = ("`ref`: `hover` (default: the minimum-norm hover controls), `zero`, or "
+    doc_keys = ("`ref`: `hover` (default: the hover controls at x0, within the bounds), `zero`, or "
                 "`{thrusts_n: number or list (nr), torques_nm: number, list or {joint: τ}}`")
     doc_weights = "`thrusts`, `torques`"
 

@@ -14,6 +14,10 @@ initial state               position U(-2, 2)^2 x U(0, 3) m, roll/pitch U(-30, 3
                             U(-1, 1) rad/s, joints anywhere within limits, joint
                             velocities U(-1, 1) rad/s
 weights                     the library's (hover.yaml) x 10^U(-1, 1) each (2 decades)
+robot (``--robot``)         ``borinot`` (2-DoF limb; the default), ``platform`` (no limb:
+                            no joint terms) or ``tree``: one of :data:`TREES` random
+                            kinematic trees on the platform a seed (:func:`random_tree_robot`,
+                            files written beside the missions, ``robots/``)
 integrator, dt, duration    a structure (below); dt in {0.01, 0.02, 0.025, 0.04} s
                             compatible with it; duration N * dt in [1, 6] s
 ==========================  ==============================================================
@@ -25,7 +29,8 @@ horizon N is drawn inside one *bucket* of :data:`BUCKET` nodes: ``compile_missio
 bucket=BUCKET)`` pads it (exactly neutral: dt = 0 identity nodes of zero cost) to a padded
 horizon in :data:`HORIZONS`. A structure is (integrator, padded horizon): problems of one
 structure share one compiled solver. ``--structures euler:100,rk4:100`` restricts the draw
-(a smoke run); the default draws from all :data:`STRUCTURES`.
+(a smoke run); the default draws from all :data:`STRUCTURES`. Another robot is another
+structure: ``borinot_platform/euler:100``, ``tree_s104_0/euler:200``.
 
 **Solvers.** Both start from the mission's own warm start (x0 everywhere, hover controls) with
 ``th_stop`` 5e-5 and the same ``max_iter``: ours ``solvers.solve(compiled.problem,
@@ -67,6 +72,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -91,6 +98,25 @@ BASE_FRAME = "borinot__base_link"
 WEIGHTS = {"reg_state": 0.1, "limits_state": 100.0, "reg_control": 0.01, "base_placement": 2000.0,
            "base_velocity": 1000.0, "tail_down": 1000.0}
 WEIGHT_DECADES = 1.0  # +- decades around the nominal weight
+
+#: The robots a campaign draws for (``--robot``): the bundled Borinot (its 2-DoF flying_arm_2
+#: limb), the bare platform (no joints), and random kinematic trees on the platform
+#: (:func:`random_tree_robot`: ``TREES`` of them a seed, mission i takes one at random).
+ROBOTS = ("borinot", "platform", "tree")
+TREES = 3
+TREE_STREAM = 1_000_003  # the trees' random stream: default_rng([seed, TREE_STREAM, j]), apart from the missions'
+#: Random trees: joints per tree, link masses [kg], the platform's own inertial data (its URDF),
+#: and the joints' effort bound [N m or N] (holds any drawn tree against gravity: <= 4 links of
+#: <= 0.35 kg at <= 1.2 m).
+TREE_JOINTS = (1, 4)
+TREE_LINK_MASS_KG = (0.05, 0.35)
+TREE_EFFORT = 25.0
+#: Borinot's power model (borinot.yaml: its rotors and its ODRI joint actuators), for the trees' joints.
+TREE_POWER_MODEL = {"battery_voltage_v": 22.2,
+                    "rotor_current": [{"thrust_n": 4.7, "current_a": 5.0}, {"thrust_n": 16.1, "current_a": 35.0}],
+                    "joint_actuator": {"motor_constant_nm_per_a": 0.025, "gear_ratio": 9.0,
+                                       "winding_resistance_ohm": 0.3}}
+PLATFORM_INERTIAL = {"com_m": (0.0, 0.0, 0.0341), "mass_kg": 2.049, "inertia_kgm2": (0.017598, 0.017957, 0.029599)}
 
 
 # ---------------------------------------------------------------------------------------
@@ -127,25 +153,118 @@ def _w(rng, name):
     return _r(WEIGHTS[name] * 10.0 ** rng.uniform(-WEIGHT_DECADES, WEIGHT_DECADES), 6)
 
 
-def _task_costs(rng, position, velocity=(0.0, 0.0, 0.0), yaw_deg=0.0):
-    return {
+def _task_costs(rng, position, velocity=(0.0, 0.0, 0.0), yaw_deg=0.0, joints=True):
+    costs = {
         "base_placement": {"kind": "frame_placement", "frame": BASE_FRAME, "weight": _w(rng, "base_placement"),
                            "position_m": _r(position), "orientation_rpy_deg": [0.0, 0.0, _r(yaw_deg, 3)]},
         "base_velocity": {"kind": "frame_velocity", "frame": BASE_FRAME, "weight": _w(rng, "base_velocity"),
                           "linear_mps": _r(velocity)},
-        "tail_down": {"kind": "joint_position", "weight": _w(rng, "tail_down")},
     }
+    if joints:  # a robot without joints has no limb to hold down
+        costs["tail_down"] = {"kind": "joint_position", "weight": _w(rng, "tail_down")}
+    return costs
+
+
+def _unit(rng) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def random_tree_robot(seed: int, j: int) -> dict:
+    """Random robot ``j`` of campaign ``seed``: a kinematic tree of 1-4 joints on the Borinot
+    platform (its base link, rotors, bounds and power model: ``extends: borinot_platform``).
+
+    Each joint is revolute (3 in 4) or prismatic, about a random axis (half of them a
+    coordinate axis, the others any unit vector: Pinocchio's "unaligned" joints), hangs from
+    the base or from an earlier link (a tree, not only a chain), and carries a link of
+    U(0.05, 0.35) kg with the inertia of a random box (0.02-0.2 m sides) about a random centre of
+    mass, at a random orientation. Limits: revolute +-U(1, 2.5) rad, prismatic +-U(0.05, 0.2) m.
+    Pure (numpy only). Returns {"name", "urdf" (text), "platform" (platform-file dict, its
+    ``urdf`` relative to the file), "joints": ((name, lower, upper), ...)}.
+    """
+    rng = np.random.default_rng([seed, TREE_STREAM, j])
+    name = f"tree_s{seed}_{j}"
+    n = int(rng.integers(TREE_JOINTS[0], TREE_JOINTS[1] + 1))
+    f = lambda v: " ".join(f"{float(x):.6g}" for x in v)  # noqa: E731
+    links = [BASE_FRAME]
+    c, m, inertia = PLATFORM_INERTIAL["com_m"], PLATFORM_INERTIAL["mass_kg"], PLATFORM_INERTIAL["inertia_kgm2"]
+    body = [f'<robot name="{name}">',
+            f'  <link name="{BASE_FRAME}">',
+            f'    <inertial><origin xyz="{f(c)}" rpy="0 0 0"/><mass value="{m}"/>'
+            f'<inertia ixx="{inertia[0]}" ixy="0" ixz="0" iyy="{inertia[1]}" iyz="0" izz="{inertia[2]}"/></inertial>',
+            '  </link>']
+    joints = []
+    for k in range(n):
+        parent = int(rng.integers(len(links)))
+        if parent == 0:  # under the base, inside its 0.2 m footprint
+            xyz = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(-0.12, -0.03)])
+        else:
+            xyz = _unit(rng) * rng.uniform(0.05, 0.25)
+        rpy = rng.uniform(-np.pi / 2, np.pi / 2, 3)
+        axis = np.eye(3)[int(rng.integers(3))] if rng.random() < 0.5 else _unit(rng)
+        prismatic = rng.random() < 0.25
+        limit = rng.uniform(0.05, 0.2) if prismatic else rng.uniform(1.0, 2.5)
+        mass = rng.uniform(*TREE_LINK_MASS_KG)
+        sides = rng.uniform(0.02, 0.2, 3)
+        diag = mass / 12.0 * np.array([sides[1] ** 2 + sides[2] ** 2, sides[0] ** 2 + sides[2] ** 2,
+                                       sides[0] ** 2 + sides[1] ** 2])
+        com, com_rpy = rng.uniform(-0.1, 0.1, 3), rng.uniform(-np.pi, np.pi, 3)
+        jname, lname = f"{name}__j{k}", f"{name}__link{k}"
+        body += [f'  <joint name="{jname}" type="{"prismatic" if prismatic else "revolute"}">',
+                 f'    <parent link="{links[parent]}"/><child link="{lname}"/>',
+                 f'    <origin xyz="{f(xyz)}" rpy="{f(rpy)}"/><axis xyz="{f(axis)}"/>',
+                 f'    <limit lower="{-limit:.6g}" upper="{limit:.6g}" effort="{TREE_EFFORT:g}" velocity="20"/>',
+                 '  </joint>',
+                 f'  <link name="{lname}">',
+                 f'    <inertial><origin xyz="{f(com)}" rpy="{f(com_rpy)}"/><mass value="{mass:.6g}"/>'
+                 f'<inertia ixx="{diag[0]:.6g}" ixy="0" ixz="0" iyy="{diag[1]:.6g}" iyz="0" izz="{diag[2]:.6g}"/>'
+                 '</inertial>',
+                 '  </link>']
+        links.append(lname)
+        joints.append((jname, -round(float(limit), 6), round(float(limit), 6)))
+    body.append("</robot>")
+    platform = {"name": name, "extends": "borinot_platform",
+                "description": f"random kinematic tree {j} of campaign seed {seed} ({n} joints) on the platform",
+                "urdf": {"path": f"{name}.urdf"}, "joint_torque_bounds_nm": {"default": TREE_EFFORT},
+                "power_model": TREE_POWER_MODEL}
+    return {"name": name, "urdf": "\n".join(body) + "\n", "platform": platform, "joints": tuple(joints)}
+
+
+def robot_for(robot: str, seed: int, index: int) -> dict:
+    """What mission ``index`` of a ``robot`` campaign flies: {"robot" (the mission's robot key),
+    "label" (its name in the structure: "" for Borinot), "joints" ((name, lower, upper) of the
+    barrier), "initial_range" (the initial joints' range), "files" ({relative path: text})}."""
+    if robot == "borinot":
+        barrier = tuple((n, *b) for n, b in zip(JOINTS, BARRIER_RAD, strict=True))
+        return {"robot": "borinot", "label": "", "joints": barrier, "initial_range": JOINT_RANGE_RAD, "files": {}}
+    if robot == "platform":
+        return {"robot": "borinot_platform", "label": "borinot_platform", "joints": (), "initial_range": (),
+                "files": {}}
+    if robot == "tree":
+        import yaml
+
+        tree = random_tree_robot(seed, int(np.random.default_rng([seed, index, TREE_STREAM]).integers(TREES)))
+        rel = f"robots/{tree['name']}"
+        return {"robot": f"{rel}.yaml", "label": tree["name"],
+                # the barrier at 0.9 x the limits, the initial joints inside 0.8 x
+                "joints": tuple((n, round(0.9 * lo, 6), round(0.9 * hi, 6)) for n, lo, hi in tree["joints"]),
+                "initial_range": tuple((0.8 * lo, 0.8 * hi) for _, lo, hi in tree["joints"]),
+                "files": {f"{rel}.urdf": tree["urdf"],
+                          f"{rel}.yaml": yaml.safe_dump(tree["platform"], sort_keys=False)}}
+    raise SystemExit(f"unknown robot {robot!r}; one of {', '.join(ROBOTS)}")
 
 
 def _dur(k: int, dt: float) -> float:
     return round(k * dt, 9)
 
 
-def generate(seed: int, index: int, structures=STRUCTURES, max_iter: int = 200) -> dict:
-    """Problem ``index`` of campaign ``seed``: (mission dict, its metadata). Pure: numpy only."""
-    import numpy as np
-
+def generate(seed: int, index: int, structures=STRUCTURES, max_iter: int = 200, robot: str = "borinot") -> dict:
+    """Problem ``index`` of campaign ``seed``: {"mission": dict, "meta": dict, "files": {relative
+    path: text} (a random tree's URDF and platform file)}. Pure: numpy only. ``robot``: one of
+    :data:`ROBOTS` (Borinot's draws are those of the campaigns before the other robots existed)."""
     rng = np.random.default_rng([seed, index])
+    flier = robot_for(robot, seed, index)
+    jnames = [j[0] for j in flier["joints"]]
     integrator, horizon = structures[int(rng.integers(len(structures)))]
     dts = [dt for dt in DTS if node_range(dt, horizon)[0] <= node_range(dt, horizon)[1]]
     dt = float(dts[int(rng.integers(len(dts)))])
@@ -158,28 +277,32 @@ def generate(seed: int, index: int, structures=STRUCTURES, max_iter: int = 200) 
     direction /= np.linalg.norm(direction)
     distance = rng.uniform(*TARGET_M)
     target = p0 + distance * direction
-    joints = [rng.uniform(*r) for r in JOINT_RANGE_RAD]
+    joints = [rng.uniform(*r) for r in flier["initial_range"]]
     initial_state = {
         "base_position_m": _r(p0),
         "base_orientation_rpy_deg": _r([rng.uniform(-30, 30), rng.uniform(-30, 30), rng.uniform(-180, 180)], 3),
-        "joints_rad": dict(zip(JOINTS, _r(joints), strict=True)),
+        "joints_rad": dict(zip(jnames, _r(joints), strict=True)),
         "base_linear_velocity_mps": _r(rng.uniform(-2, 2, 3)),
         "base_angular_velocity_radps": _r(rng.uniform(-1, 1, 3)),
-        "joint_velocities_radps": dict(zip(JOINTS, _r(rng.uniform(-1, 1, 2)), strict=True)),
+        "joint_velocities_radps": dict(zip(jnames, _r(rng.uniform(-1, 1, len(jnames))), strict=True)),
     }
+    if not jnames:
+        del initial_state["joints_rad"], initial_state["joint_velocities_radps"]
     defaults = {
         "reg_state": {"kind": "state", "weight": _w(rng, "reg_state"), "ref": "initial"},
         "limits_state": {"kind": "joint_position", "weight": _w(rng, "limits_state"), "activation": "barrier",
-                         "lower_rad": {j: lim[0] for j, lim in zip(JOINTS, BARRIER_RAD, strict=True)},
-                         "upper_rad": {j: lim[1] for j, lim in zip(JOINTS, BARRIER_RAD, strict=True)}},
+                         "lower_rad": {j[0]: j[1] for j in flier["joints"]},
+                         "upper_rad": {j[0]: j[2] for j in flier["joints"]}},
         "reg_control": {"kind": "control", "weight": _w(rng, "reg_control"), "ref": "hover"},
     }
+    if not jnames:
+        del defaults["limits_state"]
     yaw = rng.uniform(-90, 90)
     n_hold = max(1, int(round(rng.uniform(0.1, 0.3) * n)))
     if kind == "goal":
         stages = [{"name": "to_target", "duration_s": _dur(n - n_hold, dt), "kind": "navigation"},
                   {"name": "hold", "duration_s": _dur(n_hold, dt), "kind": "task",
-                   "costs": _task_costs(rng, target, yaw_deg=yaw)}]
+                   "costs": _task_costs(rng, target, yaw_deg=yaw, joints=bool(jnames))}]
         waypoint = None
     else:
         n_fly = n - n_hold
@@ -192,15 +315,16 @@ def generate(seed: int, index: int, structures=STRUCTURES, max_iter: int = 200) 
         v *= rng.uniform(0, 3) / np.linalg.norm(v)
         stages = [{"name": "to_waypoint", "duration_s": _dur(n1, dt), "kind": "navigation"},
                   {"name": "waypoint", "duration_s": 0.0, "kind": "task",
-                   "costs": _task_costs(rng, waypoint, velocity=v, yaw_deg=rng.uniform(-90, 90))},
+                   "costs": _task_costs(rng, waypoint, velocity=v, yaw_deg=rng.uniform(-90, 90), joints=bool(jnames))},
                   {"name": "to_target", "duration_s": _dur(n_fly - n1, dt), "kind": "navigation"},
                   {"name": "hold", "duration_s": _dur(n_hold, dt), "kind": "task",
-                   "costs": _task_costs(rng, target, yaw_deg=yaw)}]
+                   "costs": _task_costs(rng, target, yaw_deg=yaw, joints=bool(jnames))}]
     name = f"campaign_s{seed}_{index:05d}"
+    on = f", robot {flier['label']}" if flier["label"] else ""
     mission = {
         "name": name,
-        "description": f"random {kind} mission {index} of campaign seed {seed} ({integrator}, N {n}, dt {dt:g} s)",
-        "robot": "borinot",
+        "description": f"random {kind} mission {index} of campaign seed {seed} ({integrator}, N {n}, dt {dt:g} s{on})",
+        "robot": flier["robot"],
         "dt_s": dt,
         "integrator": integrator,
         "initial_state": initial_state,
@@ -209,17 +333,25 @@ def generate(seed: int, index: int, structures=STRUCTURES, max_iter: int = 200) 
         "solver": {"kind": "box_fddp", "max_iter": int(max_iter), "th_stop": TH_STOP},
         "initial_guess": {"controls": "hover", "states": "initial"},
     }
+    structure = f"{flier['label']}/{integrator}:{horizon}" if flier["label"] else f"{integrator}:{horizon}"
     meta = {"seed": seed, "index": index, "name": name, "kind": kind, "integrator": integrator, "dt": dt,
-            "N": n, "horizon": horizon, "structure": f"{integrator}:{horizon}", "duration_s": _dur(n, dt),
+            "N": n, "horizon": horizon, "structure": structure, "duration_s": _dur(n, dt),
             "target_distance_m": float(distance), "target_m": _r(target),
             "waypoint_distance_m": None if waypoint is None else float(np.linalg.norm(waypoint - p0))}
-    return {"mission": mission, "meta": meta}
+    if robot != "borinot":  # (Borinot's rows keep the keys of the campaigns before)
+        meta.update(robot=flier["robot"], robot_files=sorted(flier["files"]))
+    return {"mission": mission, "meta": meta, "files": flier["files"]}
 
 
 def write_mission(problem: dict, folder: Path) -> Path:
     import yaml
 
     folder.mkdir(parents=True, exist_ok=True)
+    for rel, text in problem.get("files", {}).items():  # a random tree's URDF and platform file
+        target = folder / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if not target.is_file() or target.read_text() != text:
+            target.write_text(text)
     m = problem["meta"]
     path = folder / f"{m['name']}.yaml"
     head = (f"# Random campaign mission (benchmarks/campaign.py): seed {m['seed']}, problem {m['index']}, "
@@ -411,6 +543,8 @@ def main(argv=None) -> None:
     ap.add_argument("--part", default="1/1", help="I/K: run the I-th of K contiguous slices of the problems")
     ap.add_argument("--max-iter", type=int, default=200)
     ap.add_argument("--structures", default=None, help="restrict the draw, e.g. euler:100,rk4:100")
+    ap.add_argument("--robot", default="borinot", choices=ROBOTS, help="borinot (2-DoF limb), platform (no limb) or "
+                    f"tree ({TREES} random kinematic trees a seed on the platform)")
     ap.add_argument("--out", default=None, help="JSON (default benchmarks/results/campaign.json)")
     ap.add_argument("--missions-dir", default=None, help="where the generated missions go (default: next to --out)")
     ap.add_argument("--worst-dir", default=None, help="the worst missions are copied here (default: next to --out)")
@@ -438,7 +572,7 @@ def main(argv=None) -> None:
     worst_dir = Path(args.worst_dir) if args.worst_dir else out.with_name(out.stem + "_worst")
     structures = parse_structures(args.structures)
     indices = part_indices(args.problems, args.part)
-    problems = [generate(args.seed, i, structures, args.max_iter) for i in indices]
+    problems = [generate(args.seed, i, structures, args.max_iter, args.robot) for i in indices]
     paths = [write_mission(p, missions_dir) for p in problems]
     used = sorted({p["meta"]["structure"] for p in problems})
     print(f"campaign seed {args.seed}, problems {indices.start}..{indices.stop - 1} of {args.problems} "
@@ -489,6 +623,9 @@ def main(argv=None) -> None:
     worst_dir.mkdir(parents=True, exist_ok=True)
     for r in worst:
         shutil.copy(r["mission_file"], worst_dir)
+        for rel in r.get("robot_files", ()):  # a random tree's files, at the same relative path
+            (worst_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(Path(r["mission_file"]).parent / rel, worst_dir / rel)
     print(f"\nworst {len(worst)} (copied to {worst_dir}): "
           + ", ".join(f"#{r['index']} ({r['status_ours']}/{r['status_croc']}, J ratio "
                       f"{'-' if r['cost_ratio'] is None else format(r['cost_ratio'], '.4g')})" for r in worst))

@@ -88,3 +88,44 @@ def test_ranges(generated):
 def test_parts_cover_the_problems_once():
     parts = [campaign.part_indices(10, f"{i}/3") for i in (1, 2, 3)]
     assert sorted(i for r in parts for i in r) == list(range(10))
+
+
+@pytest.mark.parametrize("robot", ["platform", "tree"])
+def test_other_robots_missions_validate(robot, tmp_path):
+    """The bare platform (no joints: no joint terms) and the random trees (their URDF and
+    platform file written beside the missions, found by the mission's relative ``robot``)."""
+    structures = campaign.parse_structures("euler:200")
+    seen = set()
+    for i in range(10):
+        p = campaign.generate(104, i, structures, robot=robot)
+        assert p == campaign.generate(104, i, structures, robot=robot)
+        spec = load_mission(campaign.write_mission(p, tmp_path))
+        m = p["meta"]
+        assert spec.n_nodes == m["N"] and m["structure"].endswith("/euler:200")
+        joints = spec.robot.description.joint_names
+        terms = {t.name for st in spec.stages for t in st.terms}
+        if robot == "platform":
+            assert len(joints) == 0 and not {"limits_state", "tail_down"} & terms
+        else:
+            assert 1 <= len(joints) <= campaign.TREE_JOINTS[1] and {"limits_state", "tail_down"} <= terms
+            assert m["robot"].startswith("robots/tree_s104_") and len(m["robot_files"]) == 2
+        seen.add(m["structure"])
+    assert robot == "platform" or len(seen) > 1, "the tree missions should spread over several trees"
+
+
+def test_precision_comparison_joins_by_name_and_counts_each_outcome():
+    """campaign_precision.py's summary on hand-made rows (no solve): the counts and the gap."""
+    import campaign_precision as cp
+
+    conv = lambda r: r["status"] == "CONVERGED"  # noqa: E731
+    ref = {"a": {"status": "CONVERGED", "cost": 2.0, "iterations": 10}, "b": {"status": "CONVERGED", "cost": 1.0,
+           "iterations": 10}, "c": {"status": "MAX_ITERATIONS", "cost": 5.0, "iterations": 200},
+           "d": {"status": "CONVERGED", "cost": 4.0, "iterations": 20}}
+    test = {"a": {"status": "CONVERGED", "cost": 2.0 + 2e-7, "iterations": 12}, "b": {"status": "CONVERGED",
+            "cost": 0.5, "iterations": 10}, "c": {"status": "CONVERGED", "cost": 4.0, "iterations": 50},
+            "d": {"status": "LINE_SEARCH_FAILED", "cost": 9.0, "iterations": 3}, "e": {"status": "CONVERGED",
+            "cost": 1.0, "iterations": 1}}
+    s = cp.pair_summary("x", test, ref, conv, conv)
+    assert (s["problems"], s["conv_ref"], s["conv_test"], s["both"], s["only_ref"], s["only_test"]) == (4, 3, 3, 2, 1, 1)
+    assert s["within_1e3"] == 1 and s["within_1e6"] == 1 and s["test_lower"] == 1 and s["worst"] == "b"
+    assert s["rel_max"] == pytest.approx(0.5) and s["iter_ratio_med"] == pytest.approx(1.1)

@@ -2,7 +2,9 @@
 
 Robots: Borinot (2-DoF limb), the bare platform (no joints), and a random 8-joint tree with
 branching and all supported joint types (RX, RY, RZ, revolute-unaligned, PX, PY, PZ,
-prismatic-unaligned; random placements and inertias from Pinocchio).
+prismatic-unaligned; random placements and inertias from Pinocchio), and the random-tree
+robots of the campaign (benchmarks/campaign.py ``random_tree_robot``: written as a URDF and a
+platform file, read back through ``load_description`` as a user's robot would be).
 """
 
 import jax
@@ -59,9 +61,29 @@ def evaluate(model, X, A):
     return jax.jit(jax.vmap(one))(X, A)
 
 
-@pytest.mark.parametrize("robot", ["borinot", "borinot_platform", "tree"])
-def test_algorithms_match_pinocchio(robot, request):
-    desc = request.getfixturevalue("tree_desc") if robot == "tree" else bd.load_description(robot)
+def campaign_tree(seed: int, j: int, folder):
+    """Random-tree robot j of campaign seed, through its files."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import campaign
+
+    tree = campaign.random_tree_robot(seed, j)
+    (folder / f"{tree['name']}.urdf").write_text(tree["urdf"])
+    import yaml
+
+    (folder / f"{tree['name']}.yaml").write_text(yaml.safe_dump(tree["platform"]))
+    return bd.load_description(folder / f"{tree['name']}.yaml")
+
+
+@pytest.mark.parametrize("robot", ["borinot", "borinot_platform", "tree", "campaign_tree_s104_0", "campaign_tree_s104_2"])
+def test_algorithms_match_pinocchio(robot, request, tmp_path):
+    if robot.startswith("campaign_tree"):
+        seed, j = map(int, robot.removeprefix("campaign_tree_s").split("_"))
+        desc = campaign_tree(seed, j, tmp_path)
+    else:
+        desc = request.getfixturevalue("tree_desc") if robot == "tree" else bd.load_description(robot)
     model = bd.build_model(desc)
     pm = desc.pin_model
     pd = pm.createData()

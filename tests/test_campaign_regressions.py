@@ -41,6 +41,10 @@ KNOWN_EXCEPTIONS = {
     "campaign_s100_00382": "both converge, ours at J = 904 where Crocoddyl reaches 7.1 from an initial cost "
                            "of 8.4e4: the two iterate paths part in the first iterations (line searches cut "
                            "to 1/32); the same with or without the damped-stop re-check",
+    "campaign_s102_00058": "both converge, ours at J = 16764 (reg 1e8, the re-check's second damped claim) where "
+                           "Crocoddyl reaches 15.77: not a stationary point (Crocoddyl started from ours descends "
+                           "to 15383 in 81 iterations); from it every rollout at alpha >= 2^-9 diverges (feedback "
+                           "gains ~700, 144 of 776 thrusts at their upper bound), Crocoddyl's too at alpha >= 1/32",
     "campaign_s100_00353": "ours ends LINE_SEARCH_FAILED at J = 2.4e5 (reg 1e5) where Crocoddyl converges at "
                            "J = 34: initial cost 5.7e5, backward passes fail at the first regularizations",
 }

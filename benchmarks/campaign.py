@@ -389,7 +389,7 @@ def _ours_status(code: int) -> str:
         else f"failed:{Status(code).name.lower()}"
 
 
-def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: dict) -> dict:
+def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: dict, th_stop: float = TH_STOP) -> dict:
     import crocoddyl
     import jax
     import numpy as np
@@ -403,7 +403,7 @@ def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: di
     mission = compile_mission(spec, bucket=BUCKET)
     build_s = time.perf_counter() - t
     assert mission.problem.horizon == meta["horizon"], (mission.problem.horizon, meta)
-    solver = solvers.BoxFDDP(max_iter=max_iter, th_stop=TH_STOP)
+    solver = solvers.BoxFDDP(max_iter=max_iter, th_stop=th_stop)
 
     def ours():
         t = time.perf_counter()
@@ -431,7 +431,7 @@ def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: di
     except Exception:  # noqa: BLE001
         row["cost_ours_in_croc"] = None
     croc = crocoddyl.SolverBoxFDDP(problem)
-    croc.th_stop = TH_STOP
+    croc.th_stop = th_stop
     t = time.perf_counter()
     try:
         converged = bool(croc.solve(xs0, us0, max_iter, False, 1e-9))
@@ -551,6 +551,9 @@ def main(argv=None) -> None:
     ap.add_argument("--worst", type=int, default=5, help="K: the K highest cost ratios and up to K more where "
                     "only Crocoddyl converged are copied")
     ap.add_argument("--generate-only", action="store_true", help="write the missions, solve nothing")
+    ap.add_argument("--th-stop", type=float, default=TH_STOP, help="both solvers' stop threshold (the missions "
+                    f"are drawn with {TH_STOP:g}; a tighter one tells a stop's resolution from a different optimum)")
+    ap.add_argument("--only", default=None, help="a file of mission names: solve only those of the draw")
     ap.add_argument("--summarize", nargs="+", default=None, help="print the table of these JSONs (merged parts)")
     args = ap.parse_args(argv)
 
@@ -573,6 +576,9 @@ def main(argv=None) -> None:
     structures = parse_structures(args.structures)
     indices = part_indices(args.problems, args.part)
     problems = [generate(args.seed, i, structures, args.max_iter, args.robot) for i in indices]
+    if args.only:
+        wanted = set(Path(args.only).read_text().split())
+        problems = [p for p in problems if p["meta"]["name"] in wanted]
     paths = [write_mission(p, missions_dir) for p in problems]
     used = sorted({p["meta"]["structure"] for p in problems})
     print(f"campaign seed {args.seed}, problems {indices.start}..{indices.stop - 1} of {args.problems} "
@@ -599,7 +605,7 @@ def main(argv=None) -> None:
         if fresh:
             print(f"[{meta['structure']}] compiling our solver (first problem)...", flush=True)
         try:
-            row = solve_problem(paths[k], meta, args.max_iter, compile_info)
+            row = solve_problem(paths[k], meta, args.max_iter, compile_info, args.th_stop)
         except ConfigError as err:  # the mission validator refused the drawn mission: counted, not solved
             refused.append({**meta, "mission_file": str(paths[k]), "error": str(err)[:400]})
             print(f"{done:4d}/{len(order)} #{meta['index']:<5d} {meta['structure']:9s} refused by the mission "
@@ -636,7 +642,7 @@ def _payload(args, rows, compile_info, table, refused=()) -> dict:
     import _common
 
     return {"benchmark": "campaign", "args": vars(args), "bucket": BUCKET, "structures_declared":
-            [f"{i}:{h}" for i, h in STRUCTURES], "th_stop": TH_STOP, "machine": _common.machine_info(),
+            [f"{i}:{h}" for i, h in STRUCTURES], "th_stop": args.th_stop, "machine": _common.machine_info(),
             "compile": compile_info, "summary": table, "rows": rows, "refused": list(refused)}
 
 

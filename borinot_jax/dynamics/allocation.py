@@ -47,7 +47,8 @@ def bounded_hover_allocation(B: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: n
       (nu,) controls (float64): ``pinv(B) b`` itself when inside the bounds; else the solution
       of the QP in the module docstring, clipped to the bounds (it leaves them by at most
       :data:`BOUND_TOL`; its force equals B u* to ~1e-9 relative), or None when the QP is
-      infeasible.
+      infeasible. Should SLSQP fail, the LP's most interior point is returned instead
+      (within the bounds, the same force, not the minimum norm).
     """
     B = np.asarray(B, float)
     return minimum_norm_within_bounds(B, np.linalg.pinv(B) @ np.asarray(b, float), lo, hi)

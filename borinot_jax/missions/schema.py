@@ -142,7 +142,8 @@ class InitialGuess:
     """The solver's warm start (``initial_guess`` of a mission file).
 
     Attributes:
-      controls: ``"hover"`` (the hover controls at x0, within the bounds: :func:`check_hover`; every node), ``"zero"``,
+      controls: ``"hover"`` (the hover controls at x0, within the bounds: :func:`check_hover`;
+        every node), ``"zero"``,
         ``"reference"`` (each node's ``control`` term reference: a stage's commanded
         controls, e.g. a full-torque push; hover where a stage has none), a (nu,) array
         (every node) or an (N, nu) array (from a trajectory file).

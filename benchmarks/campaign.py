@@ -1,7 +1,7 @@
 """Seeded random-problem campaign: our box-FDDP against Crocoddyl's ``SolverBoxFDDP`` (issue 19, item 1).
 
 Every problem is a random *mission file* (our mission language, robot ``borinot``), drawn by a
-pure, seeded generator (numpy only, no JAX; :func:`generate`): problem ``i`` of seed ``S``
+pure, seeded generator (numpy, no JAX; :func:`generate`): problem ``i`` of seed ``S``
 draws from ``numpy.random.default_rng([S, i])``, so any part of a campaign can be redrawn alone.
 
 ==========================  ==============================================================
@@ -65,6 +65,7 @@ times carry Python overhead: compare times on euler structures. Compile on one c
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import shutil
@@ -111,16 +112,36 @@ TREE_STREAM = 1_000_003  # the trees' random stream: default_rng([seed, TREE_STR
 TREE_JOINTS = (1, 4)
 TREE_LINK_MASS_KG = (0.05, 0.35)
 TREE_EFFORT = 25.0
-#: Borinot's power model (borinot.yaml: its rotors and its ODRI joint actuators), for the trees' joints.
-TREE_POWER_MODEL = {"battery_voltage_v": 22.2,
-                    "rotor_current": [{"thrust_n": 4.7, "current_a": 5.0}, {"thrust_n": 16.1, "current_a": 35.0}],
-                    "joint_actuator": {"motor_constant_nm_per_a": 0.025, "gear_ratio": 9.0,
-                                       "winding_resistance_ohm": 0.3}}
-PLATFORM_INERTIAL = {"com_m": (0.0, 0.0, 0.0341), "mass_kg": 2.049, "inertia_kgm2": (0.017598, 0.017957, 0.029599)}
+PLATFORMS = ROOT / "borinot_jax" / "dynamics" / "platforms"
+
+
+@functools.cache
+def _platform_base_link() -> str:
+    """The bare platform's base link, as its URDF (platforms/urdf/borinot_platform.urdf) has it:
+    the trees hang from the same body."""
+    import xml.etree.ElementTree as ET
+
+    link = ET.parse(PLATFORMS / "urdf" / "borinot_platform.urdf").getroot().find(f"link[@name='{BASE_FRAME}']")
+    inertial = link.find("inertial")
+    origin, mass, inertia = inertial.find("origin"), inertial.find("mass"), inertial.find("inertia")
+    return (f'  <link name="{BASE_FRAME}">\n'
+            f'    <inertial><origin xyz="{origin.get("xyz")}" rpy="{origin.get("rpy")}"/>'
+            f'<mass value="{mass.get("value")}"/><inertia '
+            + " ".join(f'{k}="{inertia.get(k)}"' for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"))
+            + '/></inertial>\n  </link>')
+
+
+@functools.cache
+def _borinot_power_model() -> dict:
+    """Borinot's power model (platforms/borinot.yaml: its rotors and its ODRI joint actuators),
+    for the trees' joints (the platform file's own has no joint actuator)."""
+    import yaml
+
+    return yaml.safe_load((PLATFORMS / "borinot.yaml").read_text())["power_model"]
 
 
 # ---------------------------------------------------------------------------------------
-# Generator (pure, seeded, numpy only)
+# Generator (pure, seeded, numpy; no JAX)
 # ---------------------------------------------------------------------------------------
 
 
@@ -179,20 +200,16 @@ def random_tree_robot(seed: int, j: int) -> dict:
     the base or from an earlier link (a tree, not only a chain), and carries a link of
     U(0.05, 0.35) kg with the inertia of a random box (0.02-0.2 m sides) about a random centre of
     mass, at a random orientation. Limits: revolute +-U(1, 2.5) rad, prismatic +-U(0.05, 0.2) m.
-    Pure (numpy only). Returns {"name", "urdf" (text), "platform" (platform-file dict, its
-    ``urdf`` relative to the file), "joints": ((name, lower, upper), ...)}.
+    Pure (numpy; the base link and the power model are read from the bundled platform files).
+    Returns {"name", "urdf" (text), "platform" (platform-file dict, its ``urdf`` relative to
+    the file), "joints": ((name, lower, upper), ...)}.
     """
     rng = np.random.default_rng([seed, TREE_STREAM, j])
     name = f"tree_s{seed}_{j}"
     n = int(rng.integers(TREE_JOINTS[0], TREE_JOINTS[1] + 1))
     f = lambda v: " ".join(f"{float(x):.6g}" for x in v)  # noqa: E731
     links = [BASE_FRAME]
-    c, m, inertia = PLATFORM_INERTIAL["com_m"], PLATFORM_INERTIAL["mass_kg"], PLATFORM_INERTIAL["inertia_kgm2"]
-    body = [f'<robot name="{name}">',
-            f'  <link name="{BASE_FRAME}">',
-            f'    <inertial><origin xyz="{f(c)}" rpy="0 0 0"/><mass value="{m}"/>'
-            f'<inertia ixx="{inertia[0]}" ixy="0" ixz="0" iyy="{inertia[1]}" iyz="0" izz="{inertia[2]}"/></inertial>',
-            '  </link>']
+    body = [f'<robot name="{name}">', _platform_base_link()]
     joints = []
     for k in range(n):
         parent = int(rng.integers(len(links)))
@@ -226,8 +243,25 @@ def random_tree_robot(seed: int, j: int) -> dict:
     platform = {"name": name, "extends": "borinot_platform",
                 "description": f"random kinematic tree {j} of campaign seed {seed} ({n} joints) on the platform",
                 "urdf": {"path": f"{name}.urdf"}, "joint_torque_bounds_nm": {"default": TREE_EFFORT},
-                "power_model": TREE_POWER_MODEL}
+                "power_model": _borinot_power_model()}
     return {"name": name, "urdf": "\n".join(body) + "\n", "platform": platform, "joints": tuple(joints)}
+
+
+def tree_files(tree: dict) -> dict[str, str]:
+    """{relative path: text} of a :func:`random_tree_robot`'s URDF and platform file (``robots/``)."""
+    import yaml
+
+    rel = f"robots/{tree['name']}"
+    return {f"{rel}.urdf": tree["urdf"], f"{rel}.yaml": yaml.safe_dump(tree["platform"], sort_keys=False)}
+
+
+def write_files(files: dict[str, str], folder: Path) -> None:
+    """Write {relative path: text} under ``folder`` (a file already holding that text is left alone)."""
+    for rel, text in files.items():
+        target = folder / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if not target.is_file() or target.read_text() != text:
+            target.write_text(text)
 
 
 def robot_for(robot: str, seed: int, index: int) -> dict:
@@ -241,16 +275,12 @@ def robot_for(robot: str, seed: int, index: int) -> dict:
         return {"robot": "borinot_platform", "label": "borinot_platform", "joints": (), "initial_range": (),
                 "files": {}}
     if robot == "tree":
-        import yaml
-
         tree = random_tree_robot(seed, int(np.random.default_rng([seed, index, TREE_STREAM]).integers(TREES)))
-        rel = f"robots/{tree['name']}"
-        return {"robot": f"{rel}.yaml", "label": tree["name"],
+        return {"robot": f"robots/{tree['name']}.yaml", "label": tree["name"],
                 # the barrier at 0.9 x the limits, the initial joints inside 0.8 x
                 "joints": tuple((n, round(0.9 * lo, 6), round(0.9 * hi, 6)) for n, lo, hi in tree["joints"]),
                 "initial_range": tuple((0.8 * lo, 0.8 * hi) for _, lo, hi in tree["joints"]),
-                "files": {f"{rel}.urdf": tree["urdf"],
-                          f"{rel}.yaml": yaml.safe_dump(tree["platform"], sort_keys=False)}}
+                "files": tree_files(tree)}
     raise SystemExit(f"unknown robot {robot!r}; one of {', '.join(ROBOTS)}")
 
 
@@ -260,7 +290,7 @@ def _dur(k: int, dt: float) -> float:
 
 def generate(seed: int, index: int, structures=STRUCTURES, max_iter: int = 200, robot: str = "borinot") -> dict:
     """Problem ``index`` of campaign ``seed``: {"mission": dict, "meta": dict, "files": {relative
-    path: text} (a random tree's URDF and platform file)}. Pure: numpy only. ``robot``: one of
+    path: text} (a random tree's URDF and platform file)}. Pure: numpy, no JAX. ``robot``: one of
     :data:`ROBOTS` (Borinot's draws are those of the campaigns before the other robots existed)."""
     rng = np.random.default_rng([seed, index])
     flier = robot_for(robot, seed, index)
@@ -347,11 +377,7 @@ def write_mission(problem: dict, folder: Path) -> Path:
     import yaml
 
     folder.mkdir(parents=True, exist_ok=True)
-    for rel, text in problem.get("files", {}).items():  # a random tree's URDF and platform file
-        target = folder / rel
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if not target.is_file() or target.read_text() != text:
-            target.write_text(text)
+    write_files(problem.get("files", {}), folder)  # a random tree's URDF and platform file
     m = problem["meta"]
     path = folder / f"{m['name']}.yaml"
     head = (f"# Random campaign mission (benchmarks/campaign.py): seed {m['seed']}, problem {m['index']}, "

@@ -70,14 +70,12 @@ def campaign_tree(seed: int, j: int, folder):
     import campaign
 
     tree = campaign.random_tree_robot(seed, j)
-    (folder / f"{tree['name']}.urdf").write_text(tree["urdf"])
-    import yaml
-
-    (folder / f"{tree['name']}.yaml").write_text(yaml.safe_dump(tree["platform"]))
-    return bd.load_description(folder / f"{tree['name']}.yaml")
+    campaign.write_files(campaign.tree_files(tree), folder)
+    return bd.load_description(folder / "robots" / f"{tree['name']}.yaml")
 
 
-@pytest.mark.parametrize("robot", ["borinot", "borinot_platform", "tree", "campaign_tree_s104_0", "campaign_tree_s104_2"])
+@pytest.mark.parametrize("robot", ["borinot", "borinot_platform", "tree",
+                                   "campaign_tree_s104_0", "campaign_tree_s104_2"])
 def test_algorithms_match_pinocchio(robot, request, tmp_path):
     if robot.startswith("campaign_tree"):
         seed, j = map(int, robot.removeprefix("campaign_tree_s").split("_"))

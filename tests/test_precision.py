@@ -30,6 +30,15 @@ def _dot_precisions(jaxpr) -> list:
     return found
 
 
+def _assert_all_highest(jaxpr):
+    """Every dot_general of ``jaxpr`` (there are more than 10: the dynamics and the sweeps) is HIGHEST."""
+    precisions = _dot_precisions(jaxpr)
+    assert len(precisions) > 10  # the dynamics and the sweeps do hold matrix products
+    highest = (jax.lax.Precision.HIGHEST, jax.lax.Precision.HIGHEST)
+    wrong = [p for p in precisions if p != highest]
+    assert not wrong, f"{len(wrong)} of {len(precisions)} products at {set(map(str, wrong))}"
+
+
 def _float32(tree):
     return jax.tree_util.tree_map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a, tree)
 
@@ -40,11 +49,7 @@ def test_every_product_of_a_float32_solve_is_full_precision(borinot, user_defaul
     solver = solvers.BoxFDDP(max_iter=3)
     with jax.default_matmul_precision(user_default):
         jaxpr = jax.make_jaxpr(lambda p, xs, us: _fddp.run(p, solver, xs, us))(problem, xs, us).jaxpr
-    precisions = _dot_precisions(jaxpr)
-    assert len(precisions) > 10  # the dynamics and the sweeps do hold matrix products
-    highest = (jax.lax.Precision.HIGHEST, jax.lax.Precision.HIGHEST)
-    wrong = [p for p in precisions if p != highest]
-    assert not wrong, f"{len(wrong)} of {len(precisions)} products at {set(map(str, wrong))}"
+    _assert_all_highest(jaxpr)
 
 
 def test_every_product_of_the_pool_program_is_full_precision(borinot):
@@ -59,8 +64,4 @@ def test_every_product_of_the_pool_program_is_full_precision(borinot):
         empty = _pool._empty_pool(*batch[:1], solver, *batch[1:], width=2, is_feasible=False)
         advance = lambda p, xs, us, pool: _pool._advance(p, solver, xs, us, pool, chunk=3, is_feasible=False)  # noqa: E731
         jaxpr = jax.make_jaxpr(advance)(*batch, empty).jaxpr
-    precisions = _dot_precisions(jaxpr)
-    assert len(precisions) > 10
-    highest = (jax.lax.Precision.HIGHEST, jax.lax.Precision.HIGHEST)
-    wrong = [p for p in precisions if p != highest]
-    assert not wrong, f"{len(wrong)} of {len(precisions)} products at {set(map(str, wrong))}"
+    _assert_all_highest(jaxpr)

@@ -415,8 +415,17 @@ def _ours_status(code: int) -> str:
         else f"failed:{Status(code).name.lower()}"
 
 
-def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: dict, th_stop: float = TH_STOP) -> dict:
-    import crocoddyl
+def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: dict, th_stop: float = TH_STOP,
+                  croc_row: dict | None = None, solver_options: dict | None = None) -> dict:
+    """Both solvers on one mission file: a row of the campaign's table.
+
+    ``croc_row``: a row of an earlier run of the same mission (``--reuse-croc``): its Crocoddyl
+    columns are kept instead of solving again, except where our cost is not the earlier one
+    bit for bit (the problem changed since, e.g. its hover controls) or ours does not converge
+    and Crocoddyl did (solved again: a check that they reproduce, and ``reg_croc``).
+    ``solver_options``: our solver's settings beyond the campaign's (a variant of ours against
+    the same Crocoddyl runs: with them, ``croc_row`` is always kept).
+    """
     import jax
     import numpy as np
 
@@ -429,7 +438,7 @@ def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: di
     mission = compile_mission(spec, bucket=BUCKET)
     build_s = time.perf_counter() - t
     assert mission.problem.horizon == meta["horizon"], (mission.problem.horizon, meta)
-    solver = solvers.BoxFDDP(max_iter=max_iter, th_stop=th_stop)
+    solver = solvers.BoxFDDP(max_iter=max_iter, th_stop=th_stop, **(solver_options or {}))
 
     def ours():
         t = time.perf_counter()
@@ -443,19 +452,52 @@ def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: di
         sol, t_again = ours()
         compiled_structures[key] = {"compile_s": t_ours - t_again, "first_call_s": t_ours}
         t_ours = t_again
+    last = max(int(sol.iterations) - 1, 0)
     row.update(status_ours=_ours_status(int(sol.status)), cost_ours=float(sol.cost),
                iterations_ours=int(sol.iterations), gap_ours=float(sol.gap),
-               bound_violation_ours=float(sol.bound_violation), time_ours_s=t_ours, build_ours_s=build_s)
+               bound_violation_ours=float(sol.bound_violation), time_ours_s=t_ours, build_ours_s=build_s,
+               reg_ours=float(sol.log.reg[last]))
 
     t = time.perf_counter()
     problem, xs0, us0 = crocoddyl_problem(spec, mission=mission)
-    row["build_croc_s"] = time.perf_counter() - t
+    build_croc_s = time.perf_counter() - t
     xs_o, us_o = mission.trim(sol.xs, sol.us)
     try:
         row["cost_ours_in_croc"] = float(problem.calc([np.asarray(x, float) for x in xs_o],
                                                       [np.asarray(u, float) for u in us_o]))
     except Exception:  # noqa: BLE001
         row["cost_ours_in_croc"] = None
+    target = np.asarray(meta["target_m"], float)
+    row["final_error_ours_m"] = float(np.linalg.norm(np.asarray(xs_o[-1][:3], float) - target))
+    if croc_row is not None:  # the same mission, the same iterates of ours (else: its problem changed since)
+        row["ours_reproduced"] = row["cost_ours"] == croc_row["cost_ours"]
+    resolve = croc_row is None or (not solver_options and (not row["ours_reproduced"] or (
+        croc_row["status_croc"] == "converged" and row["status_ours"] != "converged")))
+    if resolve:
+        row["build_croc_s"] = build_croc_s
+        row.update(_solve_croc(problem, xs0, us0, max_iter, th_stop, target))
+        if croc_row is not None:
+            row["croc_reproduced"] = row["cost_croc"] == croc_row["cost_croc"]
+    else:
+        row.update({k: croc_row.get(k) for k in CROC_COLUMNS})
+    cost_c = row["cost_croc"]
+    row["cost_ratio"] = row["cost_ours"] / cost_c if cost_c and math.isfinite(cost_c) else None
+    row["time_ratio"] = t_ours / row["time_croc_s"]
+    row["iteration_ratio"] = row["iterations_ours"] / max(1, row["iterations_croc"])
+    return row
+
+
+#: a row's Crocoddyl columns (what ``--reuse-croc`` keeps)
+CROC_COLUMNS = ("status_croc", "cost_croc", "iterations_croc", "gap_croc", "error_croc", "time_croc_s", "reg_croc",
+                "final_error_croc_m", "build_croc_s")
+
+
+def _solve_croc(problem, xs0, us0, max_iter: int, th_stop: float, target) -> dict:
+    """Crocoddyl's columns of a row (``reg_croc``: its ``preg`` after the solve: within a factor
+    ``reg_factor`` of the regularization its last direction was computed with)."""
+    import crocoddyl
+    import numpy as np
+
     croc = crocoddyl.SolverBoxFDDP(problem)
     croc.th_stop = th_stop
     t = time.perf_counter()
@@ -464,18 +506,12 @@ def solve_problem(path: Path, meta: dict, max_iter: int, compiled_structures: di
         error = None
     except Exception as err:  # noqa: BLE001 (Crocoddyl raises on a diverging forward pass)
         converged, error = False, repr(err)[:200]
-    row["time_croc_s"] = time.perf_counter() - t
+    elapsed = time.perf_counter() - t
     cost_c = float(croc.cost) if error is None else float("nan")
-    row.update(status_croc=_croc_status(converged, int(croc.iter), max_iter, cost_c), cost_croc=cost_c,
-               iterations_croc=int(croc.iter), gap_croc=float(croc.ffeas) if hasattr(croc, "ffeas") else None,
-               error_croc=error)
-    target = np.asarray(meta["target_m"], float)
-    row["final_error_ours_m"] = float(np.linalg.norm(np.asarray(xs_o[-1][:3], float) - target))
-    row["final_error_croc_m"] = float(np.linalg.norm(np.asarray(croc.xs[-1][:3], float) - target))
-    row["cost_ratio"] = row["cost_ours"] / cost_c if cost_c and math.isfinite(cost_c) else None
-    row["time_ratio"] = t_ours / row["time_croc_s"]
-    row["iteration_ratio"] = row["iterations_ours"] / max(1, row["iterations_croc"])
-    return row
+    return dict(status_croc=_croc_status(converged, int(croc.iter), max_iter, cost_c), cost_croc=cost_c,
+                iterations_croc=int(croc.iter), gap_croc=float(croc.ffeas) if hasattr(croc, "ffeas") else None,
+                error_croc=error, time_croc_s=elapsed, reg_croc=float(croc.preg),
+                final_error_croc_m=float(np.linalg.norm(np.asarray(croc.xs[-1][:3], float) - target)))
 
 
 # ---------------------------------------------------------------------------------------
@@ -502,6 +538,10 @@ def summarize(rows: list[dict]) -> list[dict]:
             outs = [_outcome(r[f"status_{side}"]) for r in rs]
             s[f"conv_{side}"], s[f"maxit_{side}"], s[f"fail_{side}"] = (
                 outs.count("converged"), outs.count("max_iterations"), outs.count("failed"))
+        s["stalled_ours"] = sum(r["status_ours"] == "failed:stalled" for r in rs)
+        # Crocoddyl has no re-check: a claim after its preg climbed past our reg_recheck (1e3;
+        # preg >= 1e4 after the solve, within a reg_factor of the claim's) certifies nothing
+        s["croc_damped"] = sum(r["status_croc"] == "converged" and (r.get("reg_croc") or 0.0) >= 1e4 for r in rs)
         both = [r for r in rs if r["status_ours"] == "converged" and r["status_croc"] == "converged"]
         s["both_conv"] = len(both)
         if both:
@@ -522,7 +562,8 @@ def summarize(rows: list[dict]) -> list[dict]:
 
 COLUMNS = [("set", "set", "s"), ("problems", "n", "d"), ("conv_ours", "conv", "d"), ("maxit_ours", "maxit", "d"),
            ("fail_ours", "fail", "d"), ("conv_croc", "c.conv", "d"), ("maxit_croc", "c.maxit", "d"),
-           ("fail_croc", "c.fail", "d"), ("both_conv", "both", "d"), ("cost_med", "J med", ".6f"),
+           ("fail_croc", "c.fail", "d"), ("stalled_ours", "stalled", "d"), ("croc_damped", "c.damped", "d"),
+           ("both_conv", "both", "d"), ("cost_med", "J med", ".6f"),
            ("cost_p99", "J p99", ".6f"), ("cost_worst", "J worst", ".6f"), ("cost_best", "J best", ".6f"),
            ("cost_worst_all", "J worst(all)", ".4g"),
            ("iter_med", "it med", ".2f"), ("time_med", "t med", ".3f"), ("time_med_all", "t med(all)", ".3f"),
@@ -581,6 +622,11 @@ def main(argv=None) -> None:
                     f"are drawn with {TH_STOP:g}; a tighter one tells a stop's resolution from a different optimum)")
     ap.add_argument("--only", default=None, help="a file of mission names: solve only those of the draw")
     ap.add_argument("--summarize", nargs="+", default=None, help="print the table of these JSONs (merged parts)")
+    ap.add_argument("--reuse-croc", nargs="+", default=None, help="earlier campaign JSONs of the same draw: keep "
+                    "their Crocoddyl columns (solve Crocoddyl again only where it converged and ours does not)")
+    ap.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
+                    help="a setting of our BoxFDDP beyond the campaign's (e.g. bound_feedback=false): a variant "
+                    "of ours; with --reuse-croc, Crocoddyl's columns are taken from those files as they are")
     args = ap.parse_args(argv)
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -623,6 +669,10 @@ def main(argv=None) -> None:
     order = sorted(range(len(problems)), key=lambda k: (used.index(problems[k]["meta"]["structure"]), k))
     from borinot_jax._validate import ConfigError
 
+    solver_options = dict(_solver_option(o) for o in args.solver_option)
+    earlier = {}
+    for f in args.reuse_croc or ():
+        earlier.update({r["name"]: r for r in json.loads(Path(f).read_text())["rows"]})
     rows, compile_info, refused = [], {}, []
     started = time.perf_counter()
     for done, k in enumerate(order, 1):
@@ -631,7 +681,9 @@ def main(argv=None) -> None:
         if fresh:
             print(f"[{meta['structure']}] compiling our solver (first problem)...", flush=True)
         try:
-            row = solve_problem(paths[k], meta, args.max_iter, compile_info, args.th_stop)
+            row = solve_problem(paths[k], meta, args.max_iter, compile_info, args.th_stop,
+                                croc_row=earlier.get(meta["name"]) if args.reuse_croc else None,
+                                solver_options=solver_options)
         except ConfigError as err:  # the mission validator refused the drawn mission: counted, not solved
             refused.append({**meta, "mission_file": str(paths[k]), "error": str(err)[:400]})
             print(f"{done:4d}/{len(order)} #{meta['index']:<5d} {meta['structure']:9s} refused by the mission "
@@ -662,6 +714,22 @@ def main(argv=None) -> None:
           + ", ".join(f"#{r['index']} ({r['status_ours']}/{r['status_croc']}, J ratio "
                       f"{'-' if r['cost_ratio'] is None else format(r['cost_ratio'], '.4g')})" for r in worst))
     _common.write_json("campaign", _payload(args, rows, compile_info, table, refused), out=str(out))
+
+
+def _solver_option(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` -> (key, value): true/false, an int, a float, else the string."""
+    key, sep, value = text.partition("=")
+    if not sep:
+        raise SystemExit(f"--solver-option: expected KEY=VALUE, got {text!r}")
+    low = value.strip().lower()
+    if low in ("true", "false"):
+        return key.strip(), low == "true"
+    for kind in (int, float):
+        try:
+            return key.strip(), kind(value)
+        except ValueError:
+            pass
+    return key.strip(), value
 
 
 def _payload(args, rows, compile_info, table, refused=()) -> dict:

@@ -34,6 +34,27 @@ class Integrator(enum.StrEnum):
     RK4 = "rk4"
 
 
+class BoundFeedback(enum.StrEnum):
+    """Feedback of the free controls that sit on their bound (``solvers.FDDP.bound_feedback``).
+
+    ``keep``: Crocoddyl's gains (the feedback row stays, so ``K dx`` may push the control
+    outward, into a clamp the model does not see). ``drop``: no feedback on them (the model
+    then matches the clamped rollout to first order). ``on_stall``: Crocoddyl's gains until a
+    damped stop the re-check cannot improve, then ``drop`` for the rest of the solve.
+    """
+
+    KEEP = "keep"
+    DROP = "drop"
+    ON_STALL = "on_stall"
+
+    @classmethod
+    def of(cls, value) -> BoundFeedback:
+        """A member from its spelling, or from a bool (True: keep, False: drop)."""
+        if isinstance(value, bool):
+            return cls.KEEP if value else cls.DROP
+        return parse(cls, value)
+
+
 class ContactType(enum.StrEnum):
     """A rigid contact: ``point`` (the frame's origin is held, 3 rows) or ``placement`` (the
     frame, 6 rows)."""

@@ -347,6 +347,10 @@ def _failure_hint(status, saturation: str | None) -> str | None:
         return saturation
     if status == solvers.Status.MAX_ITERATIONS:
         return "hint: raise --max-iter, or warm-start the mission (initial_guess)"
+    if status == solvers.Status.STALLED:
+        return ("hint: the solver found no descent from this trajectory (it is not a proven optimum): "
+                "warm-start the mission from another guess (initial_guess), or lengthen the stage "
+                "whose controls sit on their bounds")
     return None
 
 

@@ -11,16 +11,19 @@ check: defects and bounds). ``campaign_s1_00002`` is the false convergence the c
 ``campaign_s100_00042`` the re-check's cycle that fix first had (at the optimum the undamped
 line search accepts nothing, the damped stop holds again: re-checked until max_iter, where
 Crocoddyl converges in 57 iterations to the same cost). Its damped stops sit at reg 1e-4 to
-1e-2, below today's ``reg_recheck`` (1e3): the cycle rule is exercised by solving it again
-with the threshold at 1e-6, where it was found."""
+1e-2, below today's ``reg_recheck`` (1e3): the cycle rule (a second damped claim ends the
+solve ``STALLED``) is exercised by solving it again with the threshold at 1e-6, where it was
+found."""
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
 
 import crocoddyl
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -41,19 +44,23 @@ KNOWN_EXCEPTIONS = {
     "campaign_s100_00382": "both converge, ours at J = 904 where Crocoddyl reaches 7.1 from an initial cost "
                            "of 8.4e4: the two iterate paths part in the first iterations (line searches cut "
                            "to 1/32); the same with or without the damped-stop re-check",
-    "campaign_s102_00058": "both converge, ours at J = 16764 (reg 1e8, the re-check's second damped claim) where "
-                           "Crocoddyl reaches 15.77: not a stationary point (Crocoddyl started from ours descends "
-                           "to 15383 in 81 iterations); from it every rollout at alpha >= 2^-9 diverges (feedback "
-                           "gains ~700, 144 of 776 thrusts at their upper bound), Crocoddyl's too at alpha >= 1/32",
+    "campaign_s102_00058": "ours STALLED at J = 16764 (the re-check's second damped claim, reg 1e8; "
+                           "'converged' before the STALLED status) where Crocoddyl converges at 15.77: from that "
+                           "point no step length 1..2^-9 is accepted at any regularization with the exact box-QP "
+                           "gains, ours or Crocoddyl's (equal gains and trial costs): 144 thrusts on their upper "
+                           "bound, the feedback pushes them outward and the clamped rollout falls short of the "
+                           "model (dV / dVexp = -0.4 at reg >= 1e3, 1.0 without clamping). Crocoddyl escapes "
+                           "from it only through an inexact box-QP (warm-started at -x of the previous solve)",
     "campaign_s100_00353": "ours ends LINE_SEARCH_FAILED at J = 2.4e5 (reg 1e5) where Crocoddyl converges at "
                            "J = 34: initial cost 5.7e5, backward passes fail at the first regularizations",
 }
 
 
-def _case(path):
-    reason = KNOWN_EXCEPTIONS.get(path.stem)
+def _case(path, bound_feedback=True):
+    reason = KNOWN_EXCEPTIONS.get(path.stem) if bound_feedback else None
     marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-    return pytest.param(path, id=path.stem, marks=marks)
+    name = path.stem if bound_feedback else f"{path.stem}-no_bound_feedback"
+    return pytest.param(path, bound_feedback, id=name, marks=marks)
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
@@ -66,11 +73,13 @@ def test_known_exceptions_are_in_the_set():
     assert set(KNOWN_EXCEPTIONS) <= {p.stem for p in MISSIONS}
 
 
-@pytest.mark.parametrize("path", [_case(p) for p in MISSIONS])
-def test_a_campaign_mission_solves_what_crocoddyl_solves(path):
+@pytest.mark.parametrize("path, bound_feedback", [_case(p) for p in MISSIONS] + [_case(p, False) for p in MISSIONS])
+def test_a_campaign_mission_solves_what_crocoddyl_solves(path, bound_feedback):
+    """Both gain rules: Crocoddyl's (the default) and ``bound_feedback=False`` (no feedback on
+    the free controls that sit on their bound), which solves the known exceptions too."""
     spec = load_mission(path)
     mission = compile_mission(spec, bucket=campaign.BUCKET)  # the campaign's padded structure
-    solver = make_solver(spec)
+    solver = make_solver(spec).replace(bound_feedback=bound_feedback)
     assert solver.th_stop == campaign.TH_STOP
     sol = solvers.solve(mission.problem, solver, mission.xs_init, mission.us_init)
 
@@ -93,16 +102,73 @@ def test_a_campaign_mission_solves_what_crocoddyl_solves(path):
         assert float(sol.gap) <= 1e-8 and float(sol.bound_violation) <= 1e-8
 
 
-def test_a_damped_stop_that_the_recheck_cannot_improve_stands():
-    """The second rule of the re-check (fddp module docstring, 5): with reg_recheck = 1e-6 the
+def test_a_damped_stop_that_the_recheck_cannot_improve_ends_stalled():
+    """The re-check's second damped claim (fddp module docstring, 5): with reg_recheck = 1e-6 the
     claims of ``campaign_s100_00042`` at reg 1e-2 are re-checked, the undamped line search
-    accepts nothing, and the next damped claim must stand (before the rule: MAX_ITERATIONS
+    accepts nothing, and the next damped claim ends the solve ``STALLED``: not ``CONVERGED``
+    (a damped claim certifies nothing, even at this optimum: the default threshold converges
+    to the same cost) and not a cycle of re-checks to max_iter (before the rule: MAX_ITERATIONS
     at 200, the cost unchanged since the first claim)."""
     path = next(p for p in MISSIONS if p.stem == "campaign_s100_00042")
     spec = load_mission(path)
     mission = compile_mission(spec, bucket=campaign.BUCKET)
     default = solvers.solve(mission.problem, make_solver(spec), mission.xs_init, mission.us_init)
     strict = solvers.solve(mission.problem, make_solver(spec).replace(reg_recheck=1e-6), mission.xs_init, mission.us_init)
-    assert int(default.status) == int(strict.status) == solvers.Status.CONVERGED, solvers.Status(int(strict.status))
+    assert int(default.status) == solvers.Status.CONVERGED
+    assert int(strict.status) == solvers.Status.STALLED, solvers.Status(int(strict.status))
     assert int(strict.iterations) < spec.max_iter
-    assert float(strict.cost) <= float(default.cost) * (1 + 1e-6)
+    last = int(strict.iterations) - 1
+    assert float(strict.log.reg[last]) > 1e-6 and float(strict.log.stop[last]) < make_solver(spec).th_stop
+    assert float(strict.cost) == pytest.approx(float(default.cost), rel=1e-6)
+    assert not bool(strict.converged) and "stalled" in strict.describe()
+
+
+def _stall_point():
+    """``campaign_s102_00058``'s mission, its padded problem, and the point where ours stalled."""
+    path = next(p for p in MISSIONS if p.stem == "campaign_s102_00058")
+    spec = load_mission(path)
+    mission = compile_mission(spec, bucket=campaign.BUCKET)
+    data = json.loads(path.with_name(path.stem + "_stall.json").read_text())
+    return spec, mission, jnp.asarray(data["xs"]), jnp.asarray(data["us"])
+
+
+@pytest.mark.parametrize("reg", [1e3, 1e8])
+def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollout_does_not_give(reg):
+    """Why ``campaign_s102_00058`` stalls (fddp module docstring, 5). At the saved point
+    (J = 16764, 144 thrusts on their upper bound) our default gains are Crocoddyl's (its own
+    backward pass, up to its sign convention) and so are the trial costs (its ``tryStep``): the
+    model promises a decrease, and the clamped rollout *raises* the cost at a step of 2^-9,
+    because the feedback pushes free controls that sit on their bound outward. Without that
+    feedback (``bound_feedback=False``) the model and the rollout agree to a few per cent, and
+    the line search accepts the step."""
+    from borinot_jax.solvers._forward import forward_pass
+    from borinot_jax.solvers._riccati import backward_pass, linearize
+
+    spec, mission, xs, us = _stall_point()
+    P = mission.problem
+    lin = linearize(P, xs, us)
+    assert float(lin.cost) == pytest.approx(16764.481, rel=1e-6)
+    fs = jnp.zeros_like(lin.fs)
+    timed = np.asarray(P.dt > 0)
+    alpha = 2.0 ** -9
+    ratios = {}
+    for bound_feedback in (True, False):
+        bw = backward_pass(lin, fs, P.u_lb - us, P.u_ub - us, reg, 10, timed=P.dt > 0, bound_feedback=bound_feedback)
+        trial = forward_pass(P, xs, us, bw.k, bw.K, fs, bw.Vxx, alpha, True, True)
+        expected = alpha * float(bw.dg_u + 0.5 * alpha * bw.dq_u)
+        ratios[bound_feedback] = (float(lin.cost) - float(trial.cost)) / expected
+        if bound_feedback:  # against Crocoddyl's SolverBoxFDDP at the same point and regularization
+            problem, _, _ = crocoddyl_problem(spec, mission=mission)
+            croc = crocoddyl.SolverBoxFDDP(problem)
+            xt, ut = mission.trim(xs, us)
+            croc.setCandidate([np.asarray(x, float) for x in xt], [np.asarray(u, float) for u in ut], True)
+            croc.calcDiff()
+            croc.preg = croc.dreg = reg
+            croc.backwardPass()
+            np.testing.assert_allclose(np.asarray(bw.k)[timed], -np.array(croc.k), atol=1e-8)
+            np.testing.assert_allclose(np.asarray(bw.K)[timed], -np.array(croc.K), atol=1e-7)
+            dV_croc = croc.tryStep(alpha)
+            assert dV_croc == pytest.approx(float(lin.cost) - float(trial.cost), rel=1e-6)
+    assert ratios[True] < 0.0, ratios  # an ascent where the model promised a descent
+    assert ratios[False] == pytest.approx(1.0, abs=0.05), ratios
+    assert ratios[False] > make_solver(spec).th_acceptstep

@@ -486,3 +486,15 @@ def test_an_unreachable_waypoint_ends_not_converged_with_a_hint(tmp_path, capsys
     assert code == cli.EXIT_NOT_CONVERGED and summary["status"] != "converged", summary["status"]
     assert "hint: a rotor thrust is at its bound on" in captured.err, captured.err[-1500:]
     assert "Traceback" not in captured.err
+
+
+def test_a_stalled_solve_gets_a_hint_unless_the_saturation_one_applies():
+    """A stalled solve (a damped stop the re-check could not improve) says what to try; the
+    saturation hint, when the controls sit on their bounds, comes first."""
+    from borinot_jax import solvers
+
+    stalled = cli._failure_hint(solvers.Status.STALLED, None)
+    assert stalled and "not a proven optimum" in stalled and "initial_guess" in stalled
+    assert cli._failure_hint(solvers.Status.STALLED, "hint: saturated") == "hint: saturated"
+    assert cli._failure_hint(solvers.Status.CONVERGED, "hint: saturated") is None
+    assert solvers.Status.STALLED.message.startswith("stalled:")

@@ -379,3 +379,46 @@ def test_padding_is_neutral(make):
     np.testing.assert_allclose(b.xs[pb.horizon + 1 :], jnp.broadcast_to(a.xs[-1], (7, 2)), rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(b.us[: pb.horizon], a.us, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(float(b.cost), float(a.cost), rtol=1e-12)
+
+
+def test_bound_feedback_off_changes_nothing_where_no_free_control_sits_on_a_bound():
+    """``bound_feedback=False`` only drops the feedback of free controls on their bound. With
+    none (the box-QP active inside the bounds' interior, us = 0 in [-0.3, 0.3]), its backward
+    pass is the default's to rounding: the closed-loop Hessian of any K, Qxx + K'Quu K + K'Qxu'
+    + Qxu K, equals the optimal-K shortcut Qxx + Qxu K."""
+    from borinot_jax.solvers._riccati import backward_pass, linearize
+
+    pb = lqr_problem(seed=11, bounds=0.3)
+    xs, us = solvers.default_guess(pb)
+    lin = linearize(pb, xs, us)
+    fs = jnp.zeros_like(lin.fs)
+    passes = [backward_pass(lin, fs, pb.u_lb - us, pb.u_ub - us, 1e-6, 10, bound_feedback=b) for b in (True, False)]
+    assert not bool(jnp.all(passes[0].free)), "the test needs the box-QP to clamp"
+    for a, b in zip(jax.tree_util.tree_leaves(passes[0]), jax.tree_util.tree_leaves(passes[1]), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_bound_feedback_off_reaches_the_same_box_constrained_optimum(seed):
+    """A convex box-constrained LQR has one optimum: both gain rules reach it (iterates that
+    sit on the bounds, free ones among them, from the second iteration on)."""
+    pb = lqr_problem(seed=10 + seed, bounds=0.3)
+    ref = solvers.solve(pb, solvers.BoxFDDP(max_iter=100))
+    off = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback=False))
+    assert int(ref.status) == int(off.status) == solvers.Status.CONVERGED
+    assert float(jnp.max(jnp.abs(off.us))) >= 0.3 - 1e-9, "the test needs active bounds"
+    np.testing.assert_allclose(off.cost, ref.cost, rtol=1e-9)
+    np.testing.assert_allclose(off.us, ref.us, atol=1e-5)
+
+
+@pytest.mark.parametrize("make", [lambda: lqr_problem(seed=11, bounds=0.3),
+                                  lambda: pendulum_problem().replace(x0=jnp.array([2.5, 0.0]))], ids=["lqr", "pendulum"])
+def test_bound_feedback_on_stall_is_crocoddyls_solver_until_a_stall(make):
+    """``on_stall`` computes both gain rules and selects Crocoddyl's until the solve would end
+    STALLED: where it does not, every iterate is the default's bit for bit."""
+    pb = make()
+    keep = solvers.solve(pb, solvers.BoxFDDP(max_iter=200))
+    on_stall = solvers.solve(pb, solvers.BoxFDDP(max_iter=200, bound_feedback="on_stall"))
+    assert int(keep.status) == solvers.Status.CONVERGED
+    for a, b in zip(jax.tree_util.tree_leaves(keep), jax.tree_util.tree_leaves(on_stall), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -20,6 +20,7 @@ class Status(enum.IntEnum):
     BACKWARD_PASS_FAILED = 4
     INTERRUPTED = 5  # only from the host-driven loop (solve_with_progress): Ctrl-C
     INFEASIBLE = 6  # the stop criterion held, the final check of the trajectory did not
+    STALLED = 7  # the stop held only under heavy damping, and an undamped re-check found no step
 
     @property
     def message(self) -> str:
@@ -35,6 +36,11 @@ _MESSAGES = {
     Status.INTERRUPTED: "interrupted (Ctrl-C): the result is the last completed iterate",
     Status.INFEASIBLE: ("the stopping criterion held, but the final trajectory does not satisfy the dynamics "
                         "(max defect above th_gap) or the control bounds: not a solution"),
+    Status.STALLED: ("stalled: the expected improvement fell below th_stop only under heavy regularization "
+                     "(reg > reg_recheck), where every direction is short, and the re-check from reg_min "
+                     "found no acceptable step at any regularization: not a proven optimum (typically "
+                     "controls on their bounds whose feedback pushes them outward, so the quadratic model "
+                     "predicts a descent no rollout realizes)"),
 }
 
 

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import linalg
-from .._choices import parse
+from .._choices import BoundFeedback, parse
 from .._cpu import tracing_for_cpu
 from .._struct import struct
 from ..costs.derivatives import CostDerivatives, Hessian, node_cost_derivatives, terminal_cost_derivatives
@@ -131,7 +131,7 @@ class BackwardPass:
 
 def backward_pass(
     lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int, qp_fixed: bool = False, timed=None,
-    unroll: int = 1, branch_free: bool = False,
+    unroll: int = 1, branch_free: bool = False, bound_feedback=BoundFeedback.KEEP, dropped=None,
 ) -> BackwardPass:
     """Riccati recursion with projected-Newton box-QP gains.
 
@@ -148,7 +148,20 @@ def backward_pass(
       branch_free: compute both the unconstrained and the box-QP gains and select, instead
         of a ``lax.cond`` (on a GPU a conditional reads its predicate on the host: a
         synchronisation per node).
+      bound_feedback: :class:`~borinot_jax._choices.BoundFeedback`. ``keep``: Crocoddyl's
+        gains: a control the box-QP leaves free keeps its feedback row even where it sits on
+        its bound, so the rollout's ``K dx`` can push it outward, into the clamp the model does
+        not see (its first-order term is then wrong: ``campaign_s102_00058``,
+        benchmarks/RESULTS.md). ``drop``: such controls get no feedback (the feedback is
+        re-solved on the other free controls). ``Vx = Qx + K'Qu`` is the closed-loop costate
+        of any K (first-order exact for the rollout, which now clamps nothing to first
+        order), and ``Vxx = Qxx + K'Quu K + K'Qxu' + Qxu K`` the closed-loop Hessian of any K
+        (the optimal-K shortcut ``Qxx + Qxu K`` no longer applies). ``on_stall``: both, and
+        the traced bool ``dropped`` selects (``keep``'s values bit for bit while False).
     """
+    bound_feedback = BoundFeedback.of(bound_feedback)
+    if bound_feedback is BoundFeedback.ON_STALL and dropped is None:
+        raise ValueError("bound_feedback='on_stall' needs the traced flag dropped")
     c = lin.costs
     ndx = lin.Fx.shape[-1]
     eye_x = jnp.eye(ndx, dtype=lin.Fx.dtype)
@@ -191,8 +204,20 @@ def backward_pass(
         else:
             k, K, free = jax.lax.cond(inside, unconstrained, constrained)
         Qu_c = Qu * free
+        if bound_feedback is not BoundFeedback.KEEP:
+            on_bound = free & ((lb == 0.0) | (ub == 0.0))
+            w = (free & ~on_bound).astype(Quu.dtype)
+            L_fed = linalg.cholesky(Quu * (w[:, None] * w[None, :]) + jnp.diag(1.0 - w))
+            K_fed = -linalg.cho_solve(L_fed, Qxu.T * w[:, None])
+            Vxx_fed = (Qxx + linalg.small_matmul(K_fed.T, linalg.small_matmul(Quu, K_fed))
+                       + linalg.small_matmul(K_fed.T, Qxu.T) + linalg.small_matmul(Qxu, K_fed))
+        if bound_feedback is BoundFeedback.DROP:
+            K, Vxx_new = K_fed, Vxx_fed
+        else:
+            Vxx_new = Qxx + linalg.small_matmul(Qxu, K)
+            if bound_feedback is BoundFeedback.ON_STALL:
+                K, Vxx_new = jnp.where(dropped, K_fed, K), jnp.where(dropped, Vxx_fed, Vxx_new)
         Vx_new = Qx + K.T @ Qu_c
-        Vxx_new = Qxx + linalg.small_matmul(Qxu, K)
         Vxx_new = 0.5 * (Vxx_new + Vxx_new.T) + jnp.where(has_time, reg, 0.0) * eye_x
         Vx_new = Vx_new + Vxx_new @ f
         dg_k = -(Qu_c @ k)

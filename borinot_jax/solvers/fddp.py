@@ -19,15 +19,21 @@ Tassa et al. 2014, "Control-limited differential dynamic programming"):
 5. stop when the trajectory was feasible and |d0 + d1/2| < th_stop. A heavily damped
    direction is short, so its expected improvement is small anywhere (seen: a stop at
    reg = 1e6 with 66x Crocoddyl's cost, ``tests/test_campaign_regressions.py``). So a stop
-   claimed by an iteration that started above ``reg_recheck`` (1e3) is re-checked: the next
-   iteration starts at ``reg_min`` (Crocoddyl stops on the damped value). The next damped
-   claim stands if the cost fell by less than ``th_stop`` since the last one: at a numerical
-   optimum the undamped line search accepts nothing and the regularization climbs back
-   (else it is re-checked for ever). At or below ``reg_recheck`` a claim stands, as in
-   Crocoddyl. The threshold is measured, not derived: false claims were seen at 1e6 (and at
-   1e8 from a damped start, ``tests/test_solver_status.py``), genuine ones up to 1e-2; with
-   1e-6 the re-checks took 67 of 599 campaign missions to max_iter before the second rule
-   above, and with both rules still slowed the bundled ``jump_50`` past its 300 iterations.
+   claimed by an iteration that started above ``reg_recheck`` (1e3) certifies nothing by
+   itself: the next iteration starts at ``reg_min`` (Crocoddyl stops on the damped value).
+   ``CONVERGED`` is only ever a claim at or below ``reg_recheck``, as in Crocoddyl. When the
+   re-check makes no progress (the cost fell by less than th_stop before the next damped
+   claim: no step was accepted as the regularization climbed back), the solve ends
+   ``STALLED``, not converged and not in a cycle to max_iter. Seen in
+   ``campaign_s102_00058`` at J = 16764 (Crocoddyl reaches 15.8): from that point no step
+   length 1 ... 2^-9 is accepted at any regularization with the box-QP's exact gains,
+   Crocoddyl's or ours (equal gains and trial costs; at reg >= 1e3 no step down to 2^-22
+   even lowers the cost), because 144 thrusts sit on their upper bound and the feedback
+   pushes them outward, so the model's first-order term is one-sided. ``bound_feedback=
+   "drop"`` removes that feedback (an option, not Crocoddyl's algorithm; ``"on_stall"``
+   switches to it at the first stall instead of ending there). The threshold
+   is measured, not derived: false claims were seen at 1e6 (and at 1e8 from a damped start,
+   ``tests/test_solver_status.py``), genuine ones up to 1e-2.
 
 Failures are :class:`~borinot_jax.solvers.Status` codes in the solution, never exceptions.
 """
@@ -39,7 +45,7 @@ import enum
 import jax
 import jax.numpy as jnp
 
-from .._choices import parse
+from .._choices import BoundFeedback, parse
 from .._precision import full_float32
 from .._struct import static_field, struct
 from ..costs.derivatives import Hessian
@@ -71,8 +77,9 @@ class FDDP:
       th_stepdec, th_stepinc: step lengths that decrease / increase the regularization.
       reg_init, reg_min, reg_max, reg_factor: Levenberg regularization schedule.
       reg_recheck: a stop claimed by an iteration that started with more regularization
-        than this (and than reg_min) is re-checked by an iteration from reg_min (module
-        docstring, 5); at or below it a claim stands, as in Crocoddyl (1e3: measured).
+        than this (and than reg_min) is re-checked by an iteration from reg_min, and ends
+        ``STALLED`` if the re-check makes no progress (module docstring, 5); at or below it
+        a claim is ``CONVERGED``, as in Crocoddyl (1e3: measured).
       max_iter: iteration limit (static).
       box: enforce the control bounds (box-QP gains, clamped rollouts) (static).
       multiple_shooting: FDDP gap-closing rollouts (True) or DDP single shooting (static).
@@ -94,6 +101,11 @@ class FDDP:
       branch_free: the backward pass computes both the unconstrained and the box-QP gains at
         every node and selects, instead of branching (a GPU reads a branch's predicate on the
         host, a synchronisation per node; under ``vmap`` a branch is a select anyway) (static).
+      bound_feedback: :class:`~borinot_jax._choices.BoundFeedback` (or a bool: True keep,
+        False drop): the feedback of free controls that sit on their bound. ``"keep"``
+        (Crocoddyl's gains), ``"drop"`` (none: the quadratic model then matches the clamped
+        rollout to first order; ``_riccati.backward_pass``), or ``"on_stall"`` (keep until
+        the solve would end ``STALLED``, then drop from reg_min on) (static).
       th_gap: the final check's tolerance on the max dynamic defect and on a control's bound
         violation (traced); the check allows ``1000 eps (1 + max |x|)`` more for rounding
         (float32: 1.2e-4 (1 + max |x|)).
@@ -131,6 +143,7 @@ class FDDP:
     node_loop: NodeLoop = static_field(default=NodeLoop.AUTO)
     sweep_unroll: int = static_field(default=1)
     branch_free: bool = static_field(default=False)
+    bound_feedback: BoundFeedback = static_field(default=BoundFeedback.KEEP)
     unrolled: bool = static_field(default=False)
     verify: bool = static_field(default=True)
     verbose: bool = static_field(default=False)
@@ -139,6 +152,7 @@ class FDDP:
         object.__setattr__(self, "line_search", parse(LineSearch, self.line_search))
         object.__setattr__(self, "hessian", parse(Hessian, self.hessian))
         object.__setattr__(self, "node_loop", parse(NodeLoop, self.node_loop))
+        object.__setattr__(self, "bound_feedback", BoundFeedback.of(self.bound_feedback))
         if isinstance(self.sweep_unroll, bool) or not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
 
@@ -182,6 +196,7 @@ class SolverState:
     stop: jax.Array
     unproven: jax.Array  # the last iteration's stop was computed under damping and not yet re-checked
     claim_cost: jax.Array  # the cost at the last stop claimed under damping (inf: none yet)
+    dropped: jax.Array  # bound_feedback "on_stall": the feedback on bounds was dropped after a stall
     iteration: jax.Array
     status: jax.Array
     # logging
@@ -198,7 +213,8 @@ def _direction(problem: Problem, solver: FDDP, s: SolverState, lin: Linearizatio
 
     def attempt(reg):
         return backward_pass(lin, fs, du_lb, du_ub, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled,
-                             problem.dt > 0, unroll=solver.sweep_unroll, branch_free=solver.branch_free)
+                             problem.dt > 0, unroll=solver.sweep_unroll, branch_free=solver.branch_free,
+                             bound_feedback=solver.bound_feedback, dropped=s.dropped)
 
     if solver.unrolled:
         return s.reg, attempt(s.reg)
@@ -313,7 +329,7 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     reg_after = jnp.where(increase, jnp.minimum(reg * solver.reg_factor, solver.reg_max), reg_after)
     stop = jnp.abs(d0 + 0.5 * d1)
     # A stop under damping is re-checked by an iteration from reg_min (module docstring, 5);
-    # it stands when the re-check gained less than th_stop since the previous damped claim.
+    # when the re-check gained less than th_stop since the previous damped claim, it stalled.
     claim = was_feasible & (stop < solver.th_stop)
     damped = s.reg > jnp.maximum(solver.reg_recheck, solver.reg_min)
     rechecked = s.claim_cost - s.cost < solver.th_stop
@@ -321,9 +337,19 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
     reg_after = jnp.where(claim & unproven, jnp.asarray(solver.reg_min, reg_after.dtype), reg_after)
     claim_cost = jnp.where(claim & damped, s.cost, s.claim_cost)
 
+    stalled = claim & damped & rechecked
+    dropped = s.dropped
+    if solver.bound_feedback is BoundFeedback.ON_STALL:  # the first stall: on from reg_min without feedback on bounds
+        escape = stalled & ~s.dropped
+        stalled = stalled & s.dropped
+        reg_after = jnp.where(escape, jnp.asarray(solver.reg_min, reg_after.dtype), reg_after)
+        claim_cost = jnp.where(escape, jnp.inf, claim_cost)
+        dropped = s.dropped | escape
+
     status = jnp.asarray(RUNNING)
     status = jnp.where(increase & (reg_after >= solver.reg_max), Status.LINE_SEARCH_FAILED, status)
-    status = jnp.where(claim & ~unproven, Status.CONVERGED, status)
+    status = jnp.where(claim & ~damped, Status.CONVERGED, status)
+    status = jnp.where(stalled, Status.STALLED, status)
     status = jnp.where(~bw.ok, Status.BACKWARD_PASS_FAILED, status)
     status = jnp.where(~finite, Status.NONFINITE, status)
     failed = ~finite | ~bw.ok
@@ -343,6 +369,7 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
         xs=keep(xs, s.xs), us=keep(us, s.us), k=keep(bw.k, s.k), K=keep(bw.K, s.K), lin=lin,
         recalc=ok & ~failed, is_feasible=keep(is_feasible, s.is_feasible), was_feasible=keep(was_feasible, s.was_feasible),
         reg=keep(reg_after, s.reg), cost=keep(new_cost, s.cost), stop=stop, unproven=unproven, claim_cost=claim_cost,
+        dropped=dropped,
         iteration=i + 1, status=status, log=log,
     )
 
@@ -358,7 +385,7 @@ def initial_state(problem: Problem, solver: FDDP, xs, us, is_feasible) -> Solver
         xs=xs, us=us, k=jnp.zeros((N, nu), dtype), K=jnp.zeros((N, nu, ndx), dtype), lin=lin,
         recalc=jnp.asarray(True), is_feasible=jnp.asarray(is_feasible), was_feasible=jnp.asarray(False),
         reg=jnp.asarray(solver.reg_init, dtype), cost=lin.cost, stop=jnp.asarray(jnp.inf, dtype),
-        unproven=jnp.asarray(False), claim_cost=jnp.asarray(jnp.inf, dtype), iteration=jnp.asarray(0), status=jnp.asarray(RUNNING), log=IterationLog.empty(solver.max_iter, dtype),
+        unproven=jnp.asarray(False), claim_cost=jnp.asarray(jnp.inf, dtype), dropped=jnp.asarray(False), iteration=jnp.asarray(0), status=jnp.asarray(RUNNING), log=IterationLog.empty(solver.max_iter, dtype),
     )
 
 

@@ -41,9 +41,9 @@ MISSIONS = sorted((Path(__file__).resolve().parent / "regression_missions").glob
 #: Campaign exceptions not solved yet (benchmarks/RESULTS.md, the campaign): the target fails on
 #: them today and the test says so (strict: it fails the day they are solved, to be moved out).
 KNOWN_EXCEPTIONS = {
-    "campaign_s100_00382": "both converge, ours at J = 904 where Crocoddyl reaches 7.1 from an initial cost "
-                           "of 8.4e4: the two iterate paths part in the first iterations (line searches cut "
-                           "to 1/32); the same with or without the damped-stop re-check",
+    "campaign_s100_00382": "ours STALLED at J = 904 ('converged' before the STALLED status) where Crocoddyl "
+                           "reaches 7.1 from an initial cost of 8.4e4: the two iterate paths part in the first "
+                           "iterations (line searches cut to 1/32); bound_feedback='drop' converges to 7.1138",
     "campaign_s102_00058": "ours STALLED at J = 16764 (the re-check's second damped claim, reg 1e8; "
                            "'converged' before the STALLED status) where Crocoddyl converges at 15.77: from that "
                            "point no step length 1..2^-9 is accepted at any regularization with the exact box-QP "

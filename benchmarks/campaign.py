@@ -623,7 +623,8 @@ def main(argv=None) -> None:
     ap.add_argument("--only", default=None, help="a file of mission names: solve only those of the draw")
     ap.add_argument("--summarize", nargs="+", default=None, help="print the table of these JSONs (merged parts)")
     ap.add_argument("--reuse-croc", nargs="+", default=None, help="earlier campaign JSONs of the same draw: keep "
-                    "their Crocoddyl columns (solve Crocoddyl again only where it converged and ours does not)")
+                    "their Crocoddyl columns (solved again where our cost differs from the earlier row's, or "
+                    "Crocoddyl converged and ours does not: rows record ours_reproduced / croc_reproduced)")
     ap.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
                     help="a setting of our BoxFDDP beyond the campaign's (e.g. bound_feedback=false): a variant "
                     "of ours; with --reuse-croc, Crocoddyl's columns are taken from those files as they are")

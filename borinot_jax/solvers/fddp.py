@@ -345,6 +345,7 @@ def iterate(problem: Problem, solver: FDDP, s: SolverState) -> SolverState:
         reg_after = jnp.where(escape, jnp.asarray(solver.reg_min, reg_after.dtype), reg_after)
         claim_cost = jnp.where(escape, jnp.inf, claim_cost)
         dropped = s.dropped | escape
+        unproven = unproven | escape  # finish() of a fixed-count loop must not call it converged
 
     status = jnp.asarray(RUNNING)
     status = jnp.where(increase & (reg_after >= solver.reg_max), Status.LINE_SEARCH_FAILED, status)

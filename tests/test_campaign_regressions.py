@@ -143,6 +143,7 @@ def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollo
     the line search accepts the step."""
     from borinot_jax.solvers._forward import forward_pass
     from borinot_jax.solvers._riccati import backward_pass, linearize
+    from borinot_jax.solvers.fddp import _improvement
 
     spec, mission, xs, us = _stall_point()
     P = mission.problem
@@ -155,7 +156,7 @@ def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollo
     for bound_feedback in (True, False):
         bw = backward_pass(lin, fs, P.u_lb - us, P.u_ub - us, reg, 10, timed=P.dt > 0, bound_feedback=bound_feedback)
         trial = forward_pass(P, xs, us, bw.k, bw.K, fs, bw.Vxx, alpha, True, True)
-        expected = alpha * float(bw.dg_u + 0.5 * alpha * bw.dq_u)
+        expected = float(_improvement(make_solver(spec), bw, trial, alpha)[2])  # the line search's dVexp
         ratios[bound_feedback] = (float(lin.cost) - float(trial.cost)) / expected
         if bound_feedback:  # against Crocoddyl's SolverBoxFDDP at the same point and regularization
             problem, _, _ = crocoddyl_problem(spec, mission=mission)

@@ -156,8 +156,10 @@ def backward_pass(
         re-solved on the other free controls). ``Vx = Qx + K'Qu`` is the closed-loop costate
         of any K (first-order exact for the rollout, which now clamps nothing to first
         order), and ``Vxx = Qxx + K'Quu K + K'Qxu' + Qxu K`` the closed-loop Hessian of any K
-        (the optimal-K shortcut ``Qxx + Qxu K`` no longer applies). ``on_stall``: both, and
-        the traced bool ``dropped`` selects (``keep``'s values bit for bit while False).
+        (the optimal-K shortcut ``Qxx + Qxu K`` no longer applies). ``on_stall``: the traced
+        bool ``dropped`` chooses between the two per node: a ``lax.cond`` (``keep``'s values
+        bit for bit while False: tests/test_solver_lqr.py), or with ``branch_free`` both and
+        a select (equal to rounding: XLA fuses the select's operands differently).
     """
     bound_feedback = BoundFeedback.of(bound_feedback)
     if bound_feedback is BoundFeedback.ON_STALL and dropped is None:
@@ -204,19 +206,26 @@ def backward_pass(
         else:
             k, K, free = jax.lax.cond(inside, unconstrained, constrained)
         Qu_c = Qu * free
-        if bound_feedback is not BoundFeedback.KEEP:
+
+        def kept():
+            return K, Qxx + linalg.small_matmul(Qxu, K)
+
+        def fed():  # no feedback on the free controls on their bound; the closed-loop Hessian of that K
             on_bound = free & ((lb == 0.0) | (ub == 0.0))
             w = (free & ~on_bound).astype(Quu.dtype)
             L_fed = linalg.cholesky(Quu * (w[:, None] * w[None, :]) + jnp.diag(1.0 - w))
             K_fed = -linalg.cho_solve(L_fed, Qxu.T * w[:, None])
-            Vxx_fed = (Qxx + linalg.small_matmul(K_fed.T, linalg.small_matmul(Quu, K_fed))
-                       + linalg.small_matmul(K_fed.T, Qxu.T) + linalg.small_matmul(Qxu, K_fed))
-        if bound_feedback is BoundFeedback.DROP:
-            K, Vxx_new = K_fed, Vxx_fed
-        else:
-            Vxx_new = Qxx + linalg.small_matmul(Qxu, K)
-            if bound_feedback is BoundFeedback.ON_STALL:
-                K, Vxx_new = jnp.where(dropped, K_fed, K), jnp.where(dropped, Vxx_fed, Vxx_new)
+            return K_fed, (Qxx + linalg.small_matmul(K_fed.T, linalg.small_matmul(Quu, K_fed))
+                           + linalg.small_matmul(K_fed.T, Qxu.T) + linalg.small_matmul(Qxu, K_fed))
+
+        if bound_feedback is BoundFeedback.KEEP:
+            K, Vxx_new = kept()
+        elif bound_feedback is BoundFeedback.DROP:
+            K, Vxx_new = fed()
+        elif branch_free:
+            K, Vxx_new = jax.tree_util.tree_map(lambda a, b: jnp.where(dropped, a, b), fed(), kept())
+        else:  # on_stall: Crocoddyl's pass alone until the stall
+            K, Vxx_new = jax.lax.cond(dropped, fed, kept)
         Vx_new = Qx + K.T @ Qu_c
         Vxx_new = 0.5 * (Vxx_new + Vxx_new.T) + jnp.where(has_time, reg, 0.0) * eye_x
         Vx_new = Vx_new + Vxx_new @ f

@@ -33,6 +33,18 @@ def setup(gpu: bool = False) -> None:
     jax.config.update("jax_enable_x64", True)
 
 
+def exit_watchdog(seconds: float = 60.0) -> None:
+    """Call when a benchmark's results are written: should the process still be alive
+    ``seconds`` later (bench_design's GPU run once hung after its table until the call's
+    timeout, RESULTS.md), print every thread's Python stack to stderr and exit with code 1,
+    so the hang is diagnosed and the next run of the call still starts."""
+    import faulthandler
+    import sys
+
+    sys.stdout.flush()
+    faulthandler.dump_traceback_later(seconds, exit=True, file=sys.stderr)
+
+
 def machine_info() -> dict:
     import jax
 

@@ -6,6 +6,7 @@ Three parts, each a separate call so that one fits a device call's 10 minutes:
     python benchmarks/bench_batch.py schedules  # fused vmap vs the pool, problems/s
     python benchmarks/bench_batch.py dtypes     # float32 against float64 on the same batch
     python benchmarks/bench_batch.py scan       # parallel-in-time (associative) vs sequential scan
+    python benchmarks/bench_batch.py phases     # where a batched iteration's time goes
 
 ``loops`` runs exactly ``--iterations`` iterations from the cold start (``terminate=False``)
 for one problem (B = 1, ``solve``) and a fused batch (``solve_batch(schedule="fused")``), for
@@ -67,6 +68,9 @@ VARIANTS = {
     "base": {},
     "parallel_ls": dict(line_search="parallel"),
     "sync_free": dict(line_search="parallel", qp_fixed=True, branch_free=True),
+    # sync_free but the box-QP's early exit (a host round trip per QP iteration on a GPU,
+    # where the fixed 10 iterations cost 85 % of a 255-node backward pass: RESULTS.md)
+    "parallel_ls_bf": dict(line_search="parallel", branch_free=True),
 }
 
 
@@ -75,7 +79,9 @@ def variant_options(name: str) -> dict:
         return VARIANTS[name]
     if name.startswith("sync_free_u"):
         return dict(VARIANTS["sync_free"], sweep_unroll=int(name[len("sync_free_u"):]))
-    raise SystemExit(f"unknown variant {name!r}: one of {sorted(VARIANTS)} or sync_free_uK")
+    if name.startswith("sync_free_q"):  # K fixed box-QP iterations instead of 10 (not exact: a diagnostic)
+        return dict(VARIANTS["sync_free"], qp_iterations=int(name[len("sync_free_q"):]))
+    raise SystemExit(f"unknown variant {name!r}: one of {sorted(VARIANTS)}, sync_free_uK or sync_free_qK")
 
 
 def timed_calls(fn, repeats: int):
@@ -93,6 +99,31 @@ def timed_calls(fn, repeats: int):
     return first, _common.median(ts), out
 
 
+def loop_body_ops(hlo_text: str, top: int = 4) -> dict:
+    """{loop body computation: its top-level ops} of an optimized HLO module, the largest
+    ``top``: on a GPU each top-level op of a while body (a fusion, a library call, a nested
+    loop) is about one kernel launch per trip, the latency a sequential sweep pays per node."""
+    import re
+
+    skip = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast"}
+    counts, current = {}, None
+    for line in hlo_text.splitlines():
+        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if head:
+            current = head.group(1)
+            counts[current] = 0
+            continue
+        if line.startswith("}"):
+            current = None
+            continue
+        op = re.match(r"^\s+(?:ROOT )?%?[\w.\-]+ = [^ ]+ ([\w\-]+)\(", line)
+        if current is not None and op and op.group(1) not in skip:
+            counts[current] += 1
+    names = set(re.findall(r"body=%?([\w.\-]+)", hlo_text))
+    bodies = {k: v for k, v in counts.items() if k in names}
+    return dict(sorted(bodies.items(), key=lambda kv: -kv[1])[:top])
+
+
 def status_counts(status_enum, status) -> dict:
     """{status name: how many elements} of a batch's status codes."""
     import numpy as np
@@ -103,7 +134,7 @@ def status_counts(status_enum, status) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("part", choices=["loops", "schedules", "dtypes", "scan"])
+    ap.add_argument("part", choices=["loops", "schedules", "dtypes", "scan", "phases"])
     ap.add_argument("--gpu", action="store_true")
     ap.add_argument("--model-npz", default=None)
     ap.add_argument("--problems", nargs="+", default=["tracking_35", "bench_sagittal"])
@@ -220,6 +251,57 @@ def main() -> None:
         cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("variant", "variant", "s"),
                 ("compile_s", "compile [s]", ".1f"), ("iteration_ms", "iteration [ms]", ".3f"),
                 ("problem_iteration_us", "per problem-iteration [us]", ".2f")]
+    elif args.part == "phases":
+        from borinot_jax.solvers import fddp
+        from borinot_jax.solvers._forward import forward_pass
+        from borinot_jax.solvers._riccati import backward_pass, linearize
+
+        opts = variant_options(args.variant)
+        solver = solvers.BoxFDDP(max_iter=MAX_ITER, **opts)
+        n_alphas = solver.n_alphas if solver.line_search is fddp.LineSearch.PARALLEL else 1
+        alphas = 0.5 ** jnp.arange(n_alphas, dtype=jnp.dtype(args.dtype))
+        for prob, B, probs, xs, us in batches():
+            if over_budget():
+                record({"problem": prob, "batch": B, "variant": args.variant, "skipped": "time budget"})
+                continue
+            state = jax.jit(jax.vmap(lambda p, x, u: fddp.initial_state(p, solver, x, u, False)))(probs, xs, us)
+            lin = jax.jit(jax.vmap(lambda p, x, u: linearize(p, x, u, solver.hessian, solver.node_loop)))(probs, xs, us)
+
+            def bw_one(p, lin, u):
+                return backward_pass(lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype),
+                                     solver.qp_iterations, solver.qp_fixed, p.dt > 0, unroll=solver.sweep_unroll,
+                                     branch_free=solver.branch_free, bound_feedback=solver.bound_feedback)
+
+            bw = jax.jit(jax.vmap(bw_one))(probs, lin, us)
+
+            def fw_one(p, x, u, bw, fs, alpha):
+                return forward_pass(p, x, u, bw.k, bw.K, fs, bw.Vxx, alpha, True, True, solver.sweep_unroll)
+
+            fns = {
+                "linearize": (jax.jit(jax.vmap(lambda p, x, u: linearize(p, x, u, solver.hessian, solver.node_loop))),
+                              (probs, xs, us)),
+                "backward": (jax.jit(jax.vmap(bw_one)), (probs, lin, us)),
+                "forward_alpha1": (jax.jit(jax.vmap(lambda p, x, u, b, f: fw_one(p, x, u, b, f, 1.0))),
+                                   (probs, xs, us, bw, lin.fs)),
+                "line_search_rollouts": (jax.jit(jax.vmap(lambda p, x, u, b, f: jax.vmap(
+                    lambda a: fw_one(p, x, u, b, f, a))(alphas))), (probs, xs, us, bw, lin.fs)),
+                "iteration": (jax.jit(jax.vmap(lambda p, s: fddp.iterate(p, solver, s))), (probs, state)),
+            }
+            row = {"problem": prob, "batch": B, "variant": args.variant, "n_alphas": n_alphas}
+            for key, (fn, fargs) in fns.items():
+                t = time.perf_counter()
+                compiled = fn.lower(*fargs).compile()
+                row[key + "_compile_s"] = time.perf_counter() - t
+                _, run_s, _ = timed_calls(lambda c=compiled, fargs=fargs: c(*fargs), args.repeats)
+                row[key + "_ms"] = 1e3 * run_s
+                row[key + "_loop_bodies"] = loop_body_ops(compiled.as_text())
+            row["iteration_per_problem_us"] = 1e3 * row["iteration_ms"] / B
+            record(row)
+        cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("variant", "variant", "s"),
+                ("linearize_ms", "linearize [ms]", ".3f"), ("backward_ms", "backward [ms]", ".3f"),
+                ("forward_alpha1_ms", "forward a=1 [ms]", ".3f"),
+                ("line_search_rollouts_ms", "LS rollouts [ms]", ".3f"),
+                ("iteration_ms", "iteration [ms]", ".3f"), ("iteration_per_problem_us", "per problem [us]", ".1f")]
     elif args.part == "schedules":
         opts = variant_options(args.variant)
         solver = solvers.BoxFDDP(max_iter=MAX_ITER, **opts)
@@ -295,6 +377,8 @@ def main() -> None:
     _common.print_table([r for r in rows if "skipped" not in r], cols)
     _common.write_json(name, results, args.out)
     print(f"total {time.perf_counter() - t_start:.0f} s")
+    if args.gpu:
+        _common.exit_watchdog()
 
 
 if __name__ == "__main__":

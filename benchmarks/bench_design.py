@@ -126,6 +126,8 @@ def main() -> None:
                                             ("gradient_over_solve", "J*+grad / solve", ".2f"),
                                             ("jacobian_over_solve", "5 metrics+jac / solve", ".2f"), ("converged", "converged", "d")])
     _common.write_json("bench_design" + ("_gpu" if args.gpu else ""), results, args.out)
+    if args.gpu:
+        _common.exit_watchdog()
 
 
 if __name__ == "__main__":

@@ -206,7 +206,8 @@ def test_batched_equals_unbatched(pendulum_singles, schedule, width, chunk):
     (dict(sweep_unroll=4), 1e-12),
     (dict(branch_free=True), 1e-12),
     (dict(line_search="parallel", qp_fixed=True, branch_free=True, sweep_unroll=5), 1e-9),
-], ids=["unrolled-sweeps", "branch-free", "sync-free"])
+    (solvers.GPU_LOOP_FORM, 1e-12),
+], ids=["unrolled-sweeps", "branch-free", "sync-free", "gpu-loop-form"])
 def test_loop_forms_take_the_same_iterates(pendulum_singles, options, tol):
     """The GPU's loop forms (sweeps unrolled, no branch per node, every step length at once,
     a fixed box-QP count) solve the same problem as the defaults: same iterations, status and

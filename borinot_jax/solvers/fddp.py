@@ -41,6 +41,7 @@ Failures are :class:`~borinot_jax.solvers.Status` codes in the solution, never e
 from __future__ import annotations
 
 import enum
+import types
 
 import jax
 import jax.numpy as jnp
@@ -92,7 +93,9 @@ class FDDP:
         Hessians (static).
       qp_iterations: projected-Newton iterations per node (static).
       n_alphas: number of step lengths 1, 1/2, ... tried (static).
-      qp_fixed: run exactly ``qp_iterations`` box-QP iterations (static).
+      qp_fixed: run exactly ``qp_iterations`` box-QP iterations (static): constant latency
+        and reverse-mode differentiable; slower than the early exit on a GPU too
+        (:data:`GPU_LOOP_FORM`).
       node_loop: :class:`~borinot_jax.solvers.NodeLoop` ``"auto"`` (sequential on CPU,
         vectorized elsewhere), ``"sequential"`` or ``"vectorized"``: how the linearization
         visits the nodes (static; same results to rounding).
@@ -155,6 +158,15 @@ class FDDP:
         object.__setattr__(self, "bound_feedback", BoundFeedback.of(self.bound_feedback))
         if isinstance(self.sweep_unroll, bool) or not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
+
+
+#: The loop form measured fastest on a GPU (one H100, 2026-12-24, benchmarks/RESULTS.md "loop
+#: forms on the GPU"): every step length at once and both gains per node (no branch), with
+#: the box-QP's early exit. ``BoxFDDP(**GPU_LOOP_FORM)``; the defaults are the CPU's form.
+#: The same iterates as the defaults to rounding (tests/test_solver_lqr.py). A fixed box-QP
+#: count (``qp_fixed``) avoids the early exit's host round trip per QP iteration but costs
+#: more: its 10 iterations were 85 % of a 255-node backward pass there (110 vs 42 ms).
+GPU_LOOP_FORM = types.MappingProxyType({"line_search": "parallel", "branch_free": True})
 
 
 def BoxFDDP(**options) -> FDDP:

@@ -55,6 +55,20 @@ class BoundFeedback(enum.StrEnum):
         return parse(cls, value)
 
 
+class ValueHessian(enum.StrEnum):
+    """How the backward pass forms the value function's Hessian from a node's gains
+    (``solvers.FDDP.value_hessian``).
+
+    ``shortcut``: Crocoddyl's ``Vxx = Qxx + Qxu K``, exact for the optimal K of the free set.
+    ``closed_loop``: ``Vxx = Qxx + K'Quu K + K'Qxu' + Qxu K``, the Hessian of the closed loop of
+    any K (Tassa et al.'s box-DDP form; equal in exact arithmetic, rounded differently). A
+    ``bound_feedback`` of ``drop`` always uses the closed-loop form where it drops a row.
+    """
+
+    SHORTCUT = "shortcut"
+    CLOSED_LOOP = "closed_loop"
+
+
 class ContactType(enum.StrEnum):
     """A rigid contact: ``point`` (the frame's origin is held, 3 rows) or ``placement`` (the
     frame, 6 rows)."""

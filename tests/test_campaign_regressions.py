@@ -139,8 +139,8 @@ def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollo
     backward pass, up to its sign convention) and so are the trial costs (its ``tryStep``): the
     model promises a decrease, and the clamped rollout *raises* the cost at a step of 2^-9,
     because the feedback pushes free controls that sit on their bound outward. Without that
-    feedback (``bound_feedback=False``) the model and the rollout agree to a few per cent, and
-    the line search accepts the step."""
+    feedback (``bound_feedback=False``, with either value Hessian where nothing is dropped) the
+    model and the rollout agree to a few per cent, and the line search accepts the step."""
     from borinot_jax.solvers._forward import forward_pass
     from borinot_jax.solvers._riccati import backward_pass, linearize
     from borinot_jax.solvers.fddp import _improvement
@@ -153,12 +153,14 @@ def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollo
     timed = np.asarray(P.dt > 0)
     alpha = 2.0 ** -9
     ratios = {}
-    for bound_feedback in (True, False):
-        bw = backward_pass(lin, fs, P.u_lb - us, P.u_ub - us, reg, 10, timed=P.dt > 0, bound_feedback=bound_feedback)
+    for bound_feedback in (True, False, "drop_shortcut"):
+        options = (dict(bound_feedback=False, value_hessian="shortcut") if bound_feedback == "drop_shortcut"
+                   else dict(bound_feedback=bound_feedback))
+        bw = backward_pass(lin, fs, P.u_lb - us, P.u_ub - us, reg, 10, timed=P.dt > 0, **options)
         trial = forward_pass(P, xs, us, bw.k, bw.K, fs, bw.Vxx, alpha, True, True)
         expected = float(_improvement(make_solver(spec), bw, trial, alpha)[2])  # the line search's dVexp
         ratios[bound_feedback] = (float(lin.cost) - float(trial.cost)) / expected
-        if bound_feedback:  # against Crocoddyl's SolverBoxFDDP at the same point and regularization
+        if bound_feedback is True:  # against Crocoddyl's SolverBoxFDDP at the same point and regularization
             problem, _, _ = crocoddyl_problem(spec, mission=mission)
             croc = crocoddyl.SolverBoxFDDP(problem)
             xt, ut = mission.trim(xs, us)
@@ -173,3 +175,5 @@ def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollo
     assert ratios[True] < 0.0, ratios  # an ascent where the model promised a descent
     assert ratios[False] == pytest.approx(1.0, abs=0.05), ratios
     assert ratios[False] > make_solver(spec).th_acceptstep
+    # drop with the shortcut Hessian where nothing is dropped: the same first-order agreement
+    assert ratios["drop_shortcut"] == pytest.approx(1.0, abs=0.05), ratios

@@ -191,6 +191,11 @@ def test_solver_block(tmp_path):
         assert s.bound_feedback == value and s.box
     err = error_of(mission(tmp_path, "solver: {bound_feedback: on_stal}\n"))
     assert err.path == "solver.bound_feedback" and "did you mean 'on_stall'" in err.message
+    assert default.value_hessian is None
+    s = make_solver(missions.load_mission(mission(tmp_path, "solver: {value_hessian: closed_loop}\n")))
+    assert s.value_hessian == "closed_loop" and s.bound_feedback == "keep"
+    err = error_of(mission(tmp_path, "solver: {value_hessian: closed}\n"))
+    assert err.path == "solver.value_hessian" and "closed_loop" in err.message
 
 
 def guess_file(tmp_path, n, nu=8, name="guess.npz", scale=1.0):

@@ -397,6 +397,10 @@ def test_bound_feedback_off_changes_nothing_where_no_free_control_sits_on_a_boun
     assert not bool(jnp.all(passes[0].free)), "the test needs the box-QP to clamp"
     for a, b in zip(jax.tree_util.tree_leaves(passes[0]), jax.tree_util.tree_leaves(passes[1]), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+    # with the shortcut Hessian such a node takes keep's branch: the default's pass bit for bit
+    cheap = backward_pass(lin, fs, pb.u_lb - us, pb.u_ub - us, 1e-6, 10, bound_feedback=False, value_hessian="shortcut")
+    for a, b in zip(jax.tree_util.tree_leaves(passes[0]), jax.tree_util.tree_leaves(cheap), strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -406,10 +410,37 @@ def test_bound_feedback_off_reaches_the_same_box_constrained_optimum(seed):
     pb = lqr_problem(seed=10 + seed, bounds=0.3)
     ref = solvers.solve(pb, solvers.BoxFDDP(max_iter=100))
     off = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback=False))
-    assert int(ref.status) == int(off.status) == solvers.Status.CONVERGED
+    cheap = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback=False, value_hessian="shortcut"))
+    assert int(ref.status) == int(off.status) == int(cheap.status) == solvers.Status.CONVERGED
     assert float(jnp.max(jnp.abs(off.us))) >= 0.3 - 1e-9, "the test needs active bounds"
-    np.testing.assert_allclose(off.cost, ref.cost, rtol=1e-9)
-    np.testing.assert_allclose(off.us, ref.us, atol=1e-5)
+    for sol in (off, cheap):
+        np.testing.assert_allclose(sol.cost, ref.cost, rtol=1e-9)
+        np.testing.assert_allclose(sol.us, ref.us, atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_closed_loop_value_hessian_is_the_shortcuts_but_for_rounding(seed):
+    """``value_hessian="closed_loop"`` forms Vxx = Qxx + K'Quu K + K'Qxu' + Qxu K instead of
+    Crocoddyl's Qxx + Qxu K: equal for the box-QP's K (optimal on its free set, zero rows on
+    the clamped ones), so one backward pass agrees to rounding and a convex box-constrained
+    LQR reaches the same optimum in the same iterations."""
+    from borinot_jax.solvers._riccati import backward_pass, linearize
+
+    pb = lqr_problem(seed=10 + seed, bounds=0.3)
+    xs, us = solvers.default_guess(pb)
+    lin = linearize(pb, xs, us)
+    passes = [backward_pass(lin, lin.fs, pb.u_lb - us, pb.u_ub - us, 1e-6, 10, value_hessian=v)
+              for v in ("shortcut", "closed_loop")]
+    assert not bool(jnp.all(passes[0].free)), "the test needs the box-QP to clamp"
+    scale = float(jnp.max(jnp.abs(passes[0].Vxx)))
+    np.testing.assert_allclose(passes[1].Vxx, passes[0].Vxx, rtol=0, atol=1e-12 * scale)
+    ref = solvers.solve(pb, solvers.BoxFDDP(max_iter=100))
+    closed = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, value_hessian="closed_loop"))
+    assert int(closed.status) == int(ref.status) == solvers.Status.CONVERGED
+    assert int(closed.iterations) == int(ref.iterations)
+    np.testing.assert_allclose(closed.cost, ref.cost, rtol=1e-10)
+    with pytest.raises(ValueError, match="closed_loop"):
+        solvers.BoxFDDP(value_hessian="closed")
 
 
 @pytest.mark.parametrize("make", [lambda: lqr_problem(seed=11, bounds=0.3),

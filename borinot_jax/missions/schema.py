@@ -47,7 +47,9 @@ from typing import Any
 
 import numpy as np
 
-from .._choices import Activation, BoundFeedback, ContactAxes, ContactType, Integrator, SolverKind, StageKind
+from .._choices import (
+    Activation, BoundFeedback, ContactAxes, ContactType, Integrator, SolverKind, StageKind, ValueHessian,
+)
 from .._validate import MAX_ITERATIONS, MAX_RUNNING_NODES, ConfigError, Node, did_you_mean, load_yaml
 from ..costs.residuals import KINDS, REGISTRY, RobotFacts, TermInput, read_state
 from ..costs.residuals.base import orientation as orientation_of
@@ -175,7 +177,7 @@ class MissionSpec:
     th_stop: float | None
     default_terms: tuple[str, ...] = ()  # names of the ``defaults`` block (regularization)
     solver_kind: SolverKind = SolverKind.BOX_FDDP
-    solver_options: tuple[tuple[str, float | bool | str], ...] = ()  # reg_init, reg_max, bound_feedback
+    solver_options: tuple[tuple[str, float | bool | str], ...] = ()  # reg_init, reg_max, bound_feedback, value_hessian
     initial_guess: InitialGuess = InitialGuess()
     contacts: tuple[ContactSpec, ...] = ()
     restitution: float = 0.0  # of the impacts at touch-downs (a stage whose contacts start)
@@ -326,7 +328,7 @@ def read_contacts(node: Node, robot: RobotInfo) -> tuple[ContactSpec, ...]:
         out.append(ContactSpec(name, frame, ctype, axes, gains, position, orientation, free))
     return tuple(out)
 
-_SOLVER_KEYS = ("kind", "max_iter", "th_stop", "reg_init", "reg_max", "bound_feedback")
+_SOLVER_KEYS = ("kind", "max_iter", "th_stop", "reg_init", "reg_max", "bound_feedback", "value_hessian")
 
 
 def load_mission_file(file: str | Path) -> MissionSpec:
@@ -430,6 +432,8 @@ def load_mission_file(file: str | Path) -> MissionSpec:
             node = sv["bound_feedback"]
             options += (("bound_feedback", node.boolean() if isinstance(node.value, bool) else
                          str(node.choice(BoundFeedback))),)
+        if "value_hessian" in sv:
+            options += (("value_hessian", str(sv["value_hessian"].choice(ValueHessian))),)
     n_nodes = sum(st.nodes for st in stages)
     guess = read_initial_guess(keys["initial_guess"], robot, n_nodes, file) if "initial_guess" in keys else InitialGuess()
     name = keys["name"].string() if "name" in keys else file.stem

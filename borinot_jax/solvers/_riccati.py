@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import linalg
-from .._choices import BoundFeedback, parse
+from .._choices import BoundFeedback, ValueHessian, parse
 from .._cpu import tracing_for_cpu
 from .._struct import struct
 from ..costs.derivatives import CostDerivatives, Hessian, node_cost_derivatives, terminal_cost_derivatives
@@ -132,6 +132,7 @@ class BackwardPass:
 def backward_pass(
     lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int, qp_fixed: bool = False, timed=None,
     unroll: int = 1, branch_free: bool = False, bound_feedback=BoundFeedback.KEEP, dropped=None,
+    value_hessian=None,
 ) -> BackwardPass:
     """Riccati recursion with projected-Newton box-QP gains.
 
@@ -160,8 +161,17 @@ def backward_pass(
         bool ``dropped`` chooses between the two per node: a ``lax.cond`` (``keep``'s values
         bit for bit while False: tests/test_solver_lqr.py), or with ``branch_free`` both and
         a select (equal to rounding: XLA fuses the select's operands differently).
+      value_hessian: :class:`~borinot_jax._choices.ValueHessian` or None: ``shortcut``
+        (Crocoddyl's ``Qxx + Qxu K``) or ``closed_loop`` (``Qxx + K'Quu K + K'Qxu' + Qxu K``)
+        where no feedback row is dropped; None: ``shortcut`` with ``keep`` and ``on_stall``,
+        ``closed_loop`` with ``drop``. ``drop`` with ``shortcut`` branches per node (a
+        ``lax.cond``, or a select with ``branch_free``): the nodes where no free control sits
+        on a bound take ``keep``'s values bit for bit and only the others pay for the re-solve.
     """
     bound_feedback = BoundFeedback.of(bound_feedback)
+    if value_hessian is None:
+        value_hessian = ValueHessian.CLOSED_LOOP if bound_feedback is BoundFeedback.DROP else ValueHessian.SHORTCUT
+    value_hessian = parse(ValueHessian, value_hessian)
     if bound_feedback is BoundFeedback.ON_STALL and dropped is None:
         raise ValueError("bound_feedback='on_stall' needs the traced flag dropped")
     c = lin.costs
@@ -207,21 +217,33 @@ def backward_pass(
             k, K, free = jax.lax.cond(inside, unconstrained, constrained)
         Qu_c = Qu * free
 
+        def closed_loop_hessian(K):  # of u = k + K dx, for any K
+            return (Qxx + linalg.small_matmul(K.T, linalg.small_matmul(Quu, K))
+                    + linalg.small_matmul(K.T, Qxu.T) + linalg.small_matmul(Qxu, K))
+
         def kept():
+            if value_hessian is ValueHessian.CLOSED_LOOP:
+                return K, closed_loop_hessian(K)
             return K, Qxx + linalg.small_matmul(Qxu, K)
 
+        on_bound = free & ((lb == 0.0) | (ub == 0.0))
+
         def fed():  # no feedback on the free controls on their bound; the closed-loop Hessian of that K
-            on_bound = free & ((lb == 0.0) | (ub == 0.0))
             w = (free & ~on_bound).astype(Quu.dtype)
             L_fed = linalg.cholesky(Quu * (w[:, None] * w[None, :]) + jnp.diag(1.0 - w))
             K_fed = -linalg.cho_solve(L_fed, Qxu.T * w[:, None])
-            return K_fed, (Qxx + linalg.small_matmul(K_fed.T, linalg.small_matmul(Quu, K_fed))
-                           + linalg.small_matmul(K_fed.T, Qxu.T) + linalg.small_matmul(Qxu, K_fed))
+            return K_fed, closed_loop_hessian(K_fed)
 
         if bound_feedback is BoundFeedback.KEEP:
             K, Vxx_new = kept()
-        elif bound_feedback is BoundFeedback.DROP:
-            K, Vxx_new = fed()
+        elif bound_feedback is BoundFeedback.DROP and value_hessian is ValueHessian.CLOSED_LOOP:
+            K, Vxx_new = fed()  # where nothing is dropped: keep's K, the closed-loop Hessian
+        elif bound_feedback is BoundFeedback.DROP:  # keep's shortcut pass where nothing is dropped
+            touching = jnp.any(on_bound)
+            if branch_free:
+                K, Vxx_new = jax.tree_util.tree_map(lambda a, b: jnp.where(touching, a, b), fed(), kept())
+            else:
+                K, Vxx_new = jax.lax.cond(touching, fed, kept)
         elif branch_free:
             K, Vxx_new = jax.tree_util.tree_map(lambda a, b: jnp.where(dropped, a, b), fed(), kept())
         else:  # on_stall: Crocoddyl's pass alone until the stall

@@ -46,7 +46,7 @@ import types
 import jax
 import jax.numpy as jnp
 
-from .._choices import BoundFeedback, parse
+from .._choices import BoundFeedback, ValueHessian, parse
 from .._precision import full_float32
 from .._struct import static_field, struct
 from ..costs.derivatives import Hessian
@@ -109,6 +109,12 @@ class FDDP:
         (Crocoddyl's gains), ``"drop"`` (none: the quadratic model then matches the clamped
         rollout to first order; ``_riccati.backward_pass``), or ``"on_stall"`` (keep until
         the solve would end ``STALLED``, then drop from reg_min on) (static).
+      value_hessian: :class:`~borinot_jax._choices.ValueHessian` ``"shortcut"`` (Crocoddyl's
+        ``Vxx = Qxx + Qxu K``), ``"closed_loop"`` (``Qxx + K'Quu K + K'Qxu' + Qxu K``: equal
+        in exact arithmetic, rounded differently) where no feedback row is dropped, or None
+        (shortcut, but closed-loop with ``bound_feedback="drop"``: the form its campaign
+        numbers were measured with; ``drop`` with ``"shortcut"`` costs what ``keep`` costs)
+        (static; benchmarks/RESULTS.md).
       th_gap: the final check's tolerance on the max dynamic defect and on a control's bound
         violation (traced); the check allows ``1000 eps (1 + max |x|)`` more for rounding
         (float32: 1.2e-4 (1 + max |x|)).
@@ -147,6 +153,7 @@ class FDDP:
     sweep_unroll: int = static_field(default=1)
     branch_free: bool = static_field(default=False)
     bound_feedback: BoundFeedback = static_field(default=BoundFeedback.KEEP)
+    value_hessian: ValueHessian | None = static_field(default=None)
     unrolled: bool = static_field(default=False)
     verify: bool = static_field(default=True)
     verbose: bool = static_field(default=False)
@@ -156,6 +163,8 @@ class FDDP:
         object.__setattr__(self, "hessian", parse(Hessian, self.hessian))
         object.__setattr__(self, "node_loop", parse(NodeLoop, self.node_loop))
         object.__setattr__(self, "bound_feedback", BoundFeedback.of(self.bound_feedback))
+        if self.value_hessian is not None:
+            object.__setattr__(self, "value_hessian", parse(ValueHessian, self.value_hessian))
         if isinstance(self.sweep_unroll, bool) or not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
 
@@ -226,7 +235,8 @@ def _direction(problem: Problem, solver: FDDP, s: SolverState, lin: Linearizatio
     def attempt(reg):
         return backward_pass(lin, fs, du_lb, du_ub, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled,
                              problem.dt > 0, unroll=solver.sweep_unroll, branch_free=solver.branch_free,
-                             bound_feedback=solver.bound_feedback, dropped=s.dropped)
+                             bound_feedback=solver.bound_feedback, dropped=s.dropped,
+                             value_hessian=solver.value_hessian)
 
     if solver.unrolled:
         return s.reg, attempt(s.reg)

@@ -167,6 +167,8 @@ def backward_pass(
         ``closed_loop`` with ``drop``. ``drop`` with ``shortcut`` branches per node (a
         ``lax.cond``, or a select with ``branch_free``): the nodes where no free control sits
         on a bound take ``keep``'s values bit for bit and only the others pay for the re-solve.
+        (``on_stall``: the form applies before its switch; after it, ``drop``'s closed-loop
+        form at every node.)
     """
     bound_feedback = BoundFeedback.of(bound_feedback)
     if value_hessian is None:

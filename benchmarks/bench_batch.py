@@ -265,22 +265,24 @@ def main() -> None:
                 record({"problem": prob, "batch": B, "variant": args.variant, "skipped": "time budget"})
                 continue
             state = jax.jit(jax.vmap(lambda p, x, u: fddp.initial_state(p, solver, x, u, False)))(probs, xs, us)
-            lin = jax.jit(jax.vmap(lambda p, x, u: linearize(p, x, u, solver.hessian, solver.node_loop)))(probs, xs, us)
+            lin_fn = jax.jit(jax.vmap(lambda p, x, u: linearize(p, x, u, solver.hessian, solver.node_loop)))
+            lin = lin_fn(probs, xs, us)
 
             def bw_one(p, lin, u):
                 return backward_pass(lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype),
                                      solver.qp_iterations, solver.qp_fixed, p.dt > 0, unroll=solver.sweep_unroll,
-                                     branch_free=solver.branch_free, bound_feedback=solver.bound_feedback)
+                                     branch_free=solver.branch_free, bound_feedback=solver.bound_feedback,
+                                     value_hessian=solver.value_hessian)
 
-            bw = jax.jit(jax.vmap(bw_one))(probs, lin, us)
+            bw_fn = jax.jit(jax.vmap(bw_one))
+            bw = bw_fn(probs, lin, us)
 
             def fw_one(p, x, u, bw, fs, alpha):
                 return forward_pass(p, x, u, bw.k, bw.K, fs, bw.Vxx, alpha, True, True, solver.sweep_unroll)
 
             fns = {
-                "linearize": (jax.jit(jax.vmap(lambda p, x, u: linearize(p, x, u, solver.hessian, solver.node_loop))),
-                              (probs, xs, us)),
-                "backward": (jax.jit(jax.vmap(bw_one)), (probs, lin, us)),
+                "linearize": (lin_fn, (probs, xs, us)),
+                "backward": (bw_fn, (probs, lin, us)),
                 "forward_alpha1": (jax.jit(jax.vmap(lambda p, x, u, b, f: fw_one(p, x, u, b, f, 1.0))),
                                    (probs, xs, us, bw, lin.fs)),
                 "line_search_rollouts": (jax.jit(jax.vmap(lambda p, x, u, b, f: jax.vmap(

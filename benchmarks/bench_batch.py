@@ -71,6 +71,8 @@ VARIANTS = {
     # sync_free but the box-QP's early exit (a host round trip per QP iteration on a GPU,
     # where the fixed 10 iterations cost 85 % of a 255-node backward pass: RESULTS.md)
     "parallel_ls_bf": dict(line_search="parallel", branch_free=True),
+    # the whole backward pass as one Pallas/Triton kernel (solvers._riccati_fused)
+    "parallel_ls_fused": dict(line_search="parallel", branch_free=True, backward_kernel="fused"),
 }
 
 
@@ -144,6 +146,8 @@ def main() -> None:
     ap.add_argument("--th-stop-float32", type=float, default=5e-5, help="dtypes: float32's th_stop (float64: 5e-5; "
                     "5e-4 let 3 of 1024 tracking problems stop at 12-67x the optimum, RESULTS.md)")
     ap.add_argument("--variant", default="base", help="solver variant of schedules / dtypes")
+    ap.add_argument("--reference-variant", default=None,
+                    help="schedules: also solve each batch (fused) with this variant and record how well the two agree")
     ap.add_argument("--schedules", nargs="+", default=["fused", "pool"],
                     help="fused | pool | pool:W (W slots; pool: the default width) | serial (solve() one by one)")
     ap.add_argument("--iterations", type=int, default=5, help="loops: iterations per run")
@@ -255,6 +259,7 @@ def main() -> None:
         from borinot_jax.solvers import fddp
         from borinot_jax.solvers._forward import forward_pass
         from borinot_jax.solvers._riccati import backward_pass, linearize
+        from borinot_jax.solvers._riccati_fused import fused_backward_pass
 
         opts = variant_options(args.variant)
         solver = solvers.BoxFDDP(max_iter=MAX_ITER, **opts)
@@ -269,6 +274,9 @@ def main() -> None:
             lin = lin_fn(probs, xs, us)
 
             def bw_one(p, lin, u):
+                if solver.backward_kernel == "fused":
+                    return fused_backward_pass(lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype),
+                                               solver.qp_iterations, p.dt > 0)
                 return backward_pass(lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype),
                                      solver.qp_iterations, solver.qp_fixed, p.dt > 0, unroll=solver.sweep_unroll,
                                      branch_free=solver.branch_free, bound_feedback=solver.bound_feedback,
@@ -276,6 +284,16 @@ def main() -> None:
 
             bw_fn = jax.jit(jax.vmap(bw_one))
             bw = bw_fn(probs, lin, us)
+            agreement = {}
+            if solver.backward_kernel == "fused":  # the kernel against the scan form, on this device
+                ref = jax.jit(jax.vmap(lambda p, lin, u: backward_pass(
+                    lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype), solver.qp_iterations,
+                    False, p.dt > 0)))(probs, lin, us)
+                for key in ("k", "K", "Vx", "Vxx"):
+                    a, b = np.asarray(getattr(bw, key)), np.asarray(getattr(ref, key))
+                    agreement[f"fused_vs_scan_{key}_rel"] = float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
+                agreement["fused_vs_scan_free_equal"] = bool(np.all(np.asarray(bw.free) == np.asarray(ref.free)))
+                agreement["clamped_components"] = int(np.sum(~np.asarray(ref.free)))
 
             def fw_one(p, x, u, bw, fs, alpha):
                 return forward_pass(p, x, u, bw.k, bw.K, fs, bw.Vxx, alpha, True, True, solver.sweep_unroll)
@@ -290,6 +308,7 @@ def main() -> None:
                 "iteration": (jax.jit(jax.vmap(lambda p, s: fddp.iterate(p, solver, s))), (probs, state)),
             }
             row = {"problem": prob, "batch": B, "variant": args.variant, "n_alphas": n_alphas}
+            row.update(agreement)
             for key, (fn, fargs) in fns.items():
                 t = time.perf_counter()
                 compiled = fn.lower(*fargs).compile()
@@ -333,6 +352,16 @@ def main() -> None:
                        "iterations_max": int(it.max()), "iterations_total": int(it.sum())}
                 if prob in croc:
                     row["x_crocoddyl_1core"] = (B / run_s) / (1e3 / croc[prob])
+                if args.reference_variant:
+                    ref_solver = solvers.BoxFDDP(max_iter=MAX_ITER, **variant_options(args.reference_variant))
+                    ref = solvers.solve_batch(probs, ref_solver, xs, us, schedule="fused")
+                    cost, ref_cost = np.asarray(sol.cost), np.asarray(ref.cost)
+                    row["vs_reference"] = {
+                        "variant": args.reference_variant,
+                        "same_status": int(np.sum(np.asarray(sol.status) == np.asarray(ref.status))),
+                        "same_iterations": int(np.sum(it == np.asarray(ref.iterations))),
+                        "cost_rel_max": float(np.max(np.abs(cost - ref_cost) / np.abs(ref_cost))),
+                        "us_max_abs_diff": float(np.max(np.abs(np.asarray(sol.us) - np.asarray(ref.us))))}
                 record(row)
         cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("schedule", "schedule", "s"),
                 ("compile_s", "compile [s]", ".1f"), ("solve_s", "solve [s]", ".3f"), ("problems_per_s", "problems/s", ".1f"),

@@ -6,6 +6,7 @@
 #   OUT=dir bash benchmarks/gpu_run.sh essential  # the most important of loops + rows in one call
 #   OUT=dir bash benchmarks/gpu_run.sh solver   # dynamics + bench_solver.py (float64, float32)
 #   OUT=dir bash benchmarks/gpu_run.sh mpc      # batched closed loops (MJX) + design sweep
+#   OUT=dir bash benchmarks/gpu_run.sh fused    # issue 15: the backward pass as one Triton kernel vs the scan form
 #   OUT=dir bash benchmarks/gpu_run.sh phases   # issue 15: where a batched iteration's time goes, with and
 #                                               # without XLA command buffers for while/cond (CUDA graphs)
 #   OUT=dir STRUCTURES="euler:100 euler:200" bash benchmarks/gpu_run.sh campaign
@@ -62,6 +63,15 @@ solver)
     --out "$OUT/bench_dynamics_gpu.json" 2>&1 | tail -20
   timeout 330 python benchmarks/bench_solver.py --gpu --no-crocoddyl --model-npz $M --repeats 5 --batch 1 64 1024 \
     --batch-mission 1 64 1024 --crocoddyl-reference $CROC --out "$OUT/bench_solver_gpu.json" 2>&1 | tail -30
+  ;;
+fused)  # the one-kernel backward pass (backward_kernel="fused") against the scan form, same machine
+  timeout 180 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
+    --batch-mission ${BATCH_MISSION:-1 256} --repeats 3 --budget-s 150 --out "$OUT/bench_batch_phases_fused_gpu.json" 2>&1 | tail -5
+  timeout 220 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant parallel_ls_fused \
+    --reference-variant parallel_ls_bf --problems bench_sagittal --batch-mission 1 1024 --schedules fused --repeats 1 \
+    --budget-s 190 --out "$OUT/bench_batch_schedules_mission_fused_gpu.json" 2>&1 | tail -5
+  timeout 170 $B phases --gpu --model-npz $M --variant parallel_ls_bf --problems bench_sagittal \
+    --batch-mission ${BATCH_MISSION:-1 256} --repeats 3 --budget-s 140 --out "$OUT/bench_batch_phases_bf_gpu.json" 2>&1 | tail -5
   ;;
 phases)  # the same measurement in one process per XLA_FLAGS setting (flags are read at start-up)
   V=${VARIANT:-parallel_ls_bf}

@@ -2,13 +2,13 @@
 
 from ._results import IterationLog, Solution, Status
 from ..costs.derivatives import Hessian
-from ._riccati import NodeLoop
+from ._riccati import BackwardKernel, NodeLoop
 from .fddp import DDP, FDDP, GPU_LOOP_FORM, BoxDDP, BoxFDDP, LineSearch, UnconstrainedFDDP
 from .progress import ITERATION_HEADER, IterationRecord, ProgressSolution, solve_with_progress
 from .solve import BatchSchedule, ImplicitAdjoint, UnrolledAdjoint, default_guess, solve, solve_batch, stack_problems
 
 __all__ = [
-    "BatchSchedule", "DDP", "FDDP", "GPU_LOOP_FORM", "ITERATION_HEADER", "BoxDDP", "BoxFDDP", "Hessian",
+    "BackwardKernel", "BatchSchedule", "DDP", "FDDP", "GPU_LOOP_FORM", "ITERATION_HEADER", "BoxDDP", "BoxFDDP", "Hessian",
     "ImplicitAdjoint", "IterationLog", "IterationRecord",
     "LineSearch", "NodeLoop", "ProgressSolution", "Solution", "Status", "UnconstrainedFDDP",
     "UnrolledAdjoint", "default_guess", "solve", "solve_batch", "solve_with_progress", "stack_problems",

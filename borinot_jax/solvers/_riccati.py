@@ -68,6 +68,20 @@ class NodeLoop(enum.StrEnum):
     VECTORIZED = "vectorized"
 
 
+class BackwardKernel(enum.StrEnum):
+    """How the backward pass is compiled (a static solver setting).
+
+    ``scan``: :func:`backward_pass`, a ``lax.scan`` over the nodes (every device; on a GPU
+    each node costs tens of small kernel launches). ``fused``: the same recursion as one
+    Pallas/Triton kernel for all nodes (``_riccati_fused``; a GPU form: on a CPU it runs in
+    Pallas's interpreter, correct but slow). ``fused`` covers ``bound_feedback="keep"`` with
+    the ``"shortcut"`` value Hessian and the box-QP's early exit, and is not differentiable.
+    """
+
+    SCAN = "scan"
+    FUSED = "fused"
+
+
 def resolve_node_loop(choice) -> NodeLoop:
     choice = parse(NodeLoop, choice)
     if choice is NodeLoop.AUTO:

@@ -53,7 +53,8 @@ from ..costs.derivatives import Hessian
 from ..problem import Problem, gaps
 from ._forward import Trial, forward_pass
 from ._results import IterationLog, Solution, Status
-from ._riccati import BackwardPass, Linearization, NodeLoop, backward_pass, linearize
+from ._riccati import BackwardKernel, BackwardPass, Linearization, NodeLoop, backward_pass, linearize
+from ._riccati_fused import fused_backward_pass
 
 RUNNING = -1
 
@@ -115,6 +116,10 @@ class FDDP:
         (shortcut, but closed-loop with ``bound_feedback="drop"``: the form its campaign
         numbers were measured with; ``drop`` with ``"shortcut"`` costs what ``keep`` costs)
         (static; benchmarks/RESULTS.md).
+      backward_kernel: :class:`~borinot_jax.solvers.BackwardKernel` ``"scan"`` (a ``lax.scan``
+        over the nodes, every device) or ``"fused"`` (the whole backward pass as one GPU kernel:
+        ``_riccati_fused``; ``bound_feedback="keep"``, the ``"shortcut"`` value Hessian and the
+        box-QP's early exit only; not with ``unrolled``) (static; same iterates to rounding).
       th_gap: the final check's tolerance on the max dynamic defect and on a control's bound
         violation (traced); the check allows ``1000 eps (1 + max |x|)`` more for rounding
         (float32: 1.2e-4 (1 + max |x|)).
@@ -154,6 +159,7 @@ class FDDP:
     branch_free: bool = static_field(default=False)
     bound_feedback: BoundFeedback = static_field(default=BoundFeedback.KEEP)
     value_hessian: ValueHessian | None = static_field(default=None)
+    backward_kernel: BackwardKernel = static_field(default=BackwardKernel.SCAN)
     unrolled: bool = static_field(default=False)
     verify: bool = static_field(default=True)
     verbose: bool = static_field(default=False)
@@ -165,6 +171,16 @@ class FDDP:
         object.__setattr__(self, "bound_feedback", BoundFeedback.of(self.bound_feedback))
         if self.value_hessian is not None:
             object.__setattr__(self, "value_hessian", parse(ValueHessian, self.value_hessian))
+        object.__setattr__(self, "backward_kernel", parse(BackwardKernel, self.backward_kernel))
+        if self.backward_kernel is BackwardKernel.FUSED:
+            unsupported = [f"{name}={value!r}" for name, value, ok in (
+                ("bound_feedback", self.bound_feedback.value, self.bound_feedback is BoundFeedback.KEEP),
+                ("value_hessian", self.value_hessian, self.value_hessian in (None, ValueHessian.SHORTCUT)),
+                ("qp_fixed", self.qp_fixed, not self.qp_fixed),
+                ("unrolled", self.unrolled, not self.unrolled)) if not ok]
+            if unsupported:
+                raise ValueError("backward_kernel='fused' implements bound_feedback='keep', the shortcut value "
+                                 f"Hessian and the box-QP's early exit, not differentiation; got {', '.join(unsupported)}")
         if isinstance(self.sweep_unroll, bool) or not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
 
@@ -233,6 +249,8 @@ def _direction(problem: Problem, solver: FDDP, s: SolverState, lin: Linearizatio
     du_ub = jnp.where(use_box, problem.u_ub - s.us, inf)
 
     def attempt(reg):
+        if solver.backward_kernel is BackwardKernel.FUSED:
+            return fused_backward_pass(lin, fs, du_lb, du_ub, reg, solver.qp_iterations, problem.dt > 0)
         return backward_pass(lin, fs, du_lb, du_ub, reg, solver.qp_iterations, solver.qp_fixed or solver.unrolled,
                              problem.dt > 0, unroll=solver.sweep_unroll, branch_free=solver.branch_free,
                              bound_feedback=solver.bound_feedback, dropped=s.dropped,

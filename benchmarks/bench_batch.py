@@ -150,6 +150,8 @@ def main() -> None:
                     help="schedules: also solve each batch (fused) with this variant and record how well the two agree")
     ap.add_argument("--schedules", nargs="+", default=["fused", "pool"],
                     help="fused | pool | pool:W (W slots; pool: the default width) | serial (solve() one by one)")
+    ap.add_argument("--dump-hlo", nargs="*", default=(), metavar="PHASE",
+                    help="phases: write these phases' optimized HLO (gzip) beside --out, to read the fusions offline")
     ap.add_argument("--iterations", type=int, default=5, help="loops: iterations per run")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
@@ -316,6 +318,13 @@ def main() -> None:
                 _, run_s, _ = timed_calls(lambda c=compiled, fargs=fargs: c(*fargs), args.repeats)
                 row[key + "_ms"] = 1e3 * run_s
                 row[key + "_loop_bodies"] = loop_body_ops(compiled.as_text())
+                if key in args.dump_hlo and B == sizes[prob][0]:
+                    import gzip
+                    import os
+
+                    path = os.path.join(os.path.dirname(args.out or "."), f"hlo_{args.variant}_{key}_B{B}.txt.gz")
+                    with gzip.open(path, "wt") as fh:
+                        fh.write(compiled.as_text())
             row["iteration_per_problem_us"] = 1e3 * row["iteration_ms"] / B
             record(row)
         cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("variant", "variant", "s"),

@@ -66,7 +66,8 @@ solver)
   ;;
 fused)  # the one-kernel backward pass (backward_kernel="fused") against the scan form, same machine
   timeout 180 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
-    --batch-mission ${BATCH_MISSION:-1 256} --repeats 3 --budget-s 150 --out "$OUT/bench_batch_phases_fused_gpu.json" 2>&1 | tail -5
+    --batch-mission ${BATCH_MISSION:-1 256} --repeats 3 --budget-s 150 --dump-hlo forward_alpha1 backward \
+    --out "$OUT/bench_batch_phases_fused_gpu.json" 2>&1 | tail -5
   timeout 220 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant parallel_ls_fused \
     --reference-variant parallel_ls_bf --problems bench_sagittal --batch-mission 1 1024 --schedules fused --repeats 1 \
     --budget-s 190 --out "$OUT/bench_batch_schedules_mission_fused_gpu.json" 2>&1 | tail -5

@@ -150,6 +150,11 @@ def main() -> None:
                     help="schedules: also solve each batch (fused) with this variant and record how well the two agree")
     ap.add_argument("--schedules", nargs="+", default=["fused", "pool"],
                     help="fused | pool | pool:W (W slots; pool: the default width) | serial (solve() one by one)")
+    ap.add_argument("--fused-num-warps", type=int, nargs="*", default=(),
+                    help="phases, fused variants: also time the fused backward pass with these Triton warps per program")
+    ap.add_argument("--fused-default-warps", type=int, default=None,
+                    help="the fused kernel's warps per program inside the solver (_riccati_fused.DEFAULT_NUM_WARPS)")
+    ap.add_argument("--only-phases", nargs="*", default=None, help="phases: time only these")
     ap.add_argument("--dump-hlo", nargs="*", default=(), metavar="PHASE",
                     help="phases: write these phases' optimized HLO (gzip) beside --out, to read the fusions offline")
     ap.add_argument("--iterations", type=int, default=5, help="loops: iterations per run")
@@ -167,6 +172,10 @@ def main() -> None:
     import numpy as np
 
     from borinot_jax import solvers
+    from borinot_jax.solvers import _riccati_fused
+
+    if args.fused_default_warps:
+        _riccati_fused.DEFAULT_NUM_WARPS = args.fused_default_warps
 
     croc = {}
     if args.crocoddyl_reference:
@@ -296,6 +305,15 @@ def main() -> None:
                     agreement[f"fused_vs_scan_{key}_rel"] = float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
                 agreement["fused_vs_scan_free_equal"] = bool(np.all(np.asarray(bw.free) == np.asarray(ref.free)))
                 agreement["clamped_components"] = int(np.sum(~np.asarray(ref.free)))
+                for nw in args.fused_num_warps:
+                    fn = jax.jit(jax.vmap(lambda p, lin, u, nw=nw: fused_backward_pass(
+                        lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype), solver.qp_iterations, p.dt > 0,
+                        num_warps=nw)))
+                    t = time.perf_counter()
+                    compiled = fn.lower(probs, lin, us).compile()
+                    agreement[f"backward_warps{nw}_compile_s"] = time.perf_counter() - t
+                    agreement[f"backward_warps{nw}_ms"] = 1e3 * timed_calls(lambda c=compiled: c(probs, lin, us),
+                                                                           args.repeats)[1]
 
             def fw_one(p, x, u, bw, fs, alpha):
                 return forward_pass(p, x, u, bw.k, bw.K, fs, bw.Vxx, alpha, True, True, solver.sweep_unroll)
@@ -309,6 +327,8 @@ def main() -> None:
                     lambda a: fw_one(p, x, u, b, f, a))(alphas))), (probs, xs, us, bw, lin.fs)),
                 "iteration": (jax.jit(jax.vmap(lambda p, s: fddp.iterate(p, solver, s))), (probs, state)),
             }
+            if args.only_phases is not None:
+                fns = {k: v for k, v in fns.items() if k in args.only_phases}
             row = {"problem": prob, "batch": B, "variant": args.variant, "n_alphas": n_alphas}
             row.update(agreement)
             for key, (fn, fargs) in fns.items():
@@ -325,7 +345,8 @@ def main() -> None:
                     path = os.path.join(os.path.dirname(args.out or "."), f"hlo_{args.variant}_{key}_B{B}.txt.gz")
                     with gzip.open(path, "wt") as fh:
                         fh.write(compiled.as_text())
-            row["iteration_per_problem_us"] = 1e3 * row["iteration_ms"] / B
+            if "iteration_ms" in row:
+                row["iteration_per_problem_us"] = 1e3 * row["iteration_ms"] / B
             record(row)
         cols = [("problem", "problem", "s"), ("batch", "B", "d"), ("variant", "variant", "s"),
                 ("linearize_ms", "linearize [ms]", ".3f"), ("backward_ms", "backward [ms]", ".3f"),

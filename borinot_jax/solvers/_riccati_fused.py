@@ -31,6 +31,8 @@ import jax.numpy as jnp
 
 from ._box_qp import ARMIJO, N_ALPHAS
 
+#: Triton warps per program (one problem) when the caller names none (measured: RESULTS.md)
+DEFAULT_NUM_WARPS = 4
 QP_TH_GRAD = 1e-9  # solve_box_qp's default gradient stop, as the scan form uses it
 _ALPHA_ROWS = 1 << (N_ALPHAS - 1).bit_length()  # step lengths padded to a power of two
 
@@ -194,11 +196,12 @@ def _kernel(qp_iterations, Fx_ref, Fu_ref, lx_ref, lu_ref, lxx_ref, lxu_ref, luu
 
 
 def fused_backward_pass(lin, fs, du_lb, du_ub, reg, qp_iterations: int, timed=None, *, interpret: bool | None = None,
-                        num_warps: int = 4):
+                        num_warps: int | None = None):
     """:func:`~borinot_jax.solvers._riccati.backward_pass` (``keep``, ``shortcut``) as one kernel.
 
     Args: as ``backward_pass``. ``interpret``: run in Pallas's interpreter (default: when
-    tracing for the CPU). ``num_warps``: Triton warps per program (problem).
+    tracing for the CPU). ``num_warps``: Triton warps per program (problem;
+    default :data:`DEFAULT_NUM_WARPS`).
 
     Returns:
       :class:`~borinot_jax.solvers._riccati.BackwardPass`.
@@ -239,7 +242,7 @@ def fused_backward_pass(lin, fs, du_lb, du_ub, reg, qp_iterations: int, timed=No
     if not interpret:
         from jax.experimental.pallas import triton as pl_triton
 
-        kw["compiler_params"] = pl_triton.CompilerParams(num_warps=num_warps)
+        kw["compiler_params"] = pl_triton.CompilerParams(num_warps=num_warps or DEFAULT_NUM_WARPS)
     k, K, Vx, Vxx, Qu, free, dg_k, dq_k = pl.pallas_call(
         lambda *refs: _kernel(qp_iterations, *refs), out_shape=out_shape, interpret=interpret,
         name="box_ddp_backward_pass", **kw)(*inputs)

@@ -7,7 +7,7 @@
 #   OUT=dir bash benchmarks/gpu_run.sh solver   # dynamics + bench_solver.py (float64, float32)
 #   OUT=dir bash benchmarks/gpu_run.sh mpc      # batched closed loops (MJX) + design sweep
 #   OUT=dir bash benchmarks/gpu_run.sh fused    # issue 15: the backward pass as one Triton kernel vs the scan form
-#   OUT=dir bash benchmarks/gpu_run.sh fused_rows  # the same: warps per program, 1024 missions
+#   OUT=dir bash benchmarks/gpu_run.sh fused_rows  # the same: warps per program, then 1024 missions
 #   OUT=dir bash benchmarks/gpu_run.sh phases   # issue 15: where a batched iteration's time goes, with and
 #                                               # without XLA command buffers for while/cond (CUDA graphs)
 #   OUT=dir STRUCTURES="euler:100 euler:200" bash benchmarks/gpu_run.sh campaign
@@ -75,16 +75,18 @@ fused)  # the one-kernel backward pass (backward_kernel="fused") against the sca
   timeout 170 $B phases --gpu --model-npz $M --variant parallel_ls_bf --problems bench_sagittal \
     --batch-mission ${BATCH_MISSION:-1 256} --repeats 3 --budget-s 140 --out "$OUT/bench_batch_phases_bf_gpu.json" 2>&1 | tail -5
   ;;
-fused_rows)  # the fused kernel's warps per program, then 1024 missions with it and with the scan form
-  timeout 200 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
-    --batch-mission 1 1024 --repeats 5 --only-phases backward line_search_rollouts --fused-num-warps 1 2 4 8 \
-    --budget-s 170 --out "$OUT/bench_batch_phases_fused_warps_gpu.json" 2>&1 | tail -4
-  for W in ${WARPS:-1 4}; do
-    timeout 130 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant parallel_ls_fused \
-      --fused-default-warps $W --problems bench_sagittal --batch-mission 1 1024 --schedules fused --repeats 1 \
-      --out "$OUT/bench_batch_schedules_mission_fused_w${W}_gpu.json" 2>&1 | tail -3
-  done
-  timeout 110 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant parallel_ls_bf \
+fused_rows)  # the fused kernel's warps per program, then 1024 missions with the fastest and with the scan form
+  timeout 120 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
+    --batch-mission 1 1024 --repeats 5 --only-phases backward --fused-num-warps ${WARPS:-1 2 4} \
+    --budget-s 100 --out "$OUT/bench_batch_phases_fused_warps_gpu.json" 2>&1 | tail -4
+  W=$(python -c "import json, sys; r = json.load(open(sys.argv[1]))['rows'][-1]; \
+ws = sorted((v, k[len('backward_warps'):-3]) for k, v in r.items() if k.startswith('backward_warps') and k.endswith('_ms')); \
+print(ws[0][1])" "$OUT/bench_batch_phases_fused_warps_gpu.json" 2>/dev/null || echo 4)
+  echo "== fastest warps per program at the largest batch: $W"
+  timeout 110 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant parallel_ls_fused \
+    --fused-default-warps $W --problems bench_sagittal --batch-mission 1 1024 --schedules fused --repeats 1 \
+    --out "$OUT/bench_batch_schedules_mission_fused_gpu.json" 2>&1 | tail -3
+  timeout 90 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant parallel_ls_bf \
     --problems bench_sagittal --batch-mission 1024 --schedules fused --repeats 1 \
     --out "$OUT/bench_batch_schedules_mission_bf_gpu.json" 2>&1 | tail -3
   ;;

@@ -71,8 +71,8 @@ VARIANTS = {
     # sync_free but the box-QP's early exit (a host round trip per QP iteration on a GPU,
     # where the fixed 10 iterations cost 85 % of a 255-node backward pass: RESULTS.md)
     "parallel_ls_bf": dict(line_search="parallel", branch_free=True),
-    # the whole backward pass as one Pallas/Triton kernel (solvers._riccati_fused)
-    "parallel_ls_fused": dict(line_search="parallel", branch_free=True, backward_kernel="fused"),
+    # = solvers.GPU_LOOP_FORM: the whole backward pass as one Pallas/Triton kernel (solvers._riccati_fused)
+    "parallel_ls_fused": dict(line_search="parallel", backward_kernel="fused"),
 }
 
 

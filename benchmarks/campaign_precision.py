@@ -11,7 +11,7 @@ index).
 
 Both precisions use the same solver settings (``th_stop`` 5e-5: float32's looser 5e-4 lets
 problems stop early, RESULTS.md "float32"; ``max_iter`` 200 as in the campaign) and, on a
-GPU, a GPU loop form (``--variant parallel_ls_bf`` = ``solvers.GPU_LOOP_FORM``, the fastest
+GPU, a GPU loop form (``--variant parallel_ls_fused`` = ``solvers.GPU_LOOP_FORM``, the fastest
 measured; the 2026-12-22 campaign in RESULTS.md ran ``sync_free``); float32 runs
 with full-precision matrix products (``borinot_jax._precision``). ``compare`` also sets the
 device's float64 against the CPU campaign's float64 rows (``--cpu``: status and cost of
@@ -21,7 +21,7 @@ float32's effect apart from the loop form's and the device's.
     python benchmarks/campaign_precision.py bundle --set 100:600:euler --set 102:260:euler \\
         --set 101:150:rk4 --out-dir benchmarks/results/campaign_bundle            # CPU, once
     python benchmarks/campaign_precision.py run --bundle-dir benchmarks/results/campaign_bundle \\
-        --structure euler:100 --dtype float32 --variant parallel_ls_bf --out f32_euler100.json
+        --structure euler:100 --dtype float32 --variant parallel_ls_fused --out f32_euler100.json
     python benchmarks/campaign_precision.py compare runs/*.json --cpu benchmarks/results/campaign_*.json
 
 Timing (``run``): the first call (compile and solve) and, with ``--repeats 2``, the second
@@ -303,7 +303,7 @@ def main(argv=None) -> None:
     r.add_argument("--structure", required=True, help="e.g. euler:100")
     r.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     r.add_argument("--th-stop", type=float, default=TH_STOP)
-    r.add_argument("--variant", default="base", help="solver loop form (bench_batch.py's variants; GPU: parallel_ls_bf)")
+    r.add_argument("--variant", default="base", help="solver loop form (bench_batch.py's variants; GPU: parallel_ls_fused)")
     r.add_argument("--repeats", type=int, default=1, help="2: also time the second (compiled) call")
     r.add_argument("--limit", type=int, default=None, help="the first N problems of the structure only")
     r.add_argument("--names", default=None, help="a file of mission names (whitespace-separated): only those")

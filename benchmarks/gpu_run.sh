@@ -18,8 +18,8 @@
 # the CPU benchmarks; Crocoddyl's one-core times come from the CPU run's bench_solver.json.
 # MuJoCo/MJX travel as wheels in .whl (pip download, see the device notes). XLA's GPU autotuning
 # is off (the programs' matrices are at most 16 x 16: nothing to tune; it costs compile time).
-# The solver's loop form: VARIANT (bench_batch.py's variants; default parallel_ls_bf =
-# solvers.GPU_LOOP_FORM, the fastest measured; runs before 2026-12-24 used VARIANT=sync_free).
+# The solver's loop form: VARIANT (bench_batch.py's variants; default parallel_ls_fused =
+# solvers.GPU_LOOP_FORM, the fastest measured; earlier runs: VARIANT=sync_free, then parallel_ls_bf).
 set -u
 PART=${1:-rows}
 export PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" PYTHONUNBUFFERED=1 BORINOT_NO_PIN=1
@@ -40,7 +40,7 @@ loops)
     --variants base sync_free sync_free_u8 --out "$OUT/bench_batch_loops_mission_gpu.json" 2>&1 | tail -12
   ;;
 rows)
-  V=${VARIANT:-parallel_ls_bf}
+  V=${VARIANT:-parallel_ls_fused}
   timeout 250 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V --problems tracking_35 \
     --batch 1024 8192 --schedules fused pool:256 pool:1024 --repeats 1 --budget-s 220 --out "$OUT/bench_batch_schedules_tracking_gpu.json" 2>&1 | tail -10
   timeout 220 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V --problems bench_sagittal \
@@ -49,7 +49,7 @@ rows)
     --out "$OUT/bench_batch_dtypes_gpu.json" 2>&1 | tail -8
   ;;
 essential)  # the rows above that matter most, in one call (when device time is short)
-  V=${VARIANT:-parallel_ls_bf}
+  V=${VARIANT:-parallel_ls_fused}
   timeout 100 $B loops --gpu --model-npz $M --problems tracking_35 --batch 1024 --variants base sync_free --iterations 5 \
     --out "$OUT/bench_batch_loops_tracking_gpu.json" 2>&1 | tail -6
   timeout 200 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V --problems tracking_35 \
@@ -91,7 +91,7 @@ print(ws[0][1])" "$OUT/bench_batch_phases_fused_warps_gpu.json" 2>/dev/null || e
     --out "$OUT/bench_batch_schedules_mission_bf_gpu.json" 2>&1 | tail -3
   ;;
 phases)  # the same measurement in one process per XLA_FLAGS setting (flags are read at start-up)
-  V=${VARIANT:-parallel_ls_bf}
+  V=${VARIANT:-parallel_ls_fused}
   for cb in ${COMMAND_BUFFERS:-default +WHILE,+CONDITIONAL}; do
     F="--xla_gpu_autotune_level=0"; [ "$cb" = default ] || F="$F --xla_gpu_enable_command_buffer=$cb"
     echo "== XLA_FLAGS=$F"
@@ -116,7 +116,7 @@ campaign)  # one process per (structure, precision), all at once: their compiles
     for d in float64 float32; do
       f="$OUT/campaign_${s/:/_}_$d"
       timeout ${CAMPAIGN_TIMEOUT_S:-540} $C run --gpu --concurrent --bundle-dir benchmarks/results/campaign_bundle \
-        --structure $s --dtype $d --variant ${VARIANT:-parallel_ls_bf} --out "$f.json" > "$f.log" 2>&1 &
+        --structure $s --dtype $d --variant ${VARIANT:-parallel_ls_fused} --out "$f.json" > "$f.log" 2>&1 &
     done
   done
   wait

@@ -66,6 +66,21 @@ def test_fused_backward_pass_equals_the_scan(seed, N, ndx, nu):
     assert bool(out.ok)
 
 
+def test_fused_backward_pass_in_float32():
+    """float32 end to end (the GPU's fast precision): the kernel's arrays stay float32 and
+    agree with the float64 scan to float32 rounding."""
+    lin, fs = random_linearization(4, 16, 6, 4)
+    bound = jnp.full((16, 4), 0.3)
+    ref = backward_pass(lin, fs, -bound, bound, jnp.asarray(1e-6), 10)
+    lin32, fs32, b32 = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32), (lin, fs, bound))
+    out = fused_backward_pass(lin32, fs32, -b32, b32, jnp.asarray(1e-6, jnp.float32), 10)
+    assert out.K.dtype == jnp.float32 and out.Vxx.dtype == jnp.float32
+    assert int(np.sum(~np.asarray(ref.free))) > 0
+    for name in ("k", "K", "Vxx"):
+        a, b = np.asarray(getattr(out, name), float), np.asarray(getattr(ref, name))
+        assert np.max(np.abs(a - b)) <= 1e-3 * max(1.0, np.max(np.abs(b))), name
+
+
 def test_fused_backward_pass_reports_an_indefinite_quu():
     """A negative-definite luu with no regularization: not ok (the solver then raises reg)."""
     lin, fs = random_linearization(3, 8, 4, 2)
@@ -76,10 +91,10 @@ def test_fused_backward_pass_reports_an_indefinite_quu():
 
 
 def test_the_solver_takes_the_same_iterates_with_the_fused_kernel():
-    """BoxFDDP(backward_kernel='fused') (with the GPU's loop form) = the defaults: iterations,
+    """BoxFDDP(**GPU_LOOP_FORM) (the fused kernel, every step length at once) = the defaults: iterations,
     status and optimum, on the bounded pendulum."""
     base = pendulum_problem()
-    fused = solvers.BoxFDDP(max_iter=100, backward_kernel="fused", **solvers.GPU_LOOP_FORM)
+    fused = solvers.BoxFDDP(max_iter=100, **solvers.GPU_LOOP_FORM)
     default = solvers.BoxFDDP(max_iter=100)
     active = False
     for x0 in (PENDULUM_X0S[0], PENDULUM_X0S[4], PENDULUM_X0S[5]):
@@ -91,16 +106,17 @@ def test_the_solver_takes_the_same_iterates_with_the_fused_kernel():
     assert active, "the test needs active bounds"
 
 
-def test_the_fused_kernel_lowers_for_a_gpu():
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_fused_kernel_lowers_for_a_gpu(dtype):
     """The kernel lowers to Triton for the CUDA platform (every op has a Triton lowering),
     one program per problem under vmap: checked here without a GPU."""
-    lin, fs = random_linearization(0, 16, 16, 8)
-    inf = jnp.full((16, 8), jnp.inf)
+    lin, fs = jax.tree_util.tree_map(lambda a: a.astype(dtype), random_linearization(0, 16, 16, 8))
+    inf = jnp.full((16, 8), jnp.inf, dtype)
 
     def one(lin, fs, reg):
         return fused_backward_pass(lin, fs, -inf, inf, reg, 10, interpret=False)
 
-    batch = jax.tree_util.tree_map(lambda a: jnp.stack([a, a, a]), (lin, fs, jnp.asarray(1e-9)))
+    batch = jax.tree_util.tree_map(lambda a: jnp.stack([a, a, a]), (lin, fs, jnp.asarray(1e-9, dtype)))
     text = jax.jit(jax.vmap(one)).trace(*batch).lower(lowering_platforms=("cuda",)).as_text()
     assert "__gpu$xla.gpu.triton" in text and "grid_x = 3" in text
 

@@ -121,7 +121,7 @@ def _box_qp(H, q, lb, ub, x0, iterations: int):
 
     def free_of(x, g):
         clamped = ((x <= lb) & (g > 0)) | ((x >= ub) & (g < 0))
-        return jnp.where(clamped, 0.0, 1.0)
+        return jnp.where(clamped, 0.0, 1.0).astype(x.dtype)
 
     def masked_chol(f):
         return _cholesky(H * (f[:, None] * f[None, :]) + eye * (1.0 - f)[None, :])

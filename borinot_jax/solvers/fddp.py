@@ -185,13 +185,16 @@ class FDDP:
             raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
 
 
-#: The loop form measured fastest on a GPU (one H100, 2026-12-24, benchmarks/RESULTS.md "loop
-#: forms on the GPU"): every step length at once and both gains per node (no branch), with
-#: the box-QP's early exit. ``BoxFDDP(**GPU_LOOP_FORM)``; the defaults are the CPU's form.
-#: The same iterates as the defaults to rounding (tests/test_solver_lqr.py). A fixed box-QP
-#: count (``qp_fixed``) avoids the early exit's host round trip per QP iteration but costs
-#: more: its 10 iterations were 85 % of a 255-node backward pass there (110 vs 42 ms).
-GPU_LOOP_FORM = types.MappingProxyType({"line_search": "parallel", "branch_free": True})
+#: The loop form measured fastest on a GPU (H100s, 2026-12-24, benchmarks/RESULTS.md "The
+#: backward pass as one kernel"): every step length at once, and the backward pass as one
+#: Pallas/Triton kernel for all nodes (``_riccati_fused``: 9.6 vs 42 ms for the 255-node
+#: mission; 1024 missions 5.2 vs 6.9 s). ``BoxFDDP(**GPU_LOOP_FORM)``; the defaults are the
+#: CPU's form. The same iterates as the defaults to rounding (tests/test_solver_lqr.py,
+#: tests/test_riccati_fused.py). On a CPU the kernel runs in Pallas's interpreter: slow.
+#: The form before it (``branch_free=True`` in place of the kernel: both gains at every node
+#: of the scan, the box-QP's early exit) and a fixed box-QP count (``qp_fixed``: its 10
+#: iterations were 85 % of a 255-node scan backward pass, 110 vs 42 ms) lost.
+GPU_LOOP_FORM = types.MappingProxyType({"line_search": "parallel", "backward_kernel": "fused"})
 
 
 def BoxFDDP(**options) -> FDDP:

@@ -54,7 +54,8 @@ def test_fused_backward_pass_equals_the_scan(seed, N, ndx, nu):
     timed = jnp.ones(N, bool).at[N // 2].set(False)
     reg = jnp.asarray(1e-6)
     ref = backward_pass(lin, fs, lb, ub, reg, 10, timed=timed)
-    out = jax.jit(lambda lin, fs, lb, ub, reg: fused_backward_pass(lin, fs, lb, ub, reg, 10, timed))(lin, fs, lb, ub, reg)
+    fused = jax.jit(lambda lin, fs, lb, ub, reg: fused_backward_pass(lin, fs, lb, ub, reg, 10, timed))
+    out = fused(lin, fs, lb, ub, reg)
     clamped = int(np.sum(~np.asarray(ref.free)))
     assert clamped > N * nu // 4, "the test needs clamped controls"
     np.testing.assert_array_equal(np.asarray(out.free), np.asarray(ref.free))

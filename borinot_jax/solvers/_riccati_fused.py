@@ -78,7 +78,7 @@ def _col(A, j):
 def _cholesky(A):
     """Lower factor of an SPD tile, one column at a time (n static: unrolled)."""
     n = A.shape[0]
-    rows, cols = _iota(A.shape, 0), _iota(A.shape, 1)
+    cols = _iota(A.shape, 1)
     idx = _iota((n,), 0)
     L = jnp.zeros_like(A)
     for j in range(n):
@@ -87,7 +87,6 @@ def _cholesky(A):
         d = jnp.sqrt(_entry(s, j))
         col = jnp.where(idx > j, s / d, jnp.where(idx == j, d, 0.0))
         L = jnp.where(cols == j, col[:, None], L)
-    del rows
     return L
 
 
@@ -114,7 +113,6 @@ def _box_qp(H, q, lb, ub, x0, iterations: int):
     """Projected Newton on 1/2 x'Hx + q'x, lb <= x <= ub (as ``_box_qp.solve_box_qp``).
 
     Returns (x, free as 0/1 floats, Cholesky factor of the masked Hessian)."""
-    n = H.shape[0]
     eye = (_iota(H.shape, 0) == _iota(H.shape, 1)).astype(H.dtype)
     a_idx = _iota((_ALPHA_ROWS,), 0)
     alphas = jnp.where(a_idx < N_ALPHAS, jnp.exp2(-a_idx.astype(H.dtype)), 0.0)
@@ -146,7 +144,6 @@ def _box_qp(H, q, lb, ub, x0, iterations: int):
         return i + 1, x
 
     _, x = jax.lax.while_loop(cond, body, (jnp.int32(0), jnp.clip(x0, lb, ub)))
-    del n
     f = free_of(x, q + _mv(H, x))
     return x, f, masked_chol(f)
 

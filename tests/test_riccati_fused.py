@@ -129,3 +129,17 @@ def test_the_fused_kernel_refuses_what_it_does_not_implement():
             solvers.BoxFDDP(backward_kernel="fused", **options)
     with pytest.raises(ValueError, match="scan"):
         solvers.BoxFDDP(backward_kernel="pallas")
+
+
+def test_gradients_through_a_solve_with_the_fused_kernel():
+    """The implicit adjoint (its own LQR sweep, not the kernel) differentiates a solve made with
+    the GPU's loop form: the same d(cost)/d(mass) as with the defaults."""
+    base = pendulum_problem()
+
+    def optimal_cost(mass, options):
+        problem = base.replace(params={**base.params, "m": mass})
+        return solvers.solve(problem, solvers.BoxFDDP(max_iter=100, **options)).cost
+
+    grad = jax.grad(optimal_cost)
+    np.testing.assert_allclose(grad(jnp.asarray(1.0), dict(solvers.GPU_LOOP_FORM)), grad(jnp.asarray(1.0), {}),
+                               rtol=1e-10)

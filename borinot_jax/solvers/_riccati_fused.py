@@ -21,7 +21,8 @@ state row of Fx, Fu is 0: it never couples). Products are broadcast-multiply-red
 (exact float32/float64 FMA sums, no tensor-core rounding).
 
 On a host without a GPU the kernel runs in Pallas's interpreter (correct, slow: for tests).
-Not differentiable (a custom call): the solver refuses it with ``unrolled``.
+Not differentiable itself (a custom call): the solver refuses it with ``unrolled``; gradients
+through a solve go through the implicit adjoint (its own sweep), which works with it.
 """
 
 from __future__ import annotations

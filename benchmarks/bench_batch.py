@@ -284,31 +284,29 @@ def main() -> None:
             lin_fn = jax.jit(jax.vmap(lambda p, x, u: linearize(p, x, u, solver.hessian, solver.node_loop)))
             lin = lin_fn(probs, xs, us)
 
-            def bw_one(p, lin, u):
-                if solver.backward_kernel == "fused":
-                    return fused_backward_pass(lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype),
-                                               solver.qp_iterations, p.dt > 0)
+            def scan_one(p, lin, u):  # the solver's scan form (bound_feedback keep for the fused variants)
                 return backward_pass(lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype),
                                      solver.qp_iterations, solver.qp_fixed, p.dt > 0, unroll=solver.sweep_unroll,
                                      branch_free=solver.branch_free, bound_feedback=solver.bound_feedback,
                                      value_hessian=solver.value_hessian)
 
-            bw_fn = jax.jit(jax.vmap(bw_one))
+            def fused_one(p, lin, u, num_warps=None):
+                return fused_backward_pass(lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype),
+                                           solver.qp_iterations, p.dt > 0, num_warps=num_warps)
+
+            fused = solver.backward_kernel == "fused"
+            bw_fn = jax.jit(jax.vmap(fused_one if fused else scan_one))
             bw = bw_fn(probs, lin, us)
             agreement = {}
-            if solver.backward_kernel == "fused":  # the kernel against the scan form, on this device
-                ref = jax.jit(jax.vmap(lambda p, lin, u: backward_pass(
-                    lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype), solver.qp_iterations,
-                    False, p.dt > 0)))(probs, lin, us)
+            if fused:  # the kernel against the scan form, on this device
+                ref = jax.jit(jax.vmap(scan_one))(probs, lin, us)
                 for key in ("k", "K", "Vx", "Vxx"):
                     a, b = np.asarray(getattr(bw, key)), np.asarray(getattr(ref, key))
                     agreement[f"fused_vs_scan_{key}_rel"] = float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
                 agreement["fused_vs_scan_free_equal"] = bool(np.all(np.asarray(bw.free) == np.asarray(ref.free)))
                 agreement["clamped_components"] = int(np.sum(~np.asarray(ref.free)))
                 for nw in args.fused_num_warps:
-                    fn = jax.jit(jax.vmap(lambda p, lin, u, nw=nw: fused_backward_pass(
-                        lin, lin.fs, p.u_lb - u, p.u_ub - u, jnp.asarray(1e-9, u.dtype), solver.qp_iterations, p.dt > 0,
-                        num_warps=nw)))
+                    fn = jax.jit(jax.vmap(lambda p, lin, u, nw=nw: fused_one(p, lin, u, nw)))
                     t = time.perf_counter()
                     compiled = fn.lower(probs, lin, us).compile()
                     agreement[f"backward_warps{nw}_compile_s"] = time.perf_counter() - t

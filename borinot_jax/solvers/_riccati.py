@@ -196,8 +196,7 @@ def backward_pass(
     nu = lin.Fu.shape[-1]
     eye_u = jnp.eye(nu, dtype=lin.Fx.dtype)
 
-    VxxN = c.lxx_T + reg * eye_x
-    VxN = c.lx_T + VxxN @ fs[-1]
+    VxN, VxxN = terminal_value(lin, fs, reg)
 
     def node(carry, inp):
         Vx, Vxx = carry
@@ -276,9 +275,22 @@ def backward_pass(
     inputs = (lin.Fx, lin.Fu, c.lx, c.lu, c.lxx, c.lxu, c.luu, fs[:-1], du_lb, du_ub, timed)
     _, (k, K, Vx, Vxx, Qu, free, dg_k, dq_k) = jax.lax.scan(node, (VxN, VxxN), inputs, reverse=True,
                                                                  unroll=unroll)
+    return assemble_backward_pass(k, K, Vx, Vxx, Qu, free, jnp.sum(dg_k), jnp.sum(dq_k), VxN, VxxN, fs)
+
+
+def terminal_value(lin: Linearization, fs, reg):
+    """(Vx_N, Vxx_N): the terminal cost's derivatives, regularized, with the gap term in Vx."""
+    c = lin.costs
+    VxxN = c.lxx_T + reg * jnp.eye(lin.Fx.shape[-1], dtype=lin.Fx.dtype)
+    return c.lx_T + VxxN @ fs[-1], VxxN
+
+
+def assemble_backward_pass(k, K, Vx, Vxx, Qu, free, dg_u, dq_u, VxN, VxxN, fs) -> BackwardPass:
+    """A :class:`BackwardPass` from the running nodes' sweep outputs (Vx (N, ndx), Vxx (N, ndx,
+    ndx)) and the terminal value: FDDP's gap terms and the finiteness check added."""
     Vx = jnp.concatenate([Vx, VxN[None]], axis=0)
     Vxx = jnp.concatenate([Vxx, VxxN[None]], axis=0)
     gap_g = -jnp.sum(Vx * fs)
     gap_q = jnp.sum(fs * jnp.einsum("nij,nj->ni", Vxx, fs))
     ok = jnp.all(jnp.isfinite(Vx)) & jnp.all(jnp.isfinite(Vxx)) & jnp.all(jnp.isfinite(K)) & jnp.all(jnp.isfinite(k))
-    return BackwardPass(k, K, Vx, Vxx, Qu, free, jnp.sum(dg_k), jnp.sum(dq_k), gap_g, gap_q, ok)
+    return BackwardPass(k, K, Vx, Vxx, Qu, free, dg_u, dq_u, gap_g, gap_q, ok)

@@ -207,7 +207,7 @@ def fused_backward_pass(lin, fs, du_lb, du_ub, reg, qp_iterations: int, timed=No
     from jax.experimental import pallas as pl
 
     from .._cpu import tracing_for_cpu
-    from ._riccati import BackwardPass
+    from ._riccati import assemble_backward_pass, terminal_value
 
     if interpret is None:
         interpret = tracing_for_cpu()
@@ -227,9 +227,7 @@ def fused_backward_pass(lin, fs, du_lb, du_ub, reg, qp_iterations: int, timed=No
     ub = jnp.concatenate([du_ub, jnp.full((N, pu), 1.0, dtype)], axis=1) if pu else du_ub
     if timed is None:
         timed = jnp.ones((N,), bool)
-    eye_x = jnp.eye(ndx, dtype=dtype)
-    VxxN = c.lxx_T + reg * eye_x
-    VxN = c.lx_T + VxxN @ fs[-1]
+    VxN, VxxN = terminal_value(lin, fs, reg)
     inputs = (pad(lin.Fx, px, px), pad(lin.Fu, px, pu), pad(c.lx, px), pad(c.lu, pu), pad(c.lxx, px, px),
               pad(c.lxu, px, pu), luu, pad(fs[:-1], px), lb, ub, timed.astype(dtype),
               jnp.reshape(jnp.asarray(reg, dtype), (1,)), pad(VxN, px), pad(VxxN, px, px))
@@ -244,10 +242,5 @@ def fused_backward_pass(lin, fs, du_lb, du_ub, reg, qp_iterations: int, timed=No
     k, K, Vx, Vxx, Qu, free, dg_k, dq_k = pl.pallas_call(
         lambda *refs: _kernel(qp_iterations, *refs), out_shape=out_shape, interpret=interpret,
         name="box_ddp_backward_pass", **kw)(*inputs)
-    k, K, Vx, Vxx, Qu, free = k[:, :nu], K[:, :nu, :ndx], Vx[:, :ndx], Vxx[:, :ndx, :ndx], Qu[:, :nu], free[:, :nu]
-    Vx = jnp.concatenate([Vx, VxN[None]], axis=0)
-    Vxx = jnp.concatenate([Vxx, VxxN[None]], axis=0)
-    gap_g = -jnp.sum(Vx * fs)
-    gap_q = jnp.sum(fs * jnp.einsum("nij,nj->ni", Vxx, fs))
-    ok = jnp.all(jnp.isfinite(Vx)) & jnp.all(jnp.isfinite(Vxx)) & jnp.all(jnp.isfinite(K)) & jnp.all(jnp.isfinite(k))
-    return BackwardPass(k, K, Vx, Vxx, Qu, free > 0.5, jnp.sum(dg_k), jnp.sum(dq_k), gap_g, gap_q, ok)
+    return assemble_backward_pass(k[:, :nu], K[:, :nu, :ndx], Vx[:, :ndx], Vxx[:, :ndx, :ndx], Qu[:, :nu],
+                                  free[:, :nu] > 0.5, jnp.sum(dg_k), jnp.sum(dq_k), VxN, VxxN, fs)

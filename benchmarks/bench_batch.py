@@ -73,6 +73,8 @@ VARIANTS = {
     "parallel_ls_bf": dict(line_search="parallel", branch_free=True),
     # = solvers.GPU_LOOP_FORM: the whole backward pass as one Pallas/Triton kernel (solvers._riccati_fused)
     "parallel_ls_fused": dict(line_search="parallel", backward_kernel="fused"),
+    # and the rollout as one kernel too, (problem, step length) pairs as its lanes (solvers._rollout_fused)
+    "fused_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="fused"),
 }
 
 
@@ -154,6 +156,10 @@ def main() -> None:
                     help="phases, fused variants: also time the fused backward pass with these Triton warps per program")
     ap.add_argument("--fused-default-warps", type=int, default=None,
                     help="the fused kernel's warps per program inside the solver (_riccati_fused.DEFAULT_NUM_WARPS)")
+    ap.add_argument("--rollout-lanes", type=int, nargs="*", default=(),
+                    help="phases, fused rollout: also time the line-search rollouts with these lanes per program")
+    ap.add_argument("--rollout-default-lanes", type=int, default=None,
+                    help="the fused rollout's lanes per program inside the solver (_rollout_fused.DEFAULT_LANES_PER_PROGRAM)")
     ap.add_argument("--only-phases", nargs="*", default=None, help="phases: time only these")
     ap.add_argument("--dump-hlo", nargs="*", default=(), metavar="PHASE",
                     help="phases: write these phases' optimized HLO (gzip) beside --out, to read the fusions offline")
@@ -172,10 +178,12 @@ def main() -> None:
     import numpy as np
 
     from borinot_jax import solvers
-    from borinot_jax.solvers import _riccati_fused
+    from borinot_jax.solvers import _riccati_fused, _rollout_fused
 
     if args.fused_default_warps:
         _riccati_fused.DEFAULT_NUM_WARPS = args.fused_default_warps
+    if args.rollout_default_lanes:
+        _rollout_fused.DEFAULT_LANES_PER_PROGRAM = args.rollout_default_lanes
 
     croc = {}
     if args.crocoddyl_reference:
@@ -313,16 +321,34 @@ def main() -> None:
                     agreement[f"backward_warps{nw}_ms"] = 1e3 * timed_calls(lambda c=compiled: c(probs, lin, us),
                                                                            args.repeats)[1]
 
-            def fw_one(p, x, u, bw, fs, alpha):
-                return forward_pass(p, x, u, bw.k, bw.K, fs, bw.Vxx, alpha, True, True, solver.sweep_unroll)
+            def fw_one(p, x, u, bw, fs, alpha, kernel=solver.rollout_kernel):
+                return forward_pass(p, x, u, bw.k, bw.K, fs, bw.Vxx, alpha, True, True, solver.sweep_unroll, kernel)
+
+            def rollouts(kernel=solver.rollout_kernel):
+                return jax.jit(jax.vmap(lambda p, x, u, b, f: jax.vmap(
+                    lambda a: fw_one(p, x, u, b, f, a, kernel))(alphas)))
+
+            if solver.rollout_kernel == "fused":  # the kernel against the scan form, on this device
+                got, ref = (rollouts(kern)(probs, xs, us, bw, lin.fs) for kern in ("fused", "scan"))
+                for key in ("xs", "us", "cost"):
+                    a, b = np.asarray(getattr(got, key)), np.asarray(getattr(ref, key))
+                    agreement[f"rollout_fused_vs_scan_{key}_rel"] = float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
+                default_lanes = _rollout_fused.DEFAULT_LANES_PER_PROGRAM
+                for lanes in (args.rollout_lanes if B == max(sizes[prob]) else ()):
+                    _rollout_fused.DEFAULT_LANES_PER_PROGRAM = lanes
+                    t = time.perf_counter()
+                    compiled = rollouts().lower(probs, xs, us, bw, lin.fs).compile()
+                    agreement[f"rollouts_lanes{lanes}_compile_s"] = time.perf_counter() - t
+                    agreement[f"rollouts_lanes{lanes}_ms"] = 1e3 * timed_calls(
+                        lambda c=compiled: c(probs, xs, us, bw, lin.fs), args.repeats)[1]
+                _rollout_fused.DEFAULT_LANES_PER_PROGRAM = default_lanes
 
             fns = {
                 "linearize": (lin_fn, (probs, xs, us)),
                 "backward": (bw_fn, (probs, lin, us)),
                 "forward_alpha1": (jax.jit(jax.vmap(lambda p, x, u, b, f: fw_one(p, x, u, b, f, 1.0))),
                                    (probs, xs, us, bw, lin.fs)),
-                "line_search_rollouts": (jax.jit(jax.vmap(lambda p, x, u, b, f: jax.vmap(
-                    lambda a: fw_one(p, x, u, b, f, a))(alphas))), (probs, xs, us, bw, lin.fs)),
+                "line_search_rollouts": (rollouts(), (probs, xs, us, bw, lin.fs)),
                 "iteration": (jax.jit(jax.vmap(lambda p, s: fddp.iterate(p, solver, s))), (probs, state)),
             }
             if args.only_phases is not None:

@@ -13,6 +13,8 @@ vectorized over the nodes.
 
 from __future__ import annotations
 
+import enum
+
 import jax
 import jax.numpy as jnp
 
@@ -35,26 +37,61 @@ class Trial:
         return Trial(jnp.zeros((N + 1, nx), dtype), jnp.zeros((N, nu), dtype), jnp.zeros((), dtype), jnp.zeros((), dtype))
 
 
+class RolloutKernel(enum.StrEnum):
+    """How the forward pass's rollout is compiled (a static solver setting).
+
+    ``scan``: a ``lax.scan`` over the nodes (every device; on a GPU each node costs ≈ 34
+    small kernel launches). ``fused``: the whole rollout as one Pallas/Triton kernel, the
+    node's step as scalar code with one GPU thread per (problem, step length)
+    (``_rollout_fused``; a GPU form: on a CPU it runs in Pallas's interpreter, correct but
+    slow). ``fused`` needs a dynamics step without loops or linear-algebra primitives and is
+    not differentiable.
+    """
+
+    SCAN = "scan"
+    FUSED = "fused"
+
+
 def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, close_gaps: bool,
-                 unroll: int = 1) -> Trial:
-    """The trial at step length alpha (``unroll``: nodes per iteration of the compiled loop)."""
+                 unroll: int = 1, kernel: RolloutKernel = RolloutKernel.SCAN) -> Trial:
+    """The trial at step length alpha (``unroll``: nodes per iteration of the compiled loop of
+    the ``scan`` kernel)."""
     dyn = problem.dynamics
-    close = alpha - 1.0
 
-    def shift(x, f):
-        return dyn.integrate(x, close * f) if close_gaps else x
+    def shift(x, f, alpha):
+        return dyn.integrate(x, (alpha - 1.0) * f) if close_gaps else x
 
-    def node(x_next, inp):
-        x_bar, u_bar, kk, KK, f, lb, ub, dt, mode = inp
-        x_try = shift(x_next, f)
+    def node(x_next, x_bar, u_bar, kk, KK, f, lb, ub, dt, mode, alpha, params):
+        x_try = shift(x_next, f, alpha)
         u_try = u_bar + alpha * kk + KK @ dyn.difference(x_bar, x_try)
         if clamp:
             u_try = jnp.clip(u_try, lb, ub)
-        return dyn.step(problem.params, x_try, u_try, dt, mode), (x_try, u_try)
+        return dyn.step(params, x_try, u_try, dt, mode), x_try, u_try
 
-    inputs = (xs[:-1], us, k, K, fs[:-1], problem.u_lb, problem.u_ub, problem.dt, problem.modes)
-    x_last, (x_try, u_try) = jax.lax.scan(node, problem.x0, inputs, unroll=unroll)
-    xs_try = jnp.concatenate([x_try, shift(x_last, fs[-1])[None]], axis=0)
+    alpha = jnp.asarray(alpha, xs.dtype)
+    inputs = (xs[:-1], us, k, K, fs[:-1], problem.u_lb, problem.u_ub, problem.dt)
+    if kernel == RolloutKernel.FUSED:
+        from ._rollout_fused import batched_rollout
+
+        mode_leaves, mode_tree = jax.tree_util.tree_flatten(problem.modes)
+        param_leaves, param_tree = jax.tree_util.tree_flatten(problem.params)
+        n_node, n_mode = len(inputs), len(mode_leaves)
+
+        def flat_node(x, *leaves):
+            node_in, mode_in = leaves[:n_node], leaves[n_node:n_node + n_mode]
+            alpha_in, param_in = leaves[n_node + n_mode], leaves[n_node + n_mode + 1:]
+            return node(x, *node_in, jax.tree_util.tree_unflatten(mode_tree, mode_in), alpha_in,
+                        jax.tree_util.tree_unflatten(param_tree, param_in))
+
+        x_try, u_try, x_last = batched_rollout(flat_node)(problem.x0, inputs + tuple(mode_leaves),
+                                                          (alpha,) + tuple(param_leaves))
+    else:
+        def body(x_next, inp):
+            x_next, x_try, u_try = node(x_next, *inp, alpha, problem.params)
+            return x_next, (x_try, u_try)
+
+        x_last, (x_try, u_try) = jax.lax.scan(body, problem.x0, inputs + (problem.modes,), unroll=unroll)
+    xs_try = jnp.concatenate([x_try, shift(x_last, fs[-1], alpha)[None]], axis=0)
     cost = total_cost(problem, xs_try, u_try)
     dx = jax.vmap(dyn.difference)(xs_try, xs)
     dv = -jnp.sum(fs * jnp.einsum("nij,nj->ni", Vxx, dx))

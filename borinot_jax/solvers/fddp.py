@@ -51,7 +51,7 @@ from .._precision import full_float32
 from .._struct import static_field, struct
 from ..costs.derivatives import Hessian
 from ..problem import Problem, gaps
-from ._forward import Trial, forward_pass
+from ._forward import RolloutKernel, Trial, forward_pass
 from ._results import IterationLog, Solution, Status
 from ._riccati import BackwardKernel, BackwardPass, Linearization, NodeLoop, backward_pass, linearize
 from ._riccati_fused import fused_backward_pass
@@ -120,6 +120,11 @@ class FDDP:
         over the nodes, every device) or ``"fused"`` (the whole backward pass as one GPU kernel:
         ``_riccati_fused``; ``bound_feedback="keep"``, the ``"shortcut"`` value Hessian and the
         box-QP's early exit only; not with ``unrolled``) (static; same iterates to rounding).
+      rollout_kernel: :class:`~borinot_jax.solvers.RolloutKernel` ``"scan"`` (a ``lax.scan``
+        over the nodes, every device) or ``"fused"`` (the forward pass's rollout as one GPU
+        kernel, all step lengths and problems of a batch as its lanes: ``_rollout_fused``;
+        dynamics steps without loops or linear-algebra primitives; not with ``unrolled``)
+        (static; same iterates to rounding).
       th_gap: the final check's tolerance on the max dynamic defect and on a control's bound
         violation (traced); the check allows ``1000 eps (1 + max |x|)`` more for rounding
         (float32: 1.2e-4 (1 + max |x|)).
@@ -160,6 +165,7 @@ class FDDP:
     bound_feedback: BoundFeedback = static_field(default=BoundFeedback.KEEP)
     value_hessian: ValueHessian | None = static_field(default=None)
     backward_kernel: BackwardKernel = static_field(default=BackwardKernel.SCAN)
+    rollout_kernel: RolloutKernel = static_field(default=RolloutKernel.SCAN)
     unrolled: bool = static_field(default=False)
     verify: bool = static_field(default=True)
     verbose: bool = static_field(default=False)
@@ -181,6 +187,10 @@ class FDDP:
             if unsupported:
                 raise ValueError("backward_kernel='fused' implements bound_feedback='keep', the shortcut value "
                                  f"Hessian and the box-QP's early exit, not differentiation; got {', '.join(unsupported)}")
+        object.__setattr__(self, "rollout_kernel", parse(RolloutKernel, self.rollout_kernel))
+        if self.rollout_kernel is RolloutKernel.FUSED and self.unrolled:
+            raise ValueError("rollout_kernel='fused' is not differentiable: it cannot run with unrolled=True "
+                             "(use the implicit adjoint, or rollout_kernel='scan')")
         if isinstance(self.sweep_unroll, bool) or not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
 
@@ -305,7 +315,7 @@ def _line_search(problem: Problem, solver: FDDP, s: SolverState, fs, bw: Backwar
 
     def try_alpha(alpha):
         trial = forward_pass(problem, s.xs, s.us, bw.k, bw.K, fs, bw.Vxx, alpha, solver.box, solver.multiple_shooting,
-                             solver.sweep_unroll)
+                             solver.sweep_unroll, solver.rollout_kernel)
         d0, d1, dVexp = _improvement(solver, bw, trial, alpha)
         return _accept(solver, s, trial, d0, dVexp), trial, d0, d1
 

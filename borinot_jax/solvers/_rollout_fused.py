@@ -1,0 +1,197 @@
+"""The FDDP rollout as one GPU kernel (Pallas on Triton): every node, every step length, every
+problem of a batch in one launch, one GPU thread per (problem, step length).
+
+Why: on a GPU the ``lax.scan`` form of :func:`~borinot_jax.solvers._forward.forward_pass`
+launches ≈ 34 small kernels per node (concatenations, 6×6 GEMMs, reductions: XLA makes each
+the root of its own kernel), 3 µs each: 26 ms for the 255-node mission on an H100, three
+quarters of an iteration once the backward pass is one kernel (benchmarks/RESULTS.md, "The
+backward pass as one kernel"), while the arithmetic of a node is a few thousand flops.
+
+How: the node's step (gap shift, feedback, clamp, dynamics step) is traced once and written
+out as straight-line scalar code (:mod:`borinot_jax._scalar_program`: ≈ 4 000 lane operations
+for the Borinot step, constants folded). Each value is a *lane* vector of ``lanes_per_program``
+problems, so every operation is elementwise and lane t of every value is one problem: no
+tile shapes, no reductions, no cross-thread traffic. A program walks the N nodes in a loop
+with the state in registers. The step lengths of a parallel line search and the problems of a
+``vmap`` become lanes too (``jax.custom_batching.custom_vmap``: a vmap over the rollout widens
+the lanes instead of adding a grid of one-problem programs).
+
+Equal to the scan form to rounding (tests/test_rollout_fused.py). On a host without a GPU it
+runs in Pallas's interpreter (correct, slow: for tests). Not differentiable (a custom call):
+the solver refuses it with ``unrolled``; gradients through a solve use the implicit adjoint.
+Needs a dynamics step without loops or linear-algebra primitives (the rigid-body step and
+Euclidean dynamics; not the contact step's KKT solves): otherwise a ``NotImplementedError`` at
+trace time names the primitive.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._scalar_program import Lane, scalar_program
+
+#: lanes (problems × step lengths) per program when the caller names none; a program is
+#: ``max(1, lanes // 32)`` warps (one thread per lane)
+DEFAULT_LANES_PER_PROGRAM = 32
+
+
+def _pow2(n: int) -> int:
+    return 1 << max(n - 1, 0).bit_length()
+
+
+def _flat_size(shape) -> int:
+    return math.prod(shape)
+
+
+def _pack(leaves, lead: int, dtype):
+    """(L, *lead_dims, *shape) leaves -> one (*lead_dims, F, L) array of dtype (F: the sizes summed)."""
+    L = leaves[0].shape[0]
+    parts = [jnp.reshape(leaf, leaf.shape[: 1 + lead] + (-1,)).astype(dtype) for leaf in leaves]
+    packed = jnp.concatenate(parts, axis=-1) if len(parts) > 1 else parts[0]
+    assert packed.shape[0] == L
+    return jnp.moveaxis(packed, 0, -1)
+
+
+def _unpack(values, layout):
+    """Lane values (a list of F) -> one object array per (shape, dtype) of layout."""
+    out, i = [], 0
+    for shape, dtype in layout:
+        n = _flat_size(shape)
+        arr = np.empty(n, object)
+        for j in range(n):
+            v = values[i + j]
+            if np.dtype(dtype) == np.bool_:
+                v = v != 0
+            elif v.dtype != dtype:
+                v = v.astype(dtype)
+            arr[j] = Lane(v)
+        out.append(arr.reshape(shape))
+        i += n
+    return out
+
+
+def _lane_value(x, lanes, dtype):
+    return x.v.astype(dtype) if isinstance(x, Lane) else jnp.full((lanes,), x, dtype)
+
+
+def _kernel(run, node_layout, lane_layout, nx, nu, BL, node_ref, lane_ref, x0_ref, xtry_ref, utry_ref, xlast_ref):
+    from jax.experimental import pallas as pl
+
+    N, F, _ = node_ref.shape
+    P = lane_ref.shape[0]
+    dtype = x0_ref.dtype
+    lanes = pl.ds(pl.program_id(0) * BL, BL)
+
+    def node(n, x):
+        node_in = _unpack([node_ref[n, f, lanes] for f in range(F)], node_layout)
+        lane_in = _unpack([lane_ref[p, lanes] for p in range(P)], lane_layout)
+        x_obj = np.empty(nx, object)
+        for i in range(nx):
+            x_obj[i] = Lane(x[i])
+        x_next, x_try, u_try = run(BL, x_obj, *node_in, *lane_in)
+        for i in range(nx):
+            xtry_ref[n, i, lanes] = _lane_value(x_try[i], BL, dtype)
+        for i in range(nu):
+            utry_ref[n, i, lanes] = _lane_value(u_try[i], BL, dtype)
+        return tuple(_lane_value(x_next[i], BL, dtype) for i in range(nx))
+
+    x_last = jax.lax.fori_loop(0, N, node, tuple(x0_ref[i, lanes] for i in range(nx)))
+    for i in range(nx):
+        xlast_ref[i, lanes] = x_last[i]
+
+
+def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, interpret: bool | None = None,
+                  lanes_per_program: int | None = None):
+    """Roll ``x_{n+1}, x_try_n, u_try_n = node_fn(x_n, *node_inputs[n], *lane_inputs)`` out
+    over n = 0..N-1 for L independent lanes, as one kernel.
+
+    Args:
+      node_fn: a pure function of (x (nx,), *node leaves, *lane leaves) -> (x_next (nx,),
+        x_try (nx,), u_try (nu,)); traced once to scalar code (static).
+      x0: (L, nx) the initial state of each lane.
+      node_inputs: per-node leaves, each (L, N, *shape).
+      lane_inputs: per-lane leaves, each (L, *shape) (robot parameters, step lengths).
+      interpret: Pallas's interpreter (default: when tracing for the CPU).
+      lanes_per_program: lanes per Triton program (a power of two; default
+        :data:`DEFAULT_LANES_PER_PROGRAM`, fewer when L is smaller).
+
+    Returns:
+      x_try (L, N, nx), u_try (L, N, nu), x_last (L, nx).
+    """
+    from jax.experimental import pallas as pl
+
+    from .._cpu import tracing_for_cpu
+
+    if interpret is None:
+        interpret = tracing_for_cpu()
+    L, nx = x0.shape
+    dtype = x0.dtype
+    N = node_inputs[0].shape[1]
+    node_layout = [(leaf.shape[2:], leaf.dtype) for leaf in node_inputs]
+    lane_layout = [(leaf.shape[1:], leaf.dtype) for leaf in lane_inputs]
+    S = jax.ShapeDtypeStruct
+    run = scalar_program(node_fn, S((nx,), dtype), *[S(s, d) for s, d in node_layout],
+                         *[S(s, d) for s, d in lane_layout])
+    nu = jax.eval_shape(node_fn, S((nx,), dtype), *[S(s, d) for s, d in node_layout],
+                        *[S(s, d) for s, d in lane_layout])[2].shape[0]
+    BL = min(_pow2(lanes_per_program or DEFAULT_LANES_PER_PROGRAM), _pow2(L))
+    L_pad = -(-L // BL) * BL
+
+    def pad_lanes(a):  # copies of lane 0: the padded lanes compute something finite, then are dropped
+        return jnp.concatenate([a, jnp.broadcast_to(a[:1], (L_pad - L,) + a.shape[1:])], axis=0) if L_pad > L else a
+
+    node_packed = _pack([pad_lanes(a) for a in node_inputs], 1, dtype)  # (N, F, L_pad)
+    lane_packed = (_pack([pad_lanes(a) for a in lane_inputs], 0, dtype) if lane_inputs
+                   else jnp.zeros((1, L_pad), dtype))  # (P, L_pad)
+    x0_packed = jnp.moveaxis(pad_lanes(x0), 0, -1)  # (nx, L_pad)
+    out_shape = (S((N, nx, L_pad), dtype), S((N, nu, L_pad), dtype), S((nx, L_pad), dtype))
+    kw = {}
+    if not interpret:
+        from jax.experimental.pallas import triton as pl_triton
+
+        kw["compiler_params"] = pl_triton.CompilerParams(num_warps=max(1, BL // 32))
+    if not lane_inputs:
+        lane_layout = []
+    x_try, u_try, x_last = pl.pallas_call(
+        lambda *refs: _kernel(run, node_layout, lane_layout, nx, nu, BL, *refs), out_shape=out_shape,
+        grid=(L_pad // BL,), interpret=interpret, name="fddp_rollout", **kw)(node_packed, lane_packed, x0_packed)
+    return (jnp.moveaxis(x_try, -1, 0)[:L], jnp.moveaxis(u_try, -1, 0)[:L], jnp.moveaxis(x_last, -1, 0)[:L])
+
+
+def batched_rollout(node_fn, *, interpret: bool | None = None, lanes_per_program: int | None = None):
+    """``rollout(x0, node_inputs, lane_inputs)`` for one lane (x0 (nx,), node leaves (N, ...),
+    lane leaves (...)) whose ``vmap`` widens the kernel's lanes (any nesting of vmaps: the
+    batch and the step lengths) instead of launching a program per element."""
+
+    def call(x0, node_inputs, lane_inputs):
+        return rollout_lanes(node_fn, x0, node_inputs, lane_inputs, interpret=interpret,
+                             lanes_per_program=lanes_per_program)
+
+    @jax.custom_batching.custom_vmap
+    def lanes(x0, node_inputs, lane_inputs):  # every leaf with a leading lane dimension
+        return call(x0, node_inputs, lane_inputs)
+
+    @lanes.def_vmap
+    def _(axis_size, in_batched, x0, node_inputs, lane_inputs):
+        args = (x0, node_inputs, lane_inputs)
+        flat, tree = jax.tree_util.tree_flatten(args)
+        flags = jax.tree_util.tree_leaves(in_batched)
+
+        def merge(a, batched):  # (axis, L, ...) -> (axis * L, ...)
+            a = a if batched else jnp.broadcast_to(a, (axis_size,) + a.shape)
+            return jnp.reshape(a, (axis_size * a.shape[1],) + a.shape[2:])
+
+        merged = jax.tree_util.tree_unflatten(tree, [merge(a, b) for a, b in zip(flat, flags)])
+        outs = lanes(*merged)
+        split = [jnp.reshape(o, (axis_size, o.shape[0] // axis_size) + o.shape[1:]) for o in outs]
+        return tuple(split), (True,) * len(split)
+
+    def rollout(x0, node_inputs, lane_inputs):
+        outs = lanes(x0[None], tuple(a[None] for a in node_inputs), tuple(a[None] for a in lane_inputs))
+        return tuple(o[0] for o in outs)
+
+    return rollout

@@ -93,8 +93,8 @@ print(ws[0][1])" "$OUT/bench_batch_phases_fused_warps_gpu.json" 2>/dev/null || e
     --out "$OUT/bench_batch_schedules_mission_bf_gpu.json" 2>&1 | tail -3
   ;;
 rollout)  # the rollout as one kernel (rollout_kernel="fused") on top of the fused backward pass
-  timeout 230 $B phases --gpu --model-npz $M --variant fused_sweeps --problems bench_sagittal \
-    --batch-mission ${BATCH_MISSION:-1 1024} --repeats 3 --rollout-lanes ${LANES:-16 64} --budget-s 190 \
+  timeout 200 $B phases --gpu --model-npz $M --variant fused_sweeps --problems bench_sagittal \
+    --batch-mission ${BATCH_MISSION:-1 1024} --repeats 3 --rollout-lanes ${LANES:-16 64} --budget-s 160 \
     --out "$OUT/bench_batch_phases_fused_sweeps_gpu.json" 2>&1 | tail -5
   L=$(python -c "import json, sys; r = json.load(open(sys.argv[1]))['rows'][-1]; \
 ls = sorted([(v, k[len('rollouts_lanes'):-3]) for k, v in r.items() if k.startswith('rollouts_lanes') and k.endswith('_ms')] \
@@ -103,8 +103,8 @@ ls = sorted([(v, k[len('rollouts_lanes'):-3]) for k, v in r.items() if k.startsw
   timeout 250 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant fused_sweeps \
     --rollout-default-lanes $L --reference-variant parallel_ls_fused --problems bench_sagittal --batch-mission 1 1024 \
     --schedules fused --repeats 1 --budget-s 220 --out "$OUT/bench_batch_schedules_mission_fused_sweeps_gpu.json" 2>&1 | tail -4
-  timeout 110 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
-    --batch-mission 1024 --repeats 3 --budget-s 80 --out "$OUT/bench_batch_phases_fused_1024_gpu.json" 2>&1 | tail -3
+  timeout 150 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
+    --batch-mission 1 1024 --repeats 3 --budget-s 110 --out "$OUT/bench_batch_phases_fused_ref_gpu.json" 2>&1 | tail -4
   ;;
 phases)  # the same measurement in one process per XLA_FLAGS setting (flags are read at start-up)
   V=${VARIANT:-parallel_ls_fused}

@@ -75,6 +75,8 @@ VARIANTS = {
     "parallel_ls_fused": dict(line_search="parallel", backward_kernel="fused"),
     # and the rollout as one kernel too, (problem, step length) pairs as its lanes (solvers._rollout_fused)
     "fused_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="fused"),
+    # the rollout's scalar code as XLA ops on lane vectors instead (no custom call)
+    "lanes_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="lanes"),
 }
 
 
@@ -328,13 +330,14 @@ def main() -> None:
                 return jax.jit(jax.vmap(lambda p, x, u, b, f: jax.vmap(
                     lambda a: fw_one(p, x, u, b, f, a, kernel))(alphas)))
 
-            if solver.rollout_kernel == "fused":  # the kernel against the scan form, on this device
+            if solver.rollout_kernel != "scan":  # the scalar-code rollout against the scan form, on this device
                 got, ref = (rollouts(kern)(probs, xs, us, bw, lin.fs) for kern in ("fused", "scan"))
                 for key in ("xs", "us", "cost"):
                     a, b = np.asarray(getattr(got, key)), np.asarray(getattr(ref, key))
                     agreement[f"rollout_fused_vs_scan_{key}_rel"] = float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
                 default_lanes = _rollout_fused.DEFAULT_LANES_PER_PROGRAM
-                for lanes in (args.rollout_lanes if B == max(sizes[prob]) else ()):
+                sweep = solver.rollout_kernel == "fused" and B == max(sizes[prob])
+                for lanes in (args.rollout_lanes if sweep else ()):
                     _rollout_fused.DEFAULT_LANES_PER_PROGRAM = lanes
                     t = time.perf_counter()
                     compiled = rollouts().lower(probs, xs, us, bw, lin.fs).compile()

@@ -8,8 +8,9 @@
 #   OUT=dir bash benchmarks/gpu_run.sh mpc      # batched closed loops (MJX) + design sweep
 #   OUT=dir bash benchmarks/gpu_run.sh fused    # issue 15: the backward pass as one Triton kernel vs the scan form
 #   OUT=dir bash benchmarks/gpu_run.sh fused_rows  # the same: warps per program, then 1024 missions
-#   OUT=dir bash benchmarks/gpu_run.sh rollout  # issue 15: the rollout as one kernel too (variant fused_sweeps):
-#                                               # phases and its lanes per program, then 1 and 1024 missions
+#   OUT=dir bash benchmarks/gpu_run.sh rollout  # issue 15: the rollout's compiled forms (bench_rollout.py)
+#   OUT=dir bash benchmarks/gpu_run.sh rollout_rows  # the same in the solver (VARIANT=lanes_sweeps | fused_sweeps):
+#                                               # phases, then 1 and 1024 missions
 #   OUT=dir bash benchmarks/gpu_run.sh phases   # issue 15: where a batched iteration's time goes, with and
 #                                               # without XLA command buffers for while/cond (CUDA graphs)
 #   OUT=dir STRUCTURES="euler:100 euler:200" bash benchmarks/gpu_run.sh campaign
@@ -92,19 +93,24 @@ print(ws[0][1])" "$OUT/bench_batch_phases_fused_warps_gpu.json" 2>/dev/null || e
     --problems bench_sagittal --batch-mission 1024 --schedules fused --repeats 1 \
     --out "$OUT/bench_batch_schedules_mission_bf_gpu.json" 2>&1 | tail -3
   ;;
-rollout)  # the rollout as one kernel (rollout_kernel="fused") on top of the fused backward pass
-  timeout 200 $B phases --gpu --model-npz $M --variant fused_sweeps --problems bench_sagittal \
-    --batch-mission ${BATCH_MISSION:-1 1024} --repeats 3 --rollout-lanes ${LANES:-16 64} --budget-s 160 \
-    --out "$OUT/bench_batch_phases_fused_sweeps_gpu.json" 2>&1 | tail -5
-  L=$(python -c "import json, sys; r = json.load(open(sys.argv[1]))['rows'][-1]; \
-ls = sorted([(v, k[len('rollouts_lanes'):-3]) for k, v in r.items() if k.startswith('rollouts_lanes') and k.endswith('_ms')] \
-+ [(r['line_search_rollouts_ms'], '32')]); print(ls[0][1])" "$OUT/bench_batch_phases_fused_sweeps_gpu.json" 2>/dev/null || echo 32)
-  echo "== fastest lanes per program at the largest batch: $L"
-  timeout 250 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant fused_sweeps \
-    --rollout-default-lanes $L --reference-variant parallel_ls_fused --problems bench_sagittal --batch-mission 1 1024 \
-    --schedules fused --repeats 1 --budget-s 220 --out "$OUT/bench_batch_schedules_mission_fused_sweeps_gpu.json" 2>&1 | tail -4
-  timeout 150 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
-    --batch-mission 1 1024 --repeats 3 --budget-s 110 --out "$OUT/bench_batch_phases_fused_ref_gpu.json" 2>&1 | tail -4
+rollout)  # the rollout's compiled forms (scan | lanes | fused) against the node program's size, each program in
+  # its own process (a Triton compile cannot be interrupted: the first one of the Borinot step ran past 4.6 min)
+  for p in ${PROGRAMS:-euclidean feedback borinot}; do
+    timeout ${ROLLOUT_TIMEOUT_S:-150} python benchmarks/bench_rollout.py --gpu --model-npz $M --programs $p \
+      --kernels ${KERNELS:-lanes scan fused} --batch 1 1024 --out "$OUT/bench_rollout_${p}_gpu.json" 2>&1 | grep "^  " | tail -6
+  done
+  ;;
+rollout_rows)  # a scalar-code rollout variant (VARIANT: lanes_sweeps or fused_sweeps) in the solver: phases, then
+  # 1 and 1024 missions against the backward-only kernel form (parallel_ls_fused) on the same machine
+  V=${VARIANT:-lanes_sweeps}
+  timeout 200 $B phases --gpu --model-npz $M --variant $V --problems bench_sagittal \
+    --batch-mission ${BATCH_MISSION:-1 1024} --repeats 3 --rollout-lanes ${LANES:-} --budget-s 160 \
+    --out "$OUT/bench_batch_phases_${V}_gpu.json" 2>&1 | tail -5
+  timeout 250 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V \
+    --reference-variant parallel_ls_fused --problems bench_sagittal --batch-mission 1 1024 \
+    --schedules fused --repeats 1 --budget-s 220 --out "$OUT/bench_batch_schedules_mission_${V}_gpu.json" 2>&1 | tail -4
+  timeout 140 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
+    --batch-mission 1 1024 --repeats 3 --budget-s 100 --out "$OUT/bench_batch_phases_fused_ref_gpu.json" 2>&1 | tail -4
   ;;
 phases)  # the same measurement in one process per XLA_FLAGS setting (flags are read at start-up)
   V=${VARIANT:-parallel_ls_fused}
@@ -141,5 +147,5 @@ campaign)  # one process per (structure, precision), all at once: their compiles
   # one archive: a device call brings back only a few files
   (cd "$OUT" && tar czf campaign_gpu.tgz campaign_* && rm -f campaign_*.json campaign_*.log)
   ;;
-*) echo "unknown part $PART (loops | rows | essential | solver | mpc | fused | fused_rows | rollout | phases | campaign)"; exit 2 ;;
+*) echo "unknown part $PART (loops | rows | essential | solver | mpc | fused | fused_rows | rollout | rollout_rows | phases | campaign)"; exit 2 ;;
 esac

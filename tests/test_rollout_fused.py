@@ -1,5 +1,6 @@
-"""The FDDP rollout as one Pallas/Triton kernel (solvers._rollout_fused) and the scalar-code
-evaluator under it (borinot_jax._scalar_program), against the scan form and plain JAX.
+"""The FDDP rollout as scalar code over lanes (solvers._rollout_fused: one Pallas/Triton kernel,
+or XLA ops on lane vectors) and the scalar-code evaluator under it (borinot_jax._scalar_program),
+against the scan form and plain JAX.
 
 On the CPU the kernel runs in Pallas's interpreter (the same kernel body, executed by XLA:CPU),
 so these tests check its arithmetic; the Triton lowering for a GPU is checked by lowering for
@@ -117,13 +118,18 @@ def cast(tree, dtype):
     return jax.tree_util.tree_map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, tree)
 
 
-@pytest.mark.parametrize("dtype,rtol", [("float64", 1e-12), ("float32", 2e-5)])
-@pytest.mark.parametrize("clamp,close_gaps", [(True, True), (False, False)], ids=["fddp-box", "ddp-free"])
-def test_the_fused_rollout_equals_the_scan_form(tail_batch, clamp, close_gaps, dtype, rtol):
-    """Three robots × four step lengths as twelve lanes of one kernel: trial trajectories,
-    costs and expected-improvement terms of the scan form."""
+CASES = [("fused", True, True, "float64", 1e-12), ("fused", False, False, "float64", 1e-12),
+         ("fused", True, True, "float32", 2e-5), ("lanes", True, True, "float64", 1e-12),
+         ("lanes", False, False, "float32", 2e-5)]
+
+
+@pytest.mark.parametrize("kernel,clamp,close_gaps,dtype,rtol", CASES,
+                         ids=[f"{c[0]}-{'fddp-box' if c[1] else 'ddp-free'}-{c[3]}" for c in CASES])
+def test_the_scalar_code_rollouts_equal_the_scan_form(tail_batch, kernel, clamp, close_gaps, dtype, rtol):
+    """Three robots × four step lengths as twelve lanes (of one kernel, or of XLA's lane
+    vectors): trial trajectories, costs and expected-improvement terms of the scan form."""
     args = cast(tail_batch, dtype)
-    got = rollouts("fused", clamp, close_gaps, dtype)(*args)
+    got = rollouts(kernel, clamp, close_gaps, dtype)(*args)
     want = rollouts("scan", clamp, close_gaps, dtype)(*args)
     assert got.xs.dtype == jnp.dtype(dtype) and got.xs.shape == want.xs.shape == (3, 4, 13, 17)
     for key in ("xs", "us", "cost", "dv"):
@@ -166,10 +172,11 @@ def test_a_solve_with_the_fused_rollout_equals_the_defaults(borinot):
         active |= float(jnp.max(jnp.abs(b.us))) >= 4.0 - 1e-9
     assert active, "the test needs active bounds"
     problem, xs, us = tail_problem(borinot)
-    a = solvers.solve(problem, solvers.BoxFDDP(rollout_kernel="fused"), xs, us)
     b = solvers.solve(problem, default, xs, us)
-    assert int(a.status) == solvers.Status.CONVERGED and int(a.iterations) == int(b.iterations)
-    np.testing.assert_allclose(a.us, b.us, atol=1e-9)
+    for kernel in ("fused", "lanes"):
+        a = solvers.solve(problem, solvers.BoxFDDP(rollout_kernel=kernel), xs, us)
+        assert int(a.status) == solvers.Status.CONVERGED and int(a.iterations) == int(b.iterations)
+        np.testing.assert_allclose(a.us, b.us, atol=1e-9)
 
 
 def test_the_fused_rollout_runs_the_contact_step_with_its_impact_map(borinot):
@@ -195,7 +202,8 @@ def test_the_fused_rollout_runs_the_contact_step_with_its_impact_map(borinot):
 
 
 def test_the_fused_rollout_refuses_differentiation():
-    with pytest.raises(ValueError, match="rollout_kernel='fused'"):
-        solvers.BoxFDDP(rollout_kernel="fused", unrolled=True, line_search="parallel")
+    for kernel in ("fused", "lanes"):
+        with pytest.raises(ValueError, match=f"rollout_kernel='{kernel}'"):
+            solvers.BoxFDDP(rollout_kernel=kernel, unrolled=True, line_search="parallel")
     with pytest.raises(ValueError, match="scan"):
         solvers.BoxFDDP(rollout_kernel="pallas")

@@ -41,15 +41,19 @@ class RolloutKernel(enum.StrEnum):
     """How the forward pass's rollout is compiled (a static solver setting).
 
     ``scan``: a ``lax.scan`` over the nodes (every device; on a GPU each node costs ≈ 34
-    small kernel launches). ``fused``: the whole rollout as one Pallas/Triton kernel, the
-    node's step as scalar code with one GPU thread per (problem, step length)
-    (``_rollout_fused``; a GPU form: on a CPU it runs in Pallas's interpreter, correct but
-    slow). ``fused`` needs a dynamics step without loops or linear-algebra primitives and is
-    not differentiable.
+    small kernel launches). The two others write the node's step out as scalar code
+    (:mod:`borinot_jax._scalar_program`) over *lanes*, one lane per (problem, step length):
+    ``fused`` runs it as one Pallas/Triton kernel for all nodes, one GPU thread per lane (on
+    a CPU in Pallas's interpreter: correct, slow); ``lanes`` runs it as XLA ops on lane
+    vectors in a ``lax.scan`` (every op elementwise on one shape, for XLA to fuse). Both need
+    a dynamics step without loops or linear-algebra primitives and are not differentiable;
+    measured (benchmarks/RESULTS.md): ``fused`` compiles for more than 4.6 minutes for the
+    Borinot step on an H200 (not usable yet), ``lanes`` not yet on a GPU.
     """
 
     SCAN = "scan"
     FUSED = "fused"
+    LANES = "lanes"
 
 
 def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, close_gaps: bool,
@@ -70,7 +74,7 @@ def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, cl
 
     alpha = jnp.asarray(alpha, xs.dtype)
     inputs = (xs[:-1], us, k, K, fs[:-1], problem.u_lb, problem.u_ub, problem.dt)
-    if kernel == RolloutKernel.FUSED:
+    if kernel in (RolloutKernel.FUSED, RolloutKernel.LANES):
         from ._rollout_fused import batched_rollout
 
         mode_leaves, mode_tree = jax.tree_util.tree_flatten(problem.modes)
@@ -83,7 +87,8 @@ def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, cl
             return node(x, *node_in, jax.tree_util.tree_unflatten(mode_tree, mode_in), alpha_in,
                         jax.tree_util.tree_unflatten(param_tree, param_in))
 
-        x_try, u_try, x_last = batched_rollout(flat_node)(problem.x0, inputs + tuple(mode_leaves),
+        backend = "triton" if kernel == RolloutKernel.FUSED else "xla"
+        x_try, u_try, x_last = batched_rollout(flat_node, backend=backend)(problem.x0, inputs + tuple(mode_leaves),
                                                           (alpha,) + tuple(param_leaves))
     else:
         def body(x_next, inp):

@@ -16,12 +16,20 @@ with the state in registers. The step lengths of a parallel line search and the 
 ``vmap`` become lanes too (``jax.custom_batching.custom_vmap``: a vmap over the rollout widens
 the lanes instead of adding a grid of one-problem programs).
 
+``backend="xla"`` runs the same scalar code as XLA ops on (L,) lane vectors inside a
+``lax.scan`` instead (``RolloutKernel.LANES``): no custom call, every op elementwise on one
+shape for XLA's fusion passes.
+
+Measured (benchmarks/RESULTS.md, "The rollout as scalar code"): the Triton kernel of the
+Borinot step did not finish compiling in 4.6 minutes on an H200 (``bench_rollout.py`` times
+the compile against the program's size); on a CPU both forms are slower than the scan.
+
 Equal to the scan form to rounding (tests/test_rollout_fused.py). On a host without a GPU it
 runs in Pallas's interpreter (correct, slow: for tests). Not differentiable (a custom call):
 the solver refuses it with ``unrolled``; gradients through a solve use the implicit adjoint.
-Needs a dynamics step without loops or linear-algebra primitives (the rigid-body step and
-Euclidean dynamics; not the contact step's KKT solves): otherwise a ``NotImplementedError`` at
-trace time names the primitive.
+Needs a dynamics step without loops or linear-algebra primitives (the rigid-body step, the
+contact step with its impact map: its KKT solve is written out; Euclidean dynamics): otherwise
+a ``NotImplementedError`` at trace time names the primitive.
 """
 
 from __future__ import annotations
@@ -37,22 +45,19 @@ from .._scalar_program import Lane, scalar_program
 #: lanes (problems × step lengths) per program when the caller names none; a program is
 #: ``max(1, lanes // 32)`` warps (one thread per lane)
 DEFAULT_LANES_PER_PROGRAM = 32
+#: how the scalar code runs: ``"triton"`` the Pallas kernel; ``"xla"`` the same code as XLA ops
+#: on (L,) lane arrays in a ``lax.scan`` over the nodes (no custom call: XLA fuses it)
+BACKENDS = ("triton", "xla")
 
 
 def _pow2(n: int) -> int:
     return 1 << max(n - 1, 0).bit_length()
 
 
-def _flat_size(shape) -> int:
-    return math.prod(shape)
-
-
 def _pack(leaves, lead: int, dtype):
     """(L, *lead_dims, *shape) leaves -> one (*lead_dims, F, L) array of dtype (F: the sizes summed)."""
-    L = leaves[0].shape[0]
     parts = [jnp.reshape(leaf, leaf.shape[: 1 + lead] + (-1,)).astype(dtype) for leaf in leaves]
     packed = jnp.concatenate(parts, axis=-1) if len(parts) > 1 else parts[0]
-    assert packed.shape[0] == L
     return jnp.moveaxis(packed, 0, -1)
 
 
@@ -60,7 +65,7 @@ def _unpack(values, layout):
     """Lane values (a list of F) -> one object array per (shape, dtype) of layout."""
     out, i = [], 0
     for shape, dtype in layout:
-        n = _flat_size(shape)
+        n = math.prod(shape)
         arr = np.empty(n, object)
         for j in range(n):
             v = values[i + j]
@@ -104,7 +109,27 @@ def _kernel(run, node_layout, lane_layout, nx, nu, BL, node_ref, lane_ref, x0_re
         xlast_ref[i, lanes] = x_last[i]
 
 
-def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, interpret: bool | None = None,
+def _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0_packed):
+    """The same scalar code as plain XLA ops on (L,) arrays inside a ``lax.scan`` over the
+    nodes: every op elementwise on one shape, so XLA may fuse a node into few kernels."""
+    F, L = node_packed.shape[1:]
+    lane_in = _unpack([lane_packed[p] for p in range(len(lane_packed))], lane_layout) if lane_layout else []
+
+    def body(x, feats):
+        node_in = _unpack([feats[f] for f in range(F)], node_layout)
+        x_obj = np.empty(nx, object)
+        for i in range(nx):
+            x_obj[i] = Lane(x[i])
+        x_next, x_try, u_try = run(L, x_obj, *node_in, *lane_in)
+        dtype = x0_packed.dtype
+        return (tuple(_lane_value(v, L, dtype) for v in x_next),
+                (tuple(_lane_value(v, L, dtype) for v in x_try), tuple(_lane_value(v, L, dtype) for v in u_try)))
+
+    x_last, (x_try, u_try) = jax.lax.scan(body, tuple(x0_packed[i] for i in range(nx)), node_packed)
+    return jnp.stack(x_try, axis=1), jnp.stack(u_try, axis=1), jnp.stack(x_last)
+
+
+def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, backend: str = "triton", interpret: bool | None = None,
                   lanes_per_program: int | None = None):
     """Roll ``x_{n+1}, x_try_n, u_try_n = node_fn(x_n, *node_inputs[n], *lane_inputs)`` out
     over n = 0..N-1 for L independent lanes, as one kernel.
@@ -115,6 +140,7 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, interpret: bool | No
       x0: (L, nx) the initial state of each lane.
       node_inputs: per-node leaves, each (L, N, *shape).
       lane_inputs: per-lane leaves, each (L, *shape) (robot parameters, step lengths).
+      backend: one of :data:`BACKENDS` (static).
       interpret: Pallas's interpreter (default: when tracing for the CPU).
       lanes_per_program: lanes per Triton program (a power of two; default
         :data:`DEFAULT_LANES_PER_PROGRAM`, fewer when L is smaller).
@@ -126,6 +152,8 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, interpret: bool | No
 
     from .._cpu import tracing_for_cpu
 
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if interpret is None:
         interpret = tracing_for_cpu()
     L, nx = x0.shape
@@ -139,6 +167,8 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, interpret: bool | No
     nu = jax.eval_shape(node_fn, S((nx,), dtype), *[S(s, d) for s, d in node_layout],
                         *[S(s, d) for s, d in lane_layout])[2].shape[0]
     BL = min(_pow2(lanes_per_program or DEFAULT_LANES_PER_PROGRAM), _pow2(L))
+    if backend == "xla":  # no programs: the lanes are the arrays' length
+        BL = 1
     L_pad = -(-L // BL) * BL
 
     def pad_lanes(a):  # copies of lane 0: the padded lanes compute something finite, then are dropped
@@ -156,19 +186,23 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, interpret: bool | No
         kw["compiler_params"] = pl_triton.CompilerParams(num_warps=max(1, BL // 32))
     if not lane_inputs:
         lane_layout = []
+    if backend == "xla":
+        x_try, u_try, x_last = _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0_packed)
+        return (jnp.moveaxis(x_try, -1, 0), jnp.moveaxis(u_try, -1, 0), jnp.moveaxis(x_last, -1, 0))
     x_try, u_try, x_last = pl.pallas_call(
         lambda *refs: _kernel(run, node_layout, lane_layout, nx, nu, BL, *refs), out_shape=out_shape,
         grid=(L_pad // BL,), interpret=interpret, name="fddp_rollout", **kw)(node_packed, lane_packed, x0_packed)
     return (jnp.moveaxis(x_try, -1, 0)[:L], jnp.moveaxis(u_try, -1, 0)[:L], jnp.moveaxis(x_last, -1, 0)[:L])
 
 
-def batched_rollout(node_fn, *, interpret: bool | None = None, lanes_per_program: int | None = None):
+def batched_rollout(node_fn, *, backend: str = "triton", interpret: bool | None = None,
+                    lanes_per_program: int | None = None):
     """``rollout(x0, node_inputs, lane_inputs)`` for one lane (x0 (nx,), node leaves (N, ...),
     lane leaves (...)) whose ``vmap`` widens the kernel's lanes (any nesting of vmaps: the
     batch and the step lengths) instead of launching a program per element."""
 
     def call(x0, node_inputs, lane_inputs):
-        return rollout_lanes(node_fn, x0, node_inputs, lane_inputs, interpret=interpret,
+        return rollout_lanes(node_fn, x0, node_inputs, lane_inputs, backend=backend, interpret=interpret,
                              lanes_per_program=lanes_per_program)
 
     @jax.custom_batching.custom_vmap

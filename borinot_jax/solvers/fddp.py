@@ -121,9 +121,10 @@ class FDDP:
         ``_riccati_fused``; ``bound_feedback="keep"``, the ``"shortcut"`` value Hessian and the
         box-QP's early exit only; not with ``unrolled``) (static; same iterates to rounding).
       rollout_kernel: :class:`~borinot_jax.solvers.RolloutKernel` ``"scan"`` (a ``lax.scan``
-        over the nodes, every device) or ``"fused"`` (the forward pass's rollout as one GPU
-        kernel, all step lengths and problems of a batch as its lanes: ``_rollout_fused``;
-        dynamics steps without loops or linear-algebra primitives; not with ``unrolled``)
+        over the nodes, every device), ``"fused"`` (the forward pass's rollout as one GPU
+        kernel, all step lengths and problems of a batch as its lanes: ``_rollout_fused``) or
+        ``"lanes"`` (the same scalar code as XLA ops on lane vectors); the last two need
+        dynamics steps without loops or linear-algebra primitives, not with ``unrolled``
         (static; same iterates to rounding).
       th_gap: the final check's tolerance on the max dynamic defect and on a control's bound
         violation (traced); the check allows ``1000 eps (1 + max |x|)`` more for rounding
@@ -188,9 +189,9 @@ class FDDP:
                 raise ValueError("backward_kernel='fused' implements bound_feedback='keep', the shortcut value "
                                  f"Hessian and the box-QP's early exit, not differentiation; got {', '.join(unsupported)}")
         object.__setattr__(self, "rollout_kernel", parse(RolloutKernel, self.rollout_kernel))
-        if self.rollout_kernel is RolloutKernel.FUSED and self.unrolled:
-            raise ValueError("rollout_kernel='fused' is not differentiable: it cannot run with unrolled=True "
-                             "(use the implicit adjoint, or rollout_kernel='scan')")
+        if self.rollout_kernel is not RolloutKernel.SCAN and self.unrolled:
+            raise ValueError(f"rollout_kernel={self.rollout_kernel.value!r} is not differentiable: it cannot run with "
+                             "unrolled=True (use the implicit adjoint, or rollout_kernel='scan')")
         if isinstance(self.sweep_unroll, bool) or not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
 

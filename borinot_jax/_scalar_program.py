@@ -84,6 +84,8 @@ _NUMPY = {
     "square": np.square, "copy": lambda x: x, "copy_p": lambda x: x, "stop_gradient": lambda x: x, "is_finite": np.isfinite,
     "logistic": lambda x: 1 / (1 + np.exp(-x)), "pow": np.power, "exp2": np.exp2,
 }
+_REDUCTIONS = {"reduce_sum": jax.lax.add_p, "reduce_max": jax.lax.max_p, "reduce_min": jax.lax.min_p,
+               "reduce_prod": jax.lax.mul_p, "reduce_or": jax.lax.or_p, "reduce_and": jax.lax.and_p}
 _ELEMENTWISE = set(_NUMPY) | {"integer_pow", "convert_element_type", "select_n", "clamp", "erf", "cbrt", "round"}
 
 
@@ -327,18 +329,8 @@ class _Evaluator:
                 outs = self.elementwise(eqn, ins)
             elif name == "dot_general":
                 outs = self.dot_general(eqn, *ins)
-            elif name == "reduce_sum":
-                outs = self.reduce(eqn, ins[0], jax.lax.add_p)
-            elif name == "reduce_max":
-                outs = self.reduce(eqn, ins[0], jax.lax.max_p)
-            elif name == "reduce_min":
-                outs = self.reduce(eqn, ins[0], jax.lax.min_p)
-            elif name == "reduce_prod":
-                outs = self.reduce(eqn, ins[0], jax.lax.mul_p)
-            elif name == "reduce_or":
-                outs = self.reduce(eqn, ins[0], jax.lax.or_p)
-            elif name == "reduce_and":
-                outs = self.reduce(eqn, ins[0], jax.lax.and_p)
+            elif name in _REDUCTIONS:
+                outs = self.reduce(eqn, ins[0], _REDUCTIONS[name])
             elif name == "cond":
                 outs = self.cond(eqn, ins)
             elif any(k in eqn.params for k in self._CALL_PARAMS):

@@ -41,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._scalar_program import Lane, scalar_program
+from ._riccati_fused import _pow2
 
 #: lanes (problems × step lengths) per program when the caller names none; a program is
 #: ``max(1, lanes // 32)`` warps (one thread per lane)
@@ -48,10 +49,6 @@ DEFAULT_LANES_PER_PROGRAM = 32
 #: how the scalar code runs: ``"triton"`` the Pallas kernel; ``"xla"`` the same code as XLA ops
 #: on (L,) lane arrays in a ``lax.scan`` over the nodes (no custom call: XLA fuses it)
 BACKENDS = ("triton", "xla")
-
-
-def _pow2(n: int) -> int:
-    return 1 << max(n - 1, 0).bit_length()
 
 
 def _pack(leaves, lead: int, dtype):

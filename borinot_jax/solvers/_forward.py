@@ -62,17 +62,18 @@ def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, cl
     the ``scan`` kernel)."""
     dyn = problem.dynamics
 
-    def shift(x, f, alpha):
-        return dyn.integrate(x, (alpha - 1.0) * f) if close_gaps else x
+    def shift(x, f, close):  # close = alpha - 1
+        return dyn.integrate(x, close * f) if close_gaps else x
 
-    def node(x_next, x_bar, u_bar, kk, KK, f, lb, ub, dt, mode, alpha, params):
-        x_try = shift(x_next, f, alpha)
+    def node(x_next, x_bar, u_bar, kk, KK, f, lb, ub, dt, mode, alpha, close, params):
+        x_try = shift(x_next, f, close)
         u_try = u_bar + alpha * kk + KK @ dyn.difference(x_bar, x_try)
         if clamp:
             u_try = jnp.clip(u_try, lb, ub)
         return dyn.step(params, x_try, u_try, dt, mode), x_try, u_try
 
     alpha = jnp.asarray(alpha, xs.dtype)
+    close = alpha - 1.0
     inputs = (xs[:-1], us, k, K, fs[:-1], problem.u_lb, problem.u_ub, problem.dt)
     if kernel in (RolloutKernel.FUSED, RolloutKernel.LANES):
         from ._rollout_fused import batched_rollout
@@ -84,7 +85,7 @@ def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, cl
         def flat_node(x, *leaves):
             node_in, mode_in = leaves[:n_node], leaves[n_node:n_node + n_mode]
             alpha_in, param_in = leaves[n_node + n_mode], leaves[n_node + n_mode + 1:]
-            return node(x, *node_in, jax.tree_util.tree_unflatten(mode_tree, mode_in), alpha_in,
+            return node(x, *node_in, jax.tree_util.tree_unflatten(mode_tree, mode_in), alpha_in, alpha_in - 1.0,
                         jax.tree_util.tree_unflatten(param_tree, param_in))
 
         backend = "triton" if kernel == RolloutKernel.FUSED else "xla"
@@ -92,11 +93,11 @@ def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, cl
                                                           (alpha,) + tuple(param_leaves))
     else:
         def body(x_next, inp):
-            x_next, x_try, u_try = node(x_next, *inp, alpha, problem.params)
+            x_next, x_try, u_try = node(x_next, *inp, alpha, close, problem.params)
             return x_next, (x_try, u_try)
 
         x_last, (x_try, u_try) = jax.lax.scan(body, problem.x0, inputs + (problem.modes,), unroll=unroll)
-    xs_try = jnp.concatenate([x_try, shift(x_last, fs[-1], alpha)[None]], axis=0)
+    xs_try = jnp.concatenate([x_try, shift(x_last, fs[-1], close)[None]], axis=0)
     cost = total_cost(problem, xs_try, u_try)
     dx = jax.vmap(dyn.difference)(xs_try, xs)
     dv = -jnp.sum(fs * jnp.einsum("nij,nj->ni", Vxx, dx))

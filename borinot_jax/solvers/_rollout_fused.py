@@ -110,9 +110,10 @@ def _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0
     """The same scalar code as plain XLA ops on (L,) arrays inside a ``lax.scan`` over the
     nodes: every op elementwise on one shape, so XLA may fuse a node into few kernels."""
     F, L = node_packed.shape[1:]
-    lane_in = _unpack([lane_packed[p] for p in range(len(lane_packed))], lane_layout) if lane_layout else []
 
     def body(x, feats):
+        # the per-lane inputs are sliced inside the body: one loop operand (P, L), not P of them
+        lane_in = _unpack([lane_packed[p] for p in range(len(lane_packed))], lane_layout) if lane_layout else []
         node_in = _unpack([feats[f] for f in range(F)], node_layout)
         x_obj = np.empty(nx, object)
         for i in range(nx):

@@ -61,9 +61,6 @@ class _Emitter:
         self.lanes = lanes  # BL; None: count only (values are placeholders)
         self.ops = 0
 
-    def splat(self, c, dtype) -> Lane:
-        return Lane(jnp.full((self.lanes,), c, dtype))
-
     def bind(self, prim, args, params, dtypes_in) -> Lane:
         self.ops += 1
         if self.lanes is None:
@@ -357,6 +354,7 @@ def scalar_program(fn: Callable, *example_args) -> Callable:
     elements are :class:`Lane` values (a jax array of shape (lanes,)) or numpy scalars
     (constants); outputs: the same for each output of ``fn`` (elements may be constants).
     ``lanes=None`` counts the emitted operations without building any (see :func:`op_count`).
+    ``run.out_avals``: the shapes and dtypes of ``fn``'s outputs.
     """
     closed = jax.make_jaxpr(fn)(*example_args)
 
@@ -366,6 +364,7 @@ def scalar_program(fn: Callable, *example_args) -> Callable:
         run.ops = ev.em.ops
         return outs
 
+    run.out_avals = closed.out_avals
     return run
 
 

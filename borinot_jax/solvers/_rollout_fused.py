@@ -80,6 +80,16 @@ def _lane_value(x, lanes, dtype):
     return x.v.astype(dtype) if isinstance(x, Lane) else jnp.full((lanes,), x, dtype)
 
 
+def _node_step(run, lanes, dtype, x, node_values, node_layout, lane_values, lane_layout):
+    """One node of the scalar code: x (a sequence of nx lane arrays) and the node's and the
+    lane's input values -> (x_next, x_try, u_try), each a tuple of lane arrays of dtype."""
+    x_obj = np.empty(len(x), object)
+    for i, v in enumerate(x):
+        x_obj[i] = Lane(v)
+    outs = run(lanes, x_obj, *_unpack(node_values, node_layout), *_unpack(lane_values, lane_layout))
+    return tuple(tuple(_lane_value(v, lanes, dtype) for v in out) for out in outs)
+
+
 def _kernel(run, node_layout, lane_layout, nx, nu, BL, node_ref, lane_ref, x0_ref, xtry_ref, utry_ref, xlast_ref):
     from jax.experimental import pallas as pl
 
@@ -89,17 +99,13 @@ def _kernel(run, node_layout, lane_layout, nx, nu, BL, node_ref, lane_ref, x0_re
     lanes = pl.ds(pl.program_id(0) * BL, BL)
 
     def node(n, x):
-        node_in = _unpack([node_ref[n, f, lanes] for f in range(F)], node_layout)
-        lane_in = _unpack([lane_ref[p, lanes] for p in range(P)], lane_layout)
-        x_obj = np.empty(nx, object)
+        x_next, x_try, u_try = _node_step(run, BL, dtype, x, [node_ref[n, f, lanes] for f in range(F)], node_layout,
+                                          [lane_ref[p, lanes] for p in range(P)], lane_layout)
         for i in range(nx):
-            x_obj[i] = Lane(x[i])
-        x_next, x_try, u_try = run(BL, x_obj, *node_in, *lane_in)
-        for i in range(nx):
-            xtry_ref[n, i, lanes] = _lane_value(x_try[i], BL, dtype)
+            xtry_ref[n, i, lanes] = x_try[i]
         for i in range(nu):
-            utry_ref[n, i, lanes] = _lane_value(u_try[i], BL, dtype)
-        return tuple(_lane_value(x_next[i], BL, dtype) for i in range(nx))
+            utry_ref[n, i, lanes] = u_try[i]
+        return x_next
 
     x_last = jax.lax.fori_loop(0, N, node, tuple(x0_ref[i, lanes] for i in range(nx)))
     for i in range(nx):
@@ -113,15 +119,9 @@ def _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0
 
     def body(x, feats):
         # the per-lane inputs are sliced inside the body: one loop operand (P, L), not P of them
-        lane_in = _unpack([lane_packed[p] for p in range(len(lane_packed))], lane_layout) if lane_layout else []
-        node_in = _unpack([feats[f] for f in range(F)], node_layout)
-        x_obj = np.empty(nx, object)
-        for i in range(nx):
-            x_obj[i] = Lane(x[i])
-        x_next, x_try, u_try = run(L, x_obj, *node_in, *lane_in)
-        dtype = x0_packed.dtype
-        return (tuple(_lane_value(v, L, dtype) for v in x_next),
-                (tuple(_lane_value(v, L, dtype) for v in x_try), tuple(_lane_value(v, L, dtype) for v in u_try)))
+        x_next, x_try, u_try = _node_step(run, L, x0_packed.dtype, x, [feats[f] for f in range(F)], node_layout,
+                                          [lane_packed[p] for p in range(len(lane_packed))], lane_layout)
+        return x_next, (x_try, u_try)
 
     x_last, (x_try, u_try) = jax.lax.scan(body, tuple(x0_packed[i] for i in range(nx)), node_packed)
     return jnp.stack(x_try, axis=1), jnp.stack(u_try, axis=1), jnp.stack(x_last)
@@ -162,8 +162,7 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, backend: str = "trit
     S = jax.ShapeDtypeStruct
     run = scalar_program(node_fn, S((nx,), dtype), *[S(s, d) for s, d in node_layout],
                          *[S(s, d) for s, d in lane_layout])
-    nu = jax.eval_shape(node_fn, S((nx,), dtype), *[S(s, d) for s, d in node_layout],
-                        *[S(s, d) for s, d in lane_layout])[2].shape[0]
+    nu = run.out_avals[2].shape[0]
     BL = min(_pow2(lanes_per_program or DEFAULT_LANES_PER_PROGRAM), _pow2(L))
     if backend == "xla":  # no programs: the lanes are the arrays' length
         BL = 1
@@ -182,8 +181,6 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, backend: str = "trit
         from jax.experimental.pallas import triton as pl_triton
 
         kw["compiler_params"] = pl_triton.CompilerParams(num_warps=max(1, BL // 32))
-    if not lane_inputs:
-        lane_layout = []
     if backend == "xla":
         x_try, u_try, x_last = _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0_packed)
         return (jnp.moveaxis(x_try, -1, 0), jnp.moveaxis(u_try, -1, 0), jnp.moveaxis(x_last, -1, 0))

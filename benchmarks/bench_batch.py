@@ -330,11 +330,7 @@ def main() -> None:
                 return jax.jit(jax.vmap(lambda p, x, u, b, f: jax.vmap(
                     lambda a: fw_one(p, x, u, b, f, a, kernel))(alphas)))
 
-            if solver.rollout_kernel != "scan":  # the scalar-code rollout against the scan form, on this device
-                got, ref = (rollouts(kern)(probs, xs, us, bw, lin.fs) for kern in ("fused", "scan"))
-                for key in ("xs", "us", "cost"):
-                    a, b = np.asarray(getattr(got, key)), np.asarray(getattr(ref, key))
-                    agreement[f"rollout_fused_vs_scan_{key}_rel"] = float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
+            if solver.rollout_kernel != "scan":
                 default_lanes = _rollout_fused.DEFAULT_LANES_PER_PROGRAM
                 sweep = solver.rollout_kernel == "fused" and B == max(sizes[prob])
                 for lanes in (args.rollout_lanes if sweep else ()):
@@ -362,8 +358,24 @@ def main() -> None:
                 t = time.perf_counter()
                 compiled = fn.lower(*fargs).compile()
                 row[key + "_compile_s"] = time.perf_counter() - t
-                _, run_s, _ = timed_calls(lambda c=compiled, fargs=fargs: c(*fargs), args.repeats)
+                _, run_s, out = timed_calls(lambda c=compiled, fargs=fargs: c(*fargs), args.repeats)
                 row[key + "_ms"] = 1e3 * run_s
+                if key == "line_search_rollouts" and solver.rollout_kernel != "scan":
+                    # the scalar-code rollout against the scan form, on this device, per step length (a
+                    # cold start's long steps diverge in both forms, which then part by far more than
+                    # rounding; the short ones must agree to rounding), where both are finite
+                    ref = rollouts("scan")(*fargs)
+                    for name in ("xs", "us", "cost"):
+                        a, b = np.asarray(getattr(out, name)), np.asarray(getattr(ref, name))
+                        rel = []
+                        for j in range(n_alphas):
+                            aj, bj = a[:, j], b[:, j]
+                            both = np.isfinite(aj) & np.isfinite(bj)
+                            rel.append(float(np.max(np.abs(aj - bj)[both], initial=0.0)
+                                             / max(1.0, np.max(np.abs(bj[both]), initial=0.0))))
+                        row[f"rollout_{solver.rollout_kernel}_vs_scan_{name}_rel_per_alpha"] = rel
+                        row[f"rollout_{solver.rollout_kernel}_vs_scan_{name}_same_nonfinite"] = bool(
+                            np.all(np.isfinite(a) == np.isfinite(b)))
                 row[key + "_loop_bodies"] = loop_body_ops(compiled.as_text())
                 if key in args.dump_hlo and B == sizes[prob][0]:
                     import gzip

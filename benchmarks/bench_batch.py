@@ -71,11 +71,11 @@ VARIANTS = {
     # sync_free but the box-QP's early exit (a host round trip per QP iteration on a GPU,
     # where the fixed 10 iterations cost 85 % of a 255-node backward pass: RESULTS.md)
     "parallel_ls_bf": dict(line_search="parallel", branch_free=True),
-    # = solvers.GPU_LOOP_FORM: the whole backward pass as one Pallas/Triton kernel (solvers._riccati_fused)
+    # the whole backward pass as one Pallas/Triton kernel (solvers._riccati_fused)
     "parallel_ls_fused": dict(line_search="parallel", backward_kernel="fused"),
     # and the rollout as one kernel too, (problem, step length) pairs as its lanes (solvers._rollout_fused)
     "fused_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="fused"),
-    # the rollout's scalar code as XLA ops on lane vectors instead (no custom call)
+    # = solvers.GPU_LOOP_FORM: the rollout's scalar code as XLA ops on lane vectors instead (no custom call)
     "lanes_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="lanes"),
 }
 
@@ -85,9 +85,12 @@ def variant_options(name: str) -> dict:
         return VARIANTS[name]
     if name.startswith("sync_free_u"):
         return dict(VARIANTS["sync_free"], sweep_unroll=int(name[len("sync_free_u"):]))
+    if name.startswith("lanes_sweeps_u"):  # the lane rollout's loop unrolled K nodes per iteration
+        return dict(VARIANTS["lanes_sweeps"], sweep_unroll=int(name[len("lanes_sweeps_u"):]))
     if name.startswith("sync_free_q"):  # K fixed box-QP iterations instead of 10 (not exact: a diagnostic)
         return dict(VARIANTS["sync_free"], qp_iterations=int(name[len("sync_free_q"):]))
-    raise SystemExit(f"unknown variant {name!r}: one of {sorted(VARIANTS)}, sync_free_uK or sync_free_qK")
+    raise SystemExit(f"unknown variant {name!r}: one of {sorted(VARIANTS)}, sync_free_uK, lanes_sweeps_uK or "
+                     "sync_free_qK")
 
 
 def timed_calls(fn, repeats: int):
@@ -423,10 +426,11 @@ def main() -> None:
                     row["x_crocoddyl_1core"] = (B / run_s) / (1e3 / croc[prob])
                 if args.reference_variant:
                     ref_solver = solvers.BoxFDDP(max_iter=MAX_ITER, **variant_options(args.reference_variant))
-                    ref = solvers.solve_batch(probs, ref_solver, xs, us, schedule="fused")
+                    _, ref_run_s, ref = timed_calls(
+                        lambda: solvers.solve_batch(probs, ref_solver, xs, us, schedule="fused"), 1)
                     cost, ref_cost = np.asarray(sol.cost), np.asarray(ref.cost)
                     row["vs_reference"] = {
-                        "variant": args.reference_variant,
+                        "variant": args.reference_variant, "solve_s": ref_run_s, "speedup": ref_run_s / run_s,
                         "same_status": int(np.sum(np.asarray(sol.status) == np.asarray(ref.status))),
                         "same_iterations": int(np.sum(it == np.asarray(ref.iterations))),
                         "cost_rel_max": float(np.max(np.abs(cost - ref_cost) / np.abs(ref_cost))),

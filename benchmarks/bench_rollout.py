@@ -32,7 +32,8 @@ def main() -> None:
     ap.add_argument("--gpu", action="store_true")
     ap.add_argument("--model-npz", default=None)
     ap.add_argument("--programs", nargs="+", default=["euclidean", "feedback", "borinot"])
-    ap.add_argument("--kernels", nargs="+", default=["lanes", "scan", "fused"])
+    ap.add_argument("--kernels", nargs="+", default=["lanes", "scan", "fused"],
+                    help="lanes | scan | fused; lanes_uK / scan_uK: the node loop unrolled K nodes per iteration")
     ap.add_argument("--batch", type=int, nargs="+", default=[1, 1024])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--budget-s", type=float, default=None, help="skip the remaining cases after this many seconds")
@@ -83,15 +84,18 @@ def main() -> None:
     node_inputs = (xs[:-1], us, k, K, fs, problem.u_lb, problem.u_ub, problem.dt)
 
     def rollout_of(fn, kernel):
+        kind, _, unroll = kernel.partition("_u")  # "lanes_u4": the loop unrolled 4 nodes per iteration
+        unroll = int(unroll or 1)
+
         def one(alpha):
-            if kernel == "scan":
+            if kind == "scan":
                 def body(x, inp):
                     x_next, x_try, u_try = fn(x, *inp, alpha, *params)
                     return x_next, (x_try, u_try)
-                x_last, (x_try, u_try) = jax.lax.scan(body, problem.x0, node_inputs)
+                x_last, (x_try, u_try) = jax.lax.scan(body, problem.x0, node_inputs, unroll=unroll)
                 return x_try, u_try, x_last
-            backend = "triton" if kernel == "fused" else "xla"
-            return batched_rollout(lambda x, *leaves: fn(x, *leaves), backend=backend)(
+            backend = "triton" if kind == "fused" else "xla"
+            return batched_rollout(lambda x, *leaves: fn(x, *leaves), backend=backend, unroll=unroll)(
                 problem.x0, node_inputs, (alpha,) + tuple(params))
         return jax.jit(jax.vmap(one))
 

@@ -92,7 +92,7 @@ def test_fused_backward_pass_reports_an_indefinite_quu():
 
 
 def test_the_solver_takes_the_same_iterates_with_the_fused_kernel():
-    """BoxFDDP(**GPU_LOOP_FORM) (the fused kernel, every step length at once) = the defaults: iterations,
+    """BoxFDDP(**GPU_LOOP_FORM) (the fused kernel, every step length at once, the lane rollout) = the defaults: iterations,
     status and optimum, on the bounded pendulum."""
     base = pendulum_problem()
     fused = solvers.BoxFDDP(max_iter=100, **solvers.GPU_LOOP_FORM)

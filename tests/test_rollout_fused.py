@@ -161,7 +161,7 @@ def test_the_fused_rollout_lowers_for_a_gpu(tail_batch, monkeypatch):
 def test_a_solve_with_the_fused_rollout_equals_the_defaults(borinot):
     """GPU_LOOP_FORM with the fused rollout = the CPU's defaults: iterations, status, controls
     (the pendulum, with active bounds; and a Borinot problem)."""
-    fused = solvers.BoxFDDP(max_iter=100, rollout_kernel="fused", **solvers.GPU_LOOP_FORM)
+    fused = solvers.BoxFDDP(max_iter=100, **dict(solvers.GPU_LOOP_FORM, rollout_kernel="fused"))
     default = solvers.BoxFDDP(max_iter=100)
     base = pendulum_problem()
     active = False

@@ -59,7 +59,7 @@ class RolloutKernel(enum.StrEnum):
 def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, close_gaps: bool,
                  unroll: int = 1, kernel: RolloutKernel = RolloutKernel.SCAN) -> Trial:
     """The trial at step length alpha (``unroll``: nodes per iteration of the compiled loop of
-    the ``scan`` kernel)."""
+    the ``scan`` and ``lanes`` kernels)."""
     dyn = problem.dynamics
 
     def shift(x, f, close):  # close = alpha - 1
@@ -89,8 +89,8 @@ def forward_pass(problem: Problem, xs, us, k, K, fs, Vxx, alpha, clamp: bool, cl
                         jax.tree_util.tree_unflatten(param_tree, param_in))
 
         backend = "triton" if kernel == RolloutKernel.FUSED else "xla"
-        x_try, u_try, x_last = batched_rollout(flat_node, backend=backend)(problem.x0, inputs + tuple(mode_leaves),
-                                                          (alpha,) + tuple(param_leaves))
+        x_try, u_try, x_last = batched_rollout(flat_node, backend=backend, unroll=unroll)(
+            problem.x0, inputs + tuple(mode_leaves), (alpha,) + tuple(param_leaves))
     else:
         def body(x_next, inp):
             x_next, x_try, u_try = node(x_next, *inp, alpha, close, problem.params)

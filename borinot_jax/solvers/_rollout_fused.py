@@ -112,23 +112,26 @@ def _kernel(run, node_layout, lane_layout, nx, nu, BL, node_ref, lane_ref, x0_re
         xlast_ref[i, lanes] = x_last[i]
 
 
-def _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0_packed):
+def _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0_packed, unroll=1):
     """The same scalar code as plain XLA ops on (L,) arrays inside a ``lax.scan`` over the
-    nodes: every op elementwise on one shape, so XLA may fuse a node into few kernels."""
+    nodes (``unroll`` nodes per compiled loop iteration): every op elementwise on one shape, so
+    XLA may fuse a node into few kernels."""
     F, L = node_packed.shape[1:]
 
     def body(x, feats):
         # the per-lane inputs are sliced inside the body: one loop operand (P, L), not P of them
         x_next, x_try, u_try = _node_step(run, L, x0_packed.dtype, x, [feats[f] for f in range(F)], node_layout,
                                           [lane_packed[p] for p in range(len(lane_packed))], lane_layout)
-        return x_next, (x_try, u_try)
+        # one (nx + nu, L) row per node: the scan writes it with one dynamic-update-slice, where
+        # a tuple of nx + nu rows was one kernel each (25 of the 31 kernels of the Borinot node)
+        return x_next, jnp.stack(x_try + u_try)
 
-    x_last, (x_try, u_try) = jax.lax.scan(body, tuple(x0_packed[i] for i in range(nx)), node_packed)
-    return jnp.stack(x_try, axis=1), jnp.stack(u_try, axis=1), jnp.stack(x_last)
+    x_last, rows = jax.lax.scan(body, tuple(x0_packed[i] for i in range(nx)), node_packed, unroll=unroll)
+    return rows[:, :nx], rows[:, nx:], jnp.stack(x_last)
 
 
 def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, backend: str = "triton", interpret: bool | None = None,
-                  lanes_per_program: int | None = None):
+                  lanes_per_program: int | None = None, unroll: int = 1):
     """Roll ``x_{n+1}, x_try_n, u_try_n = node_fn(x_n, *node_inputs[n], *lane_inputs)`` out
     over n = 0..N-1 for L independent lanes, as one kernel.
 
@@ -142,6 +145,8 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, backend: str = "trit
       interpret: Pallas's interpreter (default: when tracing for the CPU).
       lanes_per_program: lanes per Triton program (a power of two; default
         :data:`DEFAULT_LANES_PER_PROGRAM`, fewer when L is smaller).
+      unroll: nodes per iteration of the ``"xla"`` backend's compiled loop (static; the
+        Triton kernel's node loop is its own).
 
     Returns:
       x_try (L, N, nx), u_try (L, N, nu), x_last (L, nx).
@@ -182,7 +187,8 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, backend: str = "trit
 
         kw["compiler_params"] = pl_triton.CompilerParams(num_warps=max(1, BL // 32))
     if backend == "xla":
-        x_try, u_try, x_last = _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0_packed)
+        x_try, u_try, x_last = _xla_rollout(run, node_layout, lane_layout, nx, node_packed, lane_packed, x0_packed,
+                                            unroll)
         return (jnp.moveaxis(x_try, -1, 0), jnp.moveaxis(u_try, -1, 0), jnp.moveaxis(x_last, -1, 0))
     x_try, u_try, x_last = pl.pallas_call(
         lambda *refs: _kernel(run, node_layout, lane_layout, nx, nu, BL, *refs), out_shape=out_shape,
@@ -191,14 +197,14 @@ def rollout_lanes(node_fn, x0, node_inputs, lane_inputs, *, backend: str = "trit
 
 
 def batched_rollout(node_fn, *, backend: str = "triton", interpret: bool | None = None,
-                    lanes_per_program: int | None = None):
+                    lanes_per_program: int | None = None, unroll: int = 1):
     """``rollout(x0, node_inputs, lane_inputs)`` for one lane (x0 (nx,), node leaves (N, ...),
     lane leaves (...)) whose ``vmap`` widens the kernel's lanes (any nesting of vmaps: the
     batch and the step lengths) instead of launching a program per element."""
 
     def call(x0, node_inputs, lane_inputs):
         return rollout_lanes(node_fn, x0, node_inputs, lane_inputs, backend=backend, interpret=interpret,
-                             lanes_per_program=lanes_per_program)
+                             lanes_per_program=lanes_per_program, unroll=unroll)
 
     @jax.custom_batching.custom_vmap
     def lanes(x0, node_inputs, lane_inputs):  # every leaf with a leading lane dimension

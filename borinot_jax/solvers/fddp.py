@@ -196,16 +196,23 @@ class FDDP:
             raise ValueError(f"sweep_unroll must be an integer >= 1 (nodes per loop iteration), got {self.sweep_unroll!r}")
 
 
-#: The loop form measured fastest on a GPU (H100s, 2026-12-24, benchmarks/RESULTS.md "The
-#: backward pass as one kernel"): every step length at once, and the backward pass as one
-#: Pallas/Triton kernel for all nodes (``_riccati_fused``: 9.6 vs 42 ms for the 255-node
-#: mission; 1024 missions 5.2 vs 6.9 s). ``BoxFDDP(**GPU_LOOP_FORM)``; the defaults are the
-#: CPU's form. The same iterates as the defaults to rounding (tests/test_solver_lqr.py,
-#: tests/test_riccati_fused.py). On a CPU the kernel runs in Pallas's interpreter: slow.
-#: The form before it (``branch_free=True`` in place of the kernel: both gains at every node
-#: of the scan, the box-QP's early exit) and a fixed box-QP count (``qp_fixed``: its 10
-#: iterations were 85 % of a 255-node scan backward pass, 110 vs 42 ms) lost.
-GPU_LOOP_FORM = types.MappingProxyType({"line_search": "parallel", "backward_kernel": "fused"})
+#: The loop form measured fastest on a GPU (benchmarks/RESULTS.md "The backward pass as one
+#: kernel" and "The rollout as scalar code"): every step length at once, the backward pass as
+#: one Pallas/Triton kernel for all nodes (``_riccati_fused``: 9.6 vs 42 ms for the 255-node
+#: mission on an H100), and the rollouts as the node's scalar code in XLA ops over (problem,
+#: step length) lanes (``rollout_kernel="lanes"``, ``_rollout_fused``: 11.6 vs 22.8 ms for the
+#: ten step lengths of that mission on an H200; one mission solved in 0.244 vs 0.451 s, the
+#: same 14 iterations). ``BoxFDDP(**GPU_LOOP_FORM)``; the defaults are the CPU's form. The
+#: same iterates as the defaults to rounding (tests/test_solver_lqr.py,
+#: tests/test_riccati_fused.py, tests/test_rollout_fused.py). On a CPU both run slower than
+#: the defaults (the kernel in Pallas's interpreter; the lane ops 1.5-4x the scan). The lane
+#: rollout needs a node program of elementwise arithmetic (``_scalar_program``: no loops,
+#: gathers or linear-algebra primitives in the dynamics step); other problems take
+#: ``dict(GPU_LOOP_FORM, rollout_kernel="scan")``. Lost: ``branch_free=True`` in place of the
+#: kernel, a fixed box-QP count (``qp_fixed``: 110 vs 42 ms), the rollout as one Triton kernel
+#: (``rollout_kernel="fused"``: its compile ran past 4.6 minutes), the lane loop unrolled 4
+#: nodes per iteration (9.1 vs 11.6 ms for a 166 s compile).
+GPU_LOOP_FORM = types.MappingProxyType({"line_search": "parallel", "backward_kernel": "fused", "rollout_kernel": "lanes"})
 
 
 def BoxFDDP(**options) -> FDDP:

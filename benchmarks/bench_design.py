@@ -35,6 +35,9 @@ def main() -> None:
     ap.add_argument("--th-stop", type=float, default=1e-18,
                     help="stop criterion; the gradient is as exact as the optimum is stationary (1e-12 leaves ~4e-4 relative error)")
     ap.add_argument("--no-check", action="store_true", help="skip the finite-difference check (two more compilations)")
+    ap.add_argument("--stage-hessian", default=None,
+                    choices=["matrix_free", "forward_over_reverse", "forward_over_forward"],
+                    help="the implicit adjoint's route (solvers._adjoint.STAGE_HESSIAN; default: the library's)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     _common.setup(gpu=args.gpu)
@@ -45,7 +48,12 @@ def main() -> None:
 
     from borinot_jax import dynamics as bd
     from borinot_jax import solvers
+    from borinot_jax.solvers import _adjoint
     from tests.crocoddyl_reference import bench_sagittal
+
+    if args.stage_hessian:
+        _adjoint.STAGE_HESSIAN = args.stage_hessian
+    args.stage_hessian = _adjoint.STAGE_HESSIAN
 
     model = bd.load_model_file(args.model_npz) if args.model_npz else bd.build_model(bd.load_description("borinot"))
     problem, xs0, us0 = bench_sagittal.ours(model)
@@ -79,7 +87,7 @@ def main() -> None:
     metrics_jac = jax.jit(jax.vmap(jax.jacrev(study_metrics)))
 
     results = {"machine": _common.machine_info(), "problem": "bench_sagittal (255 nodes x 20 ms)",
-               "nominal_tail_mass_kg": nominal, "timing": [], "sweep": []}
+               "nominal_tail_mass_kg": nominal, "stage_hessian": args.stage_hessian, "timing": [], "sweep": []}
     for B in args.batch:
         masses = jnp.linspace(*args.mass_range, B) if B > 1 else jnp.array([nominal])
         t0 = time.perf_counter()

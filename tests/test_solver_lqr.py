@@ -327,6 +327,39 @@ def test_implicit_adjoint_with_active_bounds():
         assert abs(float(pick(g)) - fd) <= 1e-4 * max(1.0, abs(fd)), name
 
 
+@pytest.mark.parametrize("bounded", [False, True], ids=["free", "active_bounds"])
+def test_the_matrix_free_adjoint_equals_the_one_with_hessian_matrices(bounded):
+    """The adjoint's two solves of its LQR system (``_adjoint.STAGE_HESSIAN``): conjugate
+    gradients with Hessian-vector products ("matrix_free") against the stage Hessians as
+    matrices and one Riccati sweep, on random cotangents of the whole trajectory and the cost
+    (each route traced by its own jit: the route is read when tracing)."""
+    from borinot_jax.solvers import _adjoint
+
+    pb = pendulum_problem()
+    if bounded:
+        pb = pb.replace(u_lb=jnp.full((30, 1), -1.5), u_ub=jnp.full((30, 1), 1.5))
+    sol = solvers.solve(pb, solvers.BoxFDDP(max_iter=300, th_stop=1e-14))
+    assert int(sol.status) == solvers.Status.CONVERGED
+    rng = np.random.default_rng(7)
+    g_xs, g_us = jnp.asarray(rng.normal(size=sol.xs.shape)), jnp.asarray(rng.normal(size=sol.us.shape))
+    out = {}
+    for route in ("forward_over_reverse", "matrix_free"):
+        previous, _adjoint.STAGE_HESSIAN = _adjoint.STAGE_HESSIAN, route
+        try:
+            out[route] = jax.jit(lambda p, x, u, a, b: _adjoint.implicit_gradient(p, x, u, a, b, 0.7))(
+                pb, sol.xs, sol.us, g_xs, g_us)
+        finally:
+            _adjoint.STAGE_HESSIAN = previous
+    leaves = [jax.tree_util.tree_leaves(out[r]) for r in out]
+    checked = 0
+    for a, b in zip(*leaves, strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.size and np.abs(a).max() > 0:
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-9 * np.abs(a).max())
+            checked += 1
+    assert checked >= 3
+
+
 def test_solve_with_progress_reports_every_iteration_and_equals_solve():
     pb = pendulum_problem()
     solver = solvers.BoxFDDP(max_iter=200)

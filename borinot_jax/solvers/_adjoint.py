@@ -16,7 +16,11 @@ The KKT conditions G(z, lambda; theta) = 0 give, for a loss with cotangent g on 
 
 where (w, mu) solve the symmetric system H w + C^T mu = g, C w = 0: an equality-
 constrained LQR with the exact stage Hessians of the Lagrangian (dynamics curvature
-weighted by the costates included), solved by one Riccati sweep; mu are its costates.
+weighted by the costates included); mu are its costates. By default (``STAGE_HESSIAN``) it is
+solved without forming the dynamics curvature: projected conjugate gradients, each iteration
+one Hessian-vector product of every stage and one Riccati sweep with the cost Hessians alone
+(the preconditioner), 3x faster than the stage Hessians as matrices and one Riccati sweep on
+the 255-node mission (RESULTS.md, "What a gradient costs").
 
 The result is a cotangent for every traced leaf of the :class:`~borinot_jax.problem.Problem`:
 the initial state, references, weights, time steps and the robot parameters.
@@ -33,17 +37,27 @@ from ..costs.cost import node_cost, terminal_cost
 from ..problem import Problem
 
 
-#: How the adjoint's exact stage Hessians are computed (read when tracing): "forward_over_forward"
-#: (jacfwd of jacfwd: n^2 second-order directions of the step per node) or
-#: "forward_over_reverse" (jacfwd of a gradient, jax.hessian: n directions of one reverse pass).
-#: The same matrices (gradients 5e-9 relative apart on bench_sagittal); forward over reverse
-#: runs the adjoint 3.4x faster for 19 % more compile (RESULTS.md, "What a gradient costs").
-#: A benchmark's switch: programs already traced keep the route they were traced with.
-STAGE_HESSIAN = "forward_over_reverse"
+#: How the adjoint's LQR system is solved (read when tracing; a benchmark's switch: programs
+#: already traced keep the route they were traced with):
+#:
+#: - "forward_over_reverse": the exact stage Hessians of the Lagrangian as matrices (jacfwd of
+#:   a gradient, jax.hessian: n = ndx + nu directions of one reverse pass a node), then one
+#:   Riccati sweep;
+#: - "forward_over_forward": the same matrices by jacfwd of jacfwd (n^2 second-order
+#:   directions; 3.4x slower, RESULTS.md "What a gradient costs");
+#: - "matrix_free": no dynamics curvature matrices: conjugate gradients on the sensitivity
+#:   system, each iteration one Hessian-vector product of every stage (forward over reverse:
+#:   one direction, not n) and one LQR solve with the cost Hessians alone as preconditioner
+#:   (its iterates stay on the linearised dynamics: projected CG), to :data:`CG_RTOL`.
+STAGE_HESSIAN = "matrix_free"
 _STAGE_HESSIANS = {
     "forward_over_forward": lambda f: jax.jacfwd(jax.jacfwd(f)),
     "forward_over_reverse": lambda f: jax.jacfwd(jax.jacrev(f)),
 }
+#: matrix_free: stop when sqrt(r.z / r0.z0) (the preconditioned residual's norm, relative)
+#: falls below this, or after CG_MAX_ITERATIONS.
+CG_RTOL = 1e-10
+CG_MAX_ITERATIONS = 100
 
 
 def _stage_lagrangian(problem: Problem, x, u, x_next_bar, lam_next, data, dt, mode):
@@ -106,15 +120,6 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     _, lam_run = jax.lax.scan(costate, lxN, (lg[:, :ndx], Fx), reverse=True)
     lam = jnp.concatenate([lam_run, lxN[None]], axis=0)  # lambda_0 .. lambda_N
 
-    # Exact stage Hessians of the Lagrangian (STAGE_HESSIAN: which autodiff composition).
-    hessian = _STAGE_HESSIANS[STAGE_HESSIAN]
-
-    def stage_hessian(x, u, x_next, lam_next, data, dt, mode):
-        return hessian(_stage_lagrangian(problem, x, u, x_next, lam_next, data, dt, mode))(zeros)
-
-    H = jax.vmap(stage_hessian)(xs[:-1], us, xs[1:], lam[1:], problem.cost.running, problem.dt, problem.modes)
-    HN = hessian(_terminal_fn(problem, xs[-1]))(jnp.zeros(ndx, dtype))
-
     # Controls on an active bound are fixed in the sensitivity problem.
     scale = 1e-9 * (1.0 + jnp.abs(us))
     free = ~((us <= problem.u_lb + scale) | (us >= problem.u_ub - scale))
@@ -123,49 +128,53 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     # A node of zero duration (a mission's horizon padding) has controls that act on
     # nothing (Fu = 0, running cost scaled by dt = 0): hold them fixed too, or its Quu = 0.
     free = free & (problem.dt > 0)[:, None]
+    fm = free.astype(dtype)
+    stage_args = (xs[:-1], us, xs[1:], lam[1:], problem.cost.running, problem.dt, problem.modes)
+    HN = jax.hessian(_terminal_fn(problem, xs[-1]))(jnp.zeros(ndx, dtype))
 
-    # Adjoint LQR: min 1/2 w^T H w - g^T w  s.t. dx_{k+1} = Fx dx_k + Fu du_k, dx_0 = 0.
-    def riccati(carry, inp):
-        P, p = carry
-        Hk, Fx_k, Fu_k, gxk, guk, f = inp
-        fm = f.astype(dtype)
-        Qxx = Hk[:ndx, :ndx] + Fx_k.T @ P @ Fx_k
-        Qxu = (Hk[:ndx, ndx:] + Fx_k.T @ P @ Fu_k) * fm[None, :]
-        Quu = Hk[ndx:, ndx:] + Fu_k.T @ P @ Fu_k
-        Quu = Quu * (fm[:, None] * fm[None, :]) + jnp.diag(1.0 - fm)
-        qx = -gxk + Fx_k.T @ p
-        qu = (-guk + Fu_k.T @ p) * fm
-        L = linalg.cholesky(0.5 * (Quu + Quu.T))
-        gains = -linalg.cho_solve(L, jnp.concatenate([qu[:, None], Qxu.T], axis=1))
-        k, K = gains[:, 0], gains[:, 1:]
-        P_new = Qxx + Qxu @ K
-        p_new = qx + Qxu @ k
-        return (0.5 * (P_new + P_new.T), p_new), (k, K)
+    # Adjoint LQR: min 1/2 w^T H w - g^T w  s.t. dx_{k+1} = Fx dx_k + Fu du_k, dx_0 = 0, fixed
+    # controls du = 0; (w, mu) its solution and costates.
+    if STAGE_HESSIAN == "matrix_free":
+        def stage_cost_hessian(x, u, x_next, lam_next, data, dt, mode):
+            return jax.hessian(lambda z: node_cost(problem.cost, problem.params, dyn.integrate(x, z[:ndx]),
+                                                   u + z[ndx:], data, dt))(zeros)
 
-    (_, _), (k, K) = jax.lax.scan(riccati, (HN, -gx[-1]), (H, Fx, Fu, gx[:-1], g_us, free), reverse=True)
+        def stage_hvp(x, u, x_next, lam_next, data, dt, mode, w_k):
+            fn = _stage_lagrangian(problem, x, u, x_next, lam_next, data, dt, mode)
+            return jax.jvp(jax.grad(fn), (zeros,), (w_k,))[1]
 
-    def rollout(dx, inp):
-        k_k, K_k, Fx_k, Fu_k = inp
-        du = k_k + K_k @ dx
-        return Fx_k @ dx + Fu_k @ du, (dx, du)
+        def hvp(w, wN):  # (H w) of every stage and the terminal
+            return jax.vmap(stage_hvp)(*stage_args, w), HN @ wN
 
-    dxN, (dxs, dus) = jax.lax.scan(rollout, jnp.zeros(ndx, dtype), (k, K, Fx, Fu))
-    dxs = jnp.concatenate([dxs, dxN[None]], axis=0)
+        factor = _riccati_factor(jax.vmap(stage_cost_hessian)(*stage_args), HN, Fx, Fu, fm, ndx)
+        g = jnp.concatenate([gx[:-1], g_us * fm], axis=1)
+        w, dxN, Hw, HwN = _projected_cg(hvp, lambda r, rN: _riccati_solve(factor, Fx, Fu, fm, ndx, r, rN),
+                                        g, gx[-1], fm, ndx)
+    else:
+        hessian = _STAGE_HESSIANS[STAGE_HESSIAN]
 
-    # Costates of the adjoint LQR (multipliers mu of the lifted constraints).
-    muN = HN @ dxN - gx[-1]
+        def stage_hessian(x, u, x_next, lam_next, data, dt, mode):
+            return hessian(_stage_lagrangian(problem, x, u, x_next, lam_next, data, dt, mode))(zeros)
+
+        H = jax.vmap(stage_hessian)(*stage_args)
+        factor = _riccati_factor(H, HN, Fx, Fu, fm, ndx)
+        w, dxN = _riccati_solve(factor, Fx, Fu, fm, ndx, jnp.concatenate([gx[:-1], g_us], axis=1), gx[-1])
+        Hw, HwN = jnp.einsum("nij,nj->ni", H, w), HN @ dxN
+
+    # Costates of the adjoint LQR (multipliers mu of the lifted constraints):
+    # mu_k = (H w)_k^x + Fx_k^T mu_{k+1} - g_k^x, mu_N = H_N dx_N - g_N^x.
+    muN = HwN - gx[-1]
 
     def mu_step(mu_next, inp):
-        Hk, Fx_k, dx, du, gxk = inp
-        mu = Hk[:ndx, :ndx] @ dx + Hk[:ndx, ndx:] @ du + Fx_k.T @ mu_next - gxk
+        Hw_x, Fx_k, gxk = inp
+        mu = Hw_x + Fx_k.T @ mu_next - gxk
         return mu, mu
 
-    _, mu_run = jax.lax.scan(mu_step, muN, (H, Fx, dxs[:-1], dus, gx[:-1]), reverse=True)
+    _, mu_run = jax.lax.scan(mu_step, muN, (Hw[:, :ndx], Fx, gx[:-1]), reverse=True)
     mu = jnp.concatenate([mu_run, muN[None]], axis=0)
 
     # theta_bar = -grad_theta [w . grad_z L + mu . c]  +  g_cost grad_theta [J + lambda . c]
     # (the second term: the envelope theorem for the optimal cost).
-    w = jnp.concatenate([dxs[:-1], dus], axis=1)
     nu_c = mu - g_cost * lam
 
     def phi(pb: Problem):
@@ -182,3 +191,79 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
         return -total
 
     return jax.grad(phi)(problem)
+
+
+def _riccati_factor(H, HN, Fx, Fu, fm, ndx):
+    """The adjoint LQR's backward pass for stage Hessians H (N, n, n), terminal HN: the
+    Cholesky factors of Quu (fixed controls' rows and columns replaced by the identity), the
+    feedback gains K and Qxu of every node. The affine part is :func:`_riccati_solve`'s."""
+    def step(P, inp):
+        Hk, Fx_k, Fu_k, f = inp
+        Qxx = Hk[:ndx, :ndx] + Fx_k.T @ P @ Fx_k
+        Qxu = (Hk[:ndx, ndx:] + Fx_k.T @ P @ Fu_k) * f[None, :]
+        Quu = Hk[ndx:, ndx:] + Fu_k.T @ P @ Fu_k
+        Quu = Quu * (f[:, None] * f[None, :]) + jnp.diag(1.0 - f)
+        L = linalg.cholesky(0.5 * (Quu + Quu.T))
+        K = -linalg.cho_solve(L, Qxu.T)
+        P_new = Qxx + Qxu @ K
+        return 0.5 * (P_new + P_new.T), (L, K, Qxu)
+
+    _, factor = jax.lax.scan(step, HN, (H, Fx, Fu, fm), reverse=True)
+    return factor
+
+
+def _riccati_solve(factor, Fx, Fu, fm, ndx, g, gN):
+    """w = (dx_k, du_k) (N, n) and dx_N minimising 1/2 w^T H w - g^T w on the linearised
+    dynamics from dx_0 = 0 (fixed controls du = 0), H the factor's."""
+    L, K, Qxu = factor
+
+    def back(p, inp):
+        L_k, Qxu_k, Fx_k, Fu_k, g_k, f = inp
+        qx = -g_k[:ndx] + Fx_k.T @ p
+        qu = (-g_k[ndx:] + Fu_k.T @ p) * f
+        k = -linalg.cho_solve(L_k, qu[:, None])[:, 0]
+        return qx + Qxu_k @ k, k
+
+    _, k = jax.lax.scan(back, -gN, (L, Qxu, Fx, Fu, g, fm), reverse=True)
+
+    def rollout(dx, inp):
+        k_k, K_k, Fx_k, Fu_k = inp
+        du = k_k + K_k @ dx
+        return Fx_k @ dx + Fu_k @ du, jnp.concatenate([dx, du])
+
+    dxN, w = jax.lax.scan(rollout, jnp.zeros(ndx, g.dtype), (k, K, Fx, Fu))
+    return w, dxN
+
+
+def _projected_cg(hvp, precondition, g, gN, fm, ndx):
+    """Conjugate gradients on H w = g over the trajectories of the linearised dynamics
+    (Gould, Hribar & Nocedal's projected CG: the preconditioner, an LQR solve, returns such a
+    trajectory, so every iterate is one). Returns w, dx_N and H w (stages, terminal)."""
+    def mask(r):  # fixed controls carry no residual
+        return r.at[:, ndx:].multiply(fm)
+
+    def dot(a, aN, b, bN):
+        return jnp.sum(a * b) + aN @ bN
+
+    z, zN = precondition(g, gN)
+    rz0 = dot(g, gN, z, zN)
+    zeros, zerosN = jnp.zeros_like(g), jnp.zeros_like(gN)
+    # carry: iteration, w, dx_N, H w, H w_N, r, r_N, z, z_N, p, p_N, r.z
+    init = (0, zeros, zerosN, zeros, zerosN, g, gN, z, zN, z, zN, rz0)
+
+    def cond(c):
+        return (c[0] < CG_MAX_ITERATIONS) & (c[-1] > (CG_RTOL ** 2) * rz0) & (rz0 > 0)
+
+    def body(c):
+        it, w, wN, Hw, HwN, r, rN, z, zN, p, pN, rz = c
+        Hp, HpN = hvp(p, pN)
+        a = rz / dot(p, pN, Hp, HpN)
+        w, wN, Hw, HwN = w + a * p, wN + a * pN, Hw + a * Hp, HwN + a * HpN
+        r, rN = mask(r - a * Hp), rN - a * HpN
+        z, zN = precondition(r, rN)
+        rz_new = dot(r, rN, z, zN)
+        b = rz_new / rz
+        return it + 1, w, wN, Hw, HwN, r, rN, z, zN, z + b * p, zN + b * pN, rz_new
+
+    out = jax.lax.while_loop(cond, body, init)
+    return out[1], out[2], out[3], out[4]

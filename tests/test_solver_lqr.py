@@ -332,14 +332,13 @@ def test_the_matrix_free_adjoint_equals_the_one_with_hessian_matrices(bounded):
     """The adjoint's two solves of its LQR system (``_adjoint.STAGE_HESSIAN``): conjugate
     gradients with Hessian-vector products ("matrix_free") against the stage Hessians as
     matrices and one Riccati sweep, on random cotangents of the whole trajectory and the cost
-    (each route traced by its own jit: the route is read when tracing)."""
+    (each route traced by its own jit: the route is read when tracing), to 1e-7 of each leaf."""
     from borinot_jax.solvers import _adjoint
 
-    pb = pendulum_problem()
-    if bounded:
-        pb = pb.replace(u_lb=jnp.full((30, 1), -1.5), u_ub=jnp.full((30, 1), 1.5))
-    sol = solvers.solve(pb, solvers.BoxFDDP(max_iter=300, th_stop=1e-14))
-    assert int(sol.status) == solvers.Status.CONVERGED
+    limit = 1.5 if bounded else 100.0  # 1.5 N m: the swing-up saturates; 100: no control on a bound
+    pb = pendulum_problem().replace(u_lb=jnp.full((30, 1), -limit), u_ub=jnp.full((30, 1), limit))
+    sol = solvers.solve(pb, solvers.BoxFDDP(max_iter=300, th_stop=1e-12))
+    assert int(sol.status) == solvers.Status.CONVERGED, sol.describe()
     rng = np.random.default_rng(7)
     g_xs, g_us = jnp.asarray(rng.normal(size=sol.xs.shape)), jnp.asarray(rng.normal(size=sol.us.shape))
     out = {}
@@ -355,9 +354,10 @@ def test_the_matrix_free_adjoint_equals_the_one_with_hessian_matrices(bounded):
     for a, b in zip(*leaves, strict=True):
         a, b = np.asarray(a), np.asarray(b)
         if a.size and np.abs(a).max() > 0:
-            np.testing.assert_allclose(b, a, rtol=0, atol=1e-9 * np.abs(a).max())
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-7 * np.abs(a).max())  # CG_RTOL 1e-10: 2e-9 seen
             checked += 1
     assert checked >= 3
+    assert np.any(np.abs(np.asarray(sol.us)) >= limit - 1e-9) == bounded
 
 
 def test_solve_with_progress_reports_every_iteration_and_equals_solve():

@@ -16,11 +16,12 @@ The KKT conditions G(z, lambda; theta) = 0 give, for a loss with cotangent g on 
 
 where (w, mu) solve the symmetric system H w + C^T mu = g, C w = 0: an equality-
 constrained LQR with the exact stage Hessians of the Lagrangian (dynamics curvature
-weighted by the costates included); mu are its costates. By default (``STAGE_HESSIAN``) it is
-solved without forming the dynamics curvature: projected conjugate gradients, each iteration
-one Hessian-vector product of every stage and one Riccati sweep with the cost Hessians alone
-(the preconditioner), 3x faster than the stage Hessians as matrices and one Riccati sweep on
-the 255-node mission (RESULTS.md, "What a gradient costs").
+weighted by the costates included); mu are its costates. It is solved by one Riccati sweep
+with the stage Hessians as matrices, or (``STAGE_HESSIAN = "matrix_free"``) without forming
+the dynamics curvature: projected conjugate gradients, each iteration one Hessian-vector
+product of every stage and one Riccati sweep with the cost Hessians alone (the
+preconditioner) — 3x faster for one cotangent on the 255-node mission, slower for a
+Jacobian of several metrics (RESULTS.md, "What a gradient costs").
 
 The result is a cotangent for every traced leaf of the :class:`~borinot_jax.problem.Problem`:
 the initial state, references, weights, time steps and the robot parameters.
@@ -49,7 +50,13 @@ from ..problem import Problem
 #:   system, each iteration one Hessian-vector product of every stage (forward over reverse:
 #:   one direction, not n) and one LQR solve with the cost Hessians alone as preconditioner
 #:   (its iterates stay on the linearised dynamics: projected CG), to :data:`CG_RTOL`.
-STAGE_HESSIAN = "matrix_free"
+#:
+#: The default is the matrices: they are computed once for every cotangent of a Jacobian
+#: (``jacrev`` of several metrics), where conjugate gradients run once per cotangent. Measured
+#: on bench_sagittal (RESULTS.md "What a gradient costs"): one trajectory cotangent 209 vs
+#: 632 ms for the adjoint with matrix_free; five metrics and their Jacobian (``borinot study``)
+#: 3.40x vs 2.14x the solve with the matrices.
+STAGE_HESSIAN = "forward_over_reverse"
 _STAGE_HESSIANS = {
     "forward_over_forward": lambda f: jax.jacfwd(jax.jacfwd(f)),
     "forward_over_reverse": lambda f: jax.jacfwd(jax.jacrev(f)),
@@ -238,7 +245,8 @@ def _riccati_solve(factor, Fx, Fu, fm, ndx, g, gN):
 def _projected_cg(hvp, precondition, g, gN, fm, ndx):
     """Conjugate gradients on H w = g over the trajectories of the linearised dynamics
     (Gould, Hribar & Nocedal's projected CG: the preconditioner, an LQR solve, returns such a
-    trajectory, so every iterate is one). Returns w, dx_N and H w (stages, terminal)."""
+    trajectory, so every iterate is one). Returns w, dx_N and H w (stages, terminal); NaN
+    where it did not converge."""
     def mask(r):  # fixed controls carry no residual
         return r.at[:, ndx:].multiply(fm)
 
@@ -266,4 +274,7 @@ def _projected_cg(hvp, precondition, g, gN, fm, ndx):
         return it + 1, w, wN, Hw, HwN, r, rN, z, zN, z + b * p, zN + b * pN, rz_new
 
     out = jax.lax.while_loop(cond, body, init)
-    return out[1], out[2], out[3], out[4]
+    # not converged in CG_MAX_ITERATIONS (a reduced Hessian that is not positive definite, as
+    # the matrix route's Cholesky would also meet): NaN, never a silently wrong gradient
+    ok = out[-1] <= (CG_RTOL ** 2) * rz0
+    return tuple(jnp.where(ok, a, jnp.nan) for a in out[1:5])

@@ -360,6 +360,39 @@ def test_the_matrix_free_adjoint_equals_the_one_with_hessian_matrices(bounded):
     assert np.any(np.abs(np.asarray(sol.us)) >= limit - 1e-9) == bounded
 
 
+def test_the_optimal_costs_gradient_skips_the_sensitivity_solve_and_is_the_same(monkeypatch):
+    """A loss of the optimal cost alone leaves the trajectory's cotangents symbolically zero
+    (``custom_vjp(symbolic_zeros=True)``): the adjoint then takes the envelope theorem alone,
+    no stage Hessians. The same gradient as with the trajectory in the loss times zero (a
+    materialised zero cotangent: the whole adjoint), and as a central difference."""
+    pb = pendulum_problem().replace(u_lb=jnp.full((30, 1), -1.5), u_ub=jnp.full((30, 1), 1.5))
+    solver = solvers.BoxFDDP(max_iter=300, th_stop=1e-14)
+
+    def cost_only(p):
+        return solvers.solve(p, solver).cost
+
+    def cost_and_zero_trajectory(p):
+        sol = solvers.solve(p, solver)
+        return sol.cost + 0.0 * (jnp.sum(sol.xs) + jnp.sum(sol.us))
+
+    from borinot_jax.solvers import _adjoint
+
+    traced = []
+    sensitivity = _adjoint._sensitivity
+    monkeypatch.setattr(_adjoint, "_sensitivity", lambda *a: traced.append(1) or sensitivity(*a))
+    g = jax.jit(jax.grad(cost_only))(pb)
+    assert traced == [], "the optimal cost's gradient traced the sensitivity solve"
+    full = jax.jit(jax.grad(cost_and_zero_trajectory))(pb)
+    assert traced == [1]
+    for name, get, set_, pick in PARAM_CASES:
+        np.testing.assert_allclose(float(pick(g)), float(pick(full)), rtol=1e-9, atol=1e-12, err_msg=name)
+    loss = jax.jit(cost_only)
+    for name, get, set_, pick in PARAM_CASES[:3]:
+        v, eps = float(get(pb)), 1e-6
+        fd = float((loss(set_(pb, v + eps)) - loss(set_(pb, v - eps))) / (2 * eps))
+        assert abs(float(pick(g)) - fd) <= 1e-4 * max(1.0, abs(fd)), name
+
+
 def test_solve_with_progress_reports_every_iteration_and_equals_solve():
     pb = pendulum_problem()
     solver = solvers.BoxFDDP(max_iter=200)

@@ -91,7 +91,11 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
 
     Args:
       problem: the problem solved. xs (N+1, nx), us (N, nu): its solution.
-      g_xs (N+1, nx), g_us (N, nu), g_cost (): incoming cotangents.
+      g_xs (N+1, nx), g_us (N, nu), g_cost (): incoming cotangents. g_xs and g_us may both
+        be None (no cotangent on the trajectory, e.g. a loss of the optimal cost alone): the
+        adjoint LQR's right-hand side is then zero, so w = mu = 0 and only the envelope
+        theorem's term is computed, without stage Hessians (the solve passes None for
+        symbolic zeros).
       box: whether the solver enforced the control bounds (then controls on a bound are
         held fixed); False for unconstrained solvers.
 
@@ -104,8 +108,10 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
     dtype = xs.dtype
     zeros = jnp.zeros(ndx + nu, dtype)
 
-    # Tangent cotangents: g_tangent = (d integrate(x, dx) / d dx)^T g_ambient.
-    gx = jax.vmap(lambda x, g: jax.vjp(lambda d: dyn.integrate(x, d), jnp.zeros(ndx, dtype))[1](g)[0])(xs, g_xs)
+    trajectory_cotangent = g_xs is not None or g_us is not None
+    g_xs = jnp.zeros_like(xs) if g_xs is None else g_xs
+    g_us = jnp.zeros_like(us) if g_us is None else g_us
+    g_cost = jnp.zeros((), dtype) if g_cost is None else g_cost
 
     # Dynamics Jacobians and cost gradients at the solution, then the costates.
     _, Fx, Fu = jax.vmap(lambda x, u, dt, mode: dyn.step_jacobians(problem.params, x, u, dt, mode))(
@@ -126,6 +132,42 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
 
     _, lam_run = jax.lax.scan(costate, lxN, (lg[:, :ndx], Fx), reverse=True)
     lam = jnp.concatenate([lam_run, lxN[None]], axis=0)  # lambda_0 .. lambda_N
+
+    if trajectory_cotangent:
+        w, dxN, mu = _sensitivity(problem, xs, us, g_xs, g_us, lam, Fx, Fu, box)
+    else:
+        w, dxN, mu = jnp.zeros((N, ndx + nu), dtype), jnp.zeros(ndx, dtype), jnp.zeros_like(lam)
+
+    # theta_bar = -grad_theta [w . grad_z L + mu . c]  +  g_cost grad_theta [J + lambda . c]
+    # (the second term: the envelope theorem for the optimal cost).
+    nu_c = mu - g_cost * lam
+
+    def phi(pb: Problem):
+        def stage(x, u, x_next, lam_next, mu_next, w_k, data, dt, mode):
+            fn = _stage_lagrangian(pb, x, u, x_next, lam_next, data, dt, mode)
+            jvp = jax.jvp(fn, (zeros,), (w_k,))[1] if trajectory_cotangent else 0.0  # w = 0: no second order
+            defect = dyn.difference(x_next, dyn.step(pb.params, x, u, dt, mode))
+            return jvp + mu_next @ defect - g_cost * node_cost(pb.cost, pb.params, x, u, data, dt)
+
+        total = jnp.sum(jax.vmap(stage)(xs[:-1], us, xs[1:], lam[1:], nu_c[1:], w, pb.cost.running, pb.dt, pb.modes))
+        if trajectory_cotangent:
+            total += jax.jvp(_terminal_fn(pb, xs[-1]), (jnp.zeros(ndx, dtype),), (dxN,))[1]
+        total -= g_cost * terminal_cost(pb.cost, pb.params, xs[-1])
+        total += nu_c[0] @ dyn.difference(xs[0], pb.x0)
+        return -total
+
+    return jax.grad(phi)(problem)
+
+
+def _sensitivity(problem: Problem, xs, us, g_xs, g_us, lam, Fx, Fu, box):
+    """The adjoint LQR's solution w = (dx_k, du_k) (N, n), dx_N and its costates mu (N+1, ndx)
+    for the trajectory cotangents (g_xs, g_us), by the route :data:`STAGE_HESSIAN`."""
+    dyn = problem.dynamics
+    ndx = lam.shape[-1]
+    dtype = xs.dtype
+    zeros = jnp.zeros(ndx + us.shape[-1], dtype)
+    # Tangent cotangents: g_tangent = (d integrate(x, dx) / d dx)^T g_ambient.
+    gx = jax.vmap(lambda x, g: jax.vjp(lambda d: dyn.integrate(x, d), jnp.zeros(ndx, dtype))[1](g)[0])(xs, g_xs)
 
     # Controls on an active bound are fixed in the sensitivity problem.
     scale = 1e-9 * (1.0 + jnp.abs(us))
@@ -179,25 +221,7 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
 
     _, mu_run = jax.lax.scan(mu_step, muN, (Hw[:, :ndx], Fx, gx[:-1]), reverse=True)
     mu = jnp.concatenate([mu_run, muN[None]], axis=0)
-
-    # theta_bar = -grad_theta [w . grad_z L + mu . c]  +  g_cost grad_theta [J + lambda . c]
-    # (the second term: the envelope theorem for the optimal cost).
-    nu_c = mu - g_cost * lam
-
-    def phi(pb: Problem):
-        def stage(x, u, x_next, lam_next, mu_next, w_k, data, dt, mode):
-            fn = _stage_lagrangian(pb, x, u, x_next, lam_next, data, dt, mode)
-            jvp = jax.jvp(fn, (zeros,), (w_k,))[1]
-            defect = dyn.difference(x_next, dyn.step(pb.params, x, u, dt, mode))
-            return jvp + mu_next @ defect - g_cost * node_cost(pb.cost, pb.params, x, u, data, dt)
-
-        total = jnp.sum(jax.vmap(stage)(xs[:-1], us, xs[1:], lam[1:], nu_c[1:], w, pb.cost.running, pb.dt, pb.modes))
-        total += jax.jvp(_terminal_fn(pb, xs[-1]), (jnp.zeros(ndx, dtype),), (dxN,))[1]
-        total -= g_cost * terminal_cost(pb.cost, pb.params, xs[-1])
-        total += nu_c[0] @ dyn.difference(xs[0], pb.x0)
-        return -total
-
-    return jax.grad(phi)(problem)
+    return w, dxN, mu
 
 
 def _riccati_factor(H, HN, Fx, Fu, fm, ndx):

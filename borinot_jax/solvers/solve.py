@@ -3,7 +3,8 @@
 Differentiation through a solve is an explicit choice (``adjoint=``):
 
 - :class:`ImplicitAdjoint` (default): implicit function theorem at the converged solution,
-  one extra LQR sweep (see ``_adjoint.py``); exact for a converged, feasible solution,
+  one extra LQR sweep (see ``_adjoint.py``; none for a loss of the optimal cost alone, whose
+  trajectory cotangents are symbolic zeros: the envelope theorem); exact for a converged, feasible solution,
   and as accurate as the solution is stationary: the default stop (``th_stop`` 5e-5 on the
   expected improvement) is loose for gradients. On ``bench_sagittal``, d(optimal cost)/d(tail
   mass) is 4e-4 off a finite difference at ``th_stop=1e-12`` (control-gradient residual
@@ -22,6 +23,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
 
 from .._choices import parse
 from ..problem import Problem
@@ -56,18 +58,26 @@ def _solve_implicit(problem, solver, xs, us, is_feasible):
 
 
 def _solve_implicit_fwd(problem, solver, xs, us, is_feasible):
+    # symbolic_zeros: each leaf arrives as a CustomVJPPrimal
+    problem, solver, xs, us = jax.tree_util.tree_map(lambda a: a.value, (problem, solver, xs, us),
+                                                     is_leaf=lambda a: isinstance(a, CustomVJPPrimal))
     sol = run(problem, solver, xs, us, is_feasible)
     return sol, (problem, solver, xs, us, sol.xs, sol.us)
 
 
 def _solve_implicit_bwd(is_feasible, res, sol_bar: Solution):
     problem, solver, xs0, us0, xs, us = res
-    problem_bar = implicit_gradient(problem, xs, us, sol_bar.xs, sol_bar.us, sol_bar.cost, solver.box)
+
+    def given(ct):  # None for a symbolic zero: a loss of the optimal cost alone needs no stage Hessians
+        return None if isinstance(ct, SymbolicZero) else ct
+
+    problem_bar = implicit_gradient(problem, xs, us, given(sol_bar.xs), given(sol_bar.us), given(sol_bar.cost),
+                                    solver.box)
     zeros = lambda t: jax.tree_util.tree_map(jnp.zeros_like, t)  # noqa: E731
     return problem_bar, zeros(solver), zeros(xs0), zeros(us0)
 
 
-_solve_implicit.defvjp(_solve_implicit_fwd, _solve_implicit_bwd)
+_solve_implicit.defvjp(_solve_implicit_fwd, _solve_implicit_bwd, symbolic_zeros=True)
 
 
 def _run(problem, solver, xs, us, is_feasible, adjoint):

@@ -212,7 +212,8 @@ class FDDP:
 #: kernel, a fixed box-QP count (``qp_fixed``: 110 vs 42 ms), the rollout as one Triton kernel
 #: (``rollout_kernel="fused"``: its compile ran past 4.6 minutes), the lane loop unrolled 4
 #: nodes per iteration (9.1 vs 11.6 ms for a 166 s compile).
-GPU_LOOP_FORM = types.MappingProxyType({"line_search": "parallel", "backward_kernel": "fused", "rollout_kernel": "lanes"})
+GPU_LOOP_FORM = types.MappingProxyType(
+    {"line_search": "parallel", "backward_kernel": "fused", "rollout_kernel": "lanes"})
 
 
 def BoxFDDP(**options) -> FDDP:

@@ -81,6 +81,12 @@ def _stage_lagrangian(problem: Problem, x, u, x_next_bar, lam_next, data, dt, mo
     return fn
 
 
+def _stage_cost(problem: Problem, x, u, data, dt, ndx: int):
+    """z_k -> dt l_k(x (+) dx, u + du): the node's cost in tangent coordinates (dx: z[:ndx])."""
+    return lambda z: node_cost(problem.cost, problem.params, problem.dynamics.integrate(x, z[:ndx]), u + z[ndx:],
+                               data, dt)
+
+
 def _terminal_fn(problem: Problem, x):
     return lambda dx: terminal_cost(problem.cost, problem.params, problem.dynamics.integrate(x, dx))
 
@@ -118,9 +124,7 @@ def implicit_gradient(problem: Problem, xs, us, g_xs, g_us, g_cost, box: bool = 
         xs[:-1], us, problem.dt, problem.modes)
 
     def cost_grad(x, u, data, dt):
-        return jax.grad(lambda z: node_cost(problem.cost, problem.params, dyn.integrate(x, z[:ndx]), u + z[ndx:], data, dt))(
-            zeros
-        )
+        return jax.grad(_stage_cost(problem, x, u, data, dt, ndx))(zeros)
 
     lg = jax.vmap(cost_grad)(xs[:-1], us, problem.cost.running, problem.dt)
     lxN = jax.grad(_terminal_fn(problem, xs[-1]))(jnp.zeros(ndx, dtype))
@@ -185,8 +189,7 @@ def _sensitivity(problem: Problem, xs, us, g_xs, g_us, lam, Fx, Fu, box):
     # controls du = 0; (w, mu) its solution and costates.
     if STAGE_HESSIAN == "matrix_free":
         def stage_cost_hessian(x, u, x_next, lam_next, data, dt, mode):
-            return jax.hessian(lambda z: node_cost(problem.cost, problem.params, dyn.integrate(x, z[:ndx]),
-                                                   u + z[ndx:], data, dt))(zeros)
+            return jax.hessian(_stage_cost(problem, x, u, data, dt, ndx))(zeros)
 
         def stage_hvp(x, u, x_next, lam_next, data, dt, mode, w_k):
             fn = _stage_lagrangian(problem, x, u, x_next, lam_next, data, dt, mode)

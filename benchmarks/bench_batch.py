@@ -156,7 +156,8 @@ def main() -> None:
     ap.add_argument("--reference-variant", default=None,
                     help="schedules: also solve each batch (fused) with this variant and record how well the two agree")
     ap.add_argument("--schedules", nargs="+", default=["fused", "pool"],
-                    help="fused | pool | pool:W (W slots; pool: the default width) | serial (solve() one by one)")
+                    help="fused | pool | pool:W (W slots; pool: the default width) | pool:W/S or pool/S (the pool "
+                         "shrinks S-fold once the queue is empty and the busy slots fit) | serial (solve() one by one)")
     ap.add_argument("--fused-num-warps", type=int, nargs="*", default=(),
                     help="phases, fused variants: also time the fused backward pass with these Triton warps per program")
     ap.add_argument("--fused-default-warps", type=int, default=None,
@@ -403,7 +404,8 @@ def main() -> None:
                 if over_budget():
                     record({"problem": prob, "batch": B, "schedule": sched, "skipped": "time budget"})
                     continue
-                kind, _, width = sched.partition(":")
+                spec, _, shrink = sched.partition("/")  # pool:W/S: W slots, shrinking S-fold
+                kind, _, width = spec.partition(":")
                 if kind == "serial":  # the baseline: solve() on each problem in a Python loop
                     singles = [jax.tree_util.tree_map(lambda a, i=i: a[i], (probs, xs, us)) for i in range(B)]
 
@@ -414,7 +416,8 @@ def main() -> None:
                     sol = types.SimpleNamespace(iterations=np.array([int(x.iterations) for x in sols]),
                                                 status=np.array([int(x.status) for x in sols]))
                 else:
-                    kw = dict(schedule=kind) | ({"pool_width": int(width)} if width else {})
+                    kw = (dict(schedule=kind) | ({"pool_width": int(width)} if width else {})
+                          | ({"pool_shrink": int(shrink)} if shrink else {}))
                     first, run_s, sol = timed_calls(lambda: solvers.solve_batch(probs, solver, xs, us, **kw),
                                                     args.repeats)
                 it = np.asarray(sol.iterations)

@@ -11,6 +11,7 @@
 #   OUT=dir bash benchmarks/gpu_run.sh rollout  # issue 15: the rollout's compiled forms (bench_rollout.py)
 #   OUT=dir bash benchmarks/gpu_run.sh rollout_rows  # the same in the solver (VARIANT=lanes_sweeps | fused_sweeps):
 #                                               # phases, then 1 and 1024 missions
+#   OUT=dir bash benchmarks/gpu_run.sh compact  # issue 15: the shrinking pool (SCHEDULES="fused pool pool/32 ...")
 #   OUT=dir bash benchmarks/gpu_run.sh phases   # issue 15: where a batched iteration's time goes, with and
 #                                               # without XLA command buffers for while/cond (CUDA graphs)
 #   OUT=dir STRUCTURES="euler:100 euler:200" bash benchmarks/gpu_run.sh campaign
@@ -112,6 +113,14 @@ rollout_rows)  # a scalar-code rollout variant (VARIANT: lanes_sweeps or fused_s
   timeout 140 $B phases --gpu --model-npz $M --variant parallel_ls_fused --problems bench_sagittal \
     --batch-mission 1 1024 --repeats 3 --budget-s 100 --out "$OUT/bench_batch_phases_fused_ref_gpu.json" 2>&1 | tail -4
   ;;
+compact)  # issue 15: a pool that shrinks as its elements finish (pool:W/S) against the fused vmap and the
+  # full-width pool, SCHEDULES in order (each narrower width is one more compile: the budget skips the rest)
+  V=${VARIANT:-lanes_sweeps}
+  timeout ${COMPACT_TIMEOUT_S:-560} $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V \
+    --problems ${PROBLEMS:-bench_sagittal} --batch-mission ${BATCH_MISSION:-1024} --batch ${BATCH:-1024} \
+    --schedules ${SCHEDULES:-fused pool pool/32 pool/4} --repeats 1 --budget-s ${BUDGET_S:-470} \
+    --out "$OUT/bench_batch_schedules_compact_${PROBLEMS:-bench_sagittal}_gpu.json" 2>&1 | tail -8
+  ;;
 phases)  # the same measurement in one process per XLA_FLAGS setting (flags are read at start-up)
   V=${VARIANT:-parallel_ls_fused}
   for cb in ${COMMAND_BUFFERS:-default +WHILE,+CONDITIONAL}; do
@@ -147,5 +156,5 @@ campaign)  # one process per (structure, precision), all at once: their compiles
   # one archive: a device call brings back only a few files
   (cd "$OUT" && tar czf campaign_gpu.tgz campaign_* && rm -f campaign_*.json campaign_*.log)
   ;;
-*) echo "unknown part $PART (loops | rows | essential | solver | mpc | fused | fused_rows | rollout | rollout_rows | phases | campaign)"; exit 2 ;;
+*) echo "unknown part $PART (loops | rows | essential | solver | mpc | fused | fused_rows | rollout | rollout_rows | compact | phases | campaign)"; exit 2 ;;
 esac

@@ -185,13 +185,26 @@ def pendulum_singles():
     return [solvers.solve(base.replace(x0=x0), solvers.BoxFDDP(max_iter=100)) for x0 in PENDULUM_X0S]
 
 
-@pytest.mark.parametrize("schedule, width, chunk", [("fused", None, 4), ("pool", 1, 1), ("pool", 3, 2), ("auto", None, 4)])
-def test_batched_equals_unbatched(pendulum_singles, schedule, width, chunk):
+@pytest.mark.parametrize("schedule, width, chunk, shrink", [
+    ("fused", None, 4, None), ("pool", 1, 1, None), ("pool", 3, 2, None), ("auto", None, 4, None),
+    ("pool", 7, 3, 2), ("pool", 4, None, 4)])
+def test_batched_equals_unbatched(pendulum_singles, schedule, width, chunk, shrink, monkeypatch):
     """Every element of a batch as if solved alone (iterates, cost, iterations, status), for the
-    fused vmap and for the pool (one slot, three slots refilled every two iterations)."""
+    fused vmap and for the pool (one slot, three slots refilled every two iterations; seven
+    slots shrinking 7 -> 3 -> 1 as elements finish; four slots straight to one)."""
+    from borinot_jax.solvers import pool as _pool
+
+    widths = []
+    compact = _pool._compact
+    monkeypatch.setattr(_pool, "_compact", lambda pool, width: widths.append(width) or compact(pool, width))
     base = pendulum_problem()
     problems = solvers.stack_problems([base.replace(x0=x0) for x0 in PENDULUM_X0S])
-    batched = solvers.solve_batch(problems, solvers.BoxFDDP(max_iter=100), schedule=schedule, pool_width=width, chunk=chunk)
+    batched = solvers.solve_batch(problems, solvers.BoxFDDP(max_iter=100), schedule=schedule, pool_width=width, chunk=chunk,
+                                  pool_shrink=shrink)
+    if shrink:  # the pool did move into narrower widths, each time the busy slots fit
+        assert widths and widths == sorted(widths, reverse=True) and widths[-1] == 1, widths
+    else:
+        assert widths == []
     for i, single in enumerate(pendulum_singles):
         np.testing.assert_allclose(batched.xs[i], single.xs, atol=1e-12)
         np.testing.assert_allclose(batched.us[i], single.us, atol=1e-12)
@@ -220,6 +233,19 @@ def test_loop_forms_take_the_same_iterates(pendulum_singles, options, tol):
         np.testing.assert_allclose(sol.us, single.us, atol=tol)
         np.testing.assert_allclose(sol.cost, single.cost, rtol=tol)
     assert any(float(jnp.max(jnp.abs(s.us))) >= 4.0 - 1e-9 for s in pendulum_singles), "the test needs active bounds"
+
+
+def test_the_narrower_pool_width_rule():
+    from borinot_jax.solvers.pool import narrower_width
+
+    assert narrower_width(1024, 300, 4) == 1024  # 300 busy slots do not fit in 256
+    assert narrower_width(1024, 256, 4) == 256
+    assert narrower_width(1024, 17, 4) == 64
+    assert narrower_width(1024, 1, 4) == 1
+    assert narrower_width(7, 3, 2) == 3 and narrower_width(3, 1, 2) == 1 and narrower_width(1, 1, 2) == 1
+    problems = solvers.stack_problems([pendulum_problem()] * 2)
+    with pytest.raises(ValueError, match="pool_shrink: expected an integer >= 2"):
+        solvers.solve_batch(problems, solvers.BoxFDDP(), schedule="pool", pool_width=2, pool_shrink=1)
 
 
 def test_solver_options_are_checked():

@@ -6,12 +6,16 @@ costs the whole batch's width at every one of them. Here a fixed number ``width`
 iterates until one of them stops (or ``chunk`` iterations have run); then, inside the same
 compiled program, every slot whose element stopped writes that element's :class:`Solution`
 into the output and takes the next element of the queue. The host only reads how many slots
-are still busy, once per such round. An element runs exactly the iterations of its own solve (``fddp.initial_state``,
+are still busy, once per such round. Once the queue is empty the finished slots would idle
+while the last elements iterate at the pool's full width; with ``shrink`` = s the busy slots
+then move into a pool s times narrower whenever they fit in one (1024 slots -> 256 -> 64 ...
+-> 1), so the tail of slow elements costs a narrow batch's iteration, not the widest one's. An element runs exactly the iterations of its own solve (``fddp.initial_state``,
 ``fddp.step`` while ``fddp.is_running``, ``fddp.finish``, as :func:`fddp.run`), so its
 status, iteration count and result are those of solving it alone
 (tests/test_solver_lqr.py::test_batched_equals_unbatched: to 1e-12 in float64).
 
-One program is compiled per (structure, batch size, width, chunk); the batch is not
+One program is compiled per (structure, batch size, width, chunk), so each narrower width
+of a shrinking pool is one more compile; the batch is not
 differentiable through this path (use ``solve_batch(..., schedule="fused")`` under
 ``jax.grad``; ``"auto"`` picks it whenever the inputs are traced).
 """
@@ -128,16 +132,42 @@ def _advance(problems, solver: FDDP, xs, us, pool: _Pool, chunk: int, is_feasibl
     return _Pool(state, element, nxt, out), jnp.sum(busy), nxt
 
 
+@functools.partial(jax.jit, static_argnames=("width",), donate_argnames=("pool",))
+def _compact(pool: _Pool, width: int) -> _Pool:
+    """The same pool in ``width`` slots: the slots that hold an element first (in their order),
+    then idle ones; the caller guarantees every held slot fits."""
+    order = jnp.argsort(pool.element < 0, stable=True)[:width]
+    return _Pool(_take(pool.state, order), pool.element[order], pool.next, pool.out)
+
+
+def narrower_width(width: int, busy: int, shrink: int) -> int:
+    """The narrowest of width, width // shrink, width // shrink**2, ... (at least 1) that the
+    ``busy`` slots fit in with room to spare by the factor ``shrink`` at each step (a pool
+    moves only when its busy slots fill at most 1/shrink of the next width up)."""
+    while width > 1 and busy <= width // shrink:
+        width = max(1, width // shrink)
+    return width
+
+
 def solve_pool(problems, solver: FDDP, xs, us, *, width: int, chunk: int | None = None,
-               is_feasible: bool = False) -> Solution:
+               is_feasible: bool = False, shrink: int | None = None) -> Solution:
     """Solve a batch (leading B on every leaf of ``problems``, ``xs`` (B, N+1, nx), ``us``
     (B, N, nu)) in a pool of ``width`` slots, at most ``chunk`` iterations (default
-    ``solver.max_iter``) between two looks of the host."""
+    ``solver.max_iter``) between two looks of the host. ``shrink`` (an integer >= 2, default
+    None: never): once the queue is empty, move the busy slots into a pool ``shrink`` times
+    narrower whenever they fit (see the module's docstring)."""
     B = xs.shape[0]
     chunk = max(1, solver.max_iter if chunk is None else int(chunk))  # a round always makes progress
     width = max(1, min(int(width), B))
+    if shrink is not None and (isinstance(shrink, bool) or not isinstance(shrink, int) or shrink < 2):
+        raise ValueError(f"shrink: expected an integer >= 2 (or None: the pool keeps its width), got {shrink!r}")
     pool = _empty_pool(problems, solver, xs, us, width, is_feasible)
     while True:
         pool, busy, nxt = _advance(problems, solver, xs, us, pool, chunk, is_feasible)
-        if int(busy) == 0 and int(nxt) >= B:
+        busy, nxt = int(busy), int(nxt)
+        if busy == 0 and nxt >= B:
             return pool.out
+        if shrink and nxt >= B:
+            narrower = narrower_width(width, busy, shrink)
+            if narrower < width:
+                pool, width = _compact(pool, narrower), narrower

@@ -156,6 +156,7 @@ def solve_batch(
     devices=None,
     schedule: BatchSchedule = BatchSchedule.AUTO,
     pool_width: int | None = None,
+    pool_shrink: int | None = None,
     chunk: int | None = None,
 ) -> Solution:
     """Solve a batch of problems of one structure (every traced leaf has a leading batch axis).
@@ -177,6 +178,10 @@ def solve_batch(
         64 tracking problems took 0.46 s with one slot, 0.94 / 1.16 s with 4 / 16 (earlier
         probes), 3.3 s fused, 0.48 s one by one in the same process; RESULTS.md), B on other
         devices (not measured on a GPU yet).
+      pool_shrink: once every element has entered the pool, move the busy slots into a pool
+        this many times narrower whenever they fit (the slow tail then iterates at a narrow
+        batch's cost; each narrower width is one more compile); default None: the pool keeps
+        its width.
       chunk: the most iterations between two looks of the host at the pool (it looks, and
         refills, as soon as a slot's element stops); default ``solver.max_iter``.
 
@@ -188,6 +193,8 @@ def solve_batch(
     B = jax.tree_util.tree_leaves(problems)[0].shape[0]
     devices = jax.devices() if devices is None else list(devices)
     schedule = parse(BatchSchedule, schedule)
+    if pool_shrink is not None and (isinstance(pool_shrink, bool) or not isinstance(pool_shrink, int) or pool_shrink < 2):
+        raise ValueError(f"pool_shrink: expected an integer >= 2 (or None: the pool keeps its width), got {pool_shrink!r}")
     traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves((problems, xs_init, us_init)))
     if schedule is BatchSchedule.AUTO:
         schedule = BatchSchedule.POOL if not traced and len(devices) == 1 else BatchSchedule.FUSED
@@ -205,7 +212,8 @@ def solve_batch(
         if traced:
             raise ValueError("schedule='pool' drives its loop from the host: it cannot run under jax.jit, "
                              "jax.grad or jax.vmap; use schedule='fused'")
-        return solve_pool(*args[:1], solver, *args[1:], width=width, chunk=chunk, is_feasible=is_feasible)
+        return solve_pool(*args[:1], solver, *args[1:], width=width, chunk=chunk, is_feasible=is_feasible,
+                          shrink=pool_shrink)
     if len(devices) > 1:
         pad = (-B) % len(devices)
         if pad:

@@ -4,7 +4,8 @@ Run by .ci/run right after that command, from the repository root. Fails (exit 1
 - the test extra is absent (so this really is the dependency set a newcomer gets);
 - every module of borinot_jax imports;
 - the trajectory the command names (``<mission>.npz``) holds finite ``xs`` (N+1, nx) and
-  ``us`` (N, nu), and the ``--plot`` folder holds the five figures as PNG files.
+  ``us`` (N, nu), the ``--plot`` folder holds the five figures as PNG files, and the
+  ``--view`` page (when the command has one) is a self-contained 3D replay.
 It prints the versions that were resolved, for the CI log and README's "tested together".
 """
 
@@ -36,6 +37,7 @@ def main() -> None:
     mission = words[2]
     plot_dir = Path(words[words.index("--plot") + 1]) if "--plot" in words else None
     out = Path(words[words.index("--out") + 1]) if "--out" in words else Path(f"{_mission_name(mission)}.npz")
+    view = Path(words[words.index("--view") + 1]) if "--view" in words else None
 
     print("runtime set:", ", ".join(f"{p} {metadata.version(p)}" for p in REPORTED))
     present = [p for p in TEST_ONLY if _installed(p)]
@@ -64,6 +66,11 @@ def main() -> None:
             if not png.is_file() or png.read_bytes()[:8] != b"\x89PNG\r\n\x1a\n" or png.stat().st_size < 10_000:
                 fail(f"{png} is missing or not a PNG figure")
         print(f"{plot_dir}: {', '.join(FIGURES)}")
+    if view is not None:  # the 3D replay page: meshcat's viewer and the replay's title, inline
+        html = view.read_text() if view.is_file() else ""
+        if "new MeshCat.Viewer" not in html or 'id="borinot-title"' not in html or "<script src=" in html:
+            fail(f"{view} is missing or not a self-contained replay page")
+        print(f"{view}: {len(html) / 1e6:.1f} MB replay page")
 
 
 def _mission_name(mission: str) -> str:

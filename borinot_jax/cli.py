@@ -193,6 +193,34 @@ def _output_folder(option: str, value: str) -> Path:
     return path
 
 
+def _output_html(option: str, value: str, default_name: str) -> Path:
+    """The HTML file an option names (``.html`` appended when missing; an existing folder or a
+    value ending in '/' means ``FOLDER/<default_name>``), checked writable."""
+    if value.endswith(("/", os.sep)) or Path(value).is_dir():
+        path = Path(value) / default_name
+    else:
+        path = Path(value)
+    if path.suffix.lower() not in (".html", ".htm"):
+        path = path.with_name(path.name + ".html")
+    if path.is_dir():
+        raise _BadOption(option, f"expected a file name, got {path}, an existing folder")
+    _check_folder(option, path.parent)
+    return path
+
+
+def _write_view(option: str, view_path: Path, source: Path, robot, markers, log) -> str | int:
+    """Write the 3D replay of a saved file (``--view`` of solve / simulate); returns its path,
+    or the exit code after a one-line error."""
+    from .replay import write_replay_of_file
+
+    try:
+        out = write_replay_of_file(source, view_path, robot=robot, markers=markers)
+    except OSError as err:
+        return _fail(f"{option}: cannot write {view_path}: {err.strerror or err}", EXIT_BAD_INPUT)
+    log(f"3D replay: {out} (open it in a browser; no server needed)")
+    return str(out)
+
+
 def _check_folder(option: str, folder: Path) -> None:
     """``folder`` exists and is writable, or can be created (its first existing parent is a
     writable folder)."""
@@ -363,6 +391,7 @@ def cmd_solve(args) -> int:
         spec = load_mission(args.mission)  # validated before any JAX runs
         out_path = _output_file("--out", args.out, f"{spec.name}.npz")
         plot_dir = _output_folder("--plot", args.plot) if args.plot else None
+        view_path = _output_html("--view", args.view, f"{spec.name}.html") if args.view else None
     except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
     store = _setup_jax(args)
@@ -482,11 +511,18 @@ def cmd_solve(args) -> int:
         except OSError as err:
             return _fail(f"--plot: cannot write the figures into {plot_dir}: {err.strerror or err}", EXIT_BAD_INPUT)
         log(f"figures: {', '.join(plots)}")
+    view = None
+    if view_path is not None:
+        from .replay import mission_markers
+
+        view = _write_view("--view", view_path, out, desc, mission_markers(spec), log)
+        if isinstance(view, int):
+            return view
     verdict = "task_missed" if misses and status == solvers.Status.CONVERGED else status.name.lower()
     if args.json:
         print(json.dumps({"status": verdict, "cost": float(sol.cost), "iterations": int(sol.iterations),
                           "nodes": spec.n_nodes, "compile_s": compile_s, "solve_s": solve_s, "out": str(out),
-                          "plots": plots, "mission": spec.name, "stop": float(sol.stop), "gap": float(sol.gap),
+                          "plots": plots, "view": view, "mission": spec.name, "stop": float(sol.stop), "gap": float(sol.gap),
                           "bound_violation": float(sol.bound_violation), "solver": str(spec.solver_kind),
                           "controls_clipped_by": excess, "task_misses": metadata["task_misses"], **summary}))
     return EXIT_OK if status == solvers.Status.CONVERGED and not clipped and not misses else EXIT_NOT_CONVERGED
@@ -569,6 +605,7 @@ def cmd_simulate(args) -> int:
             spec = dataclasses.replace(spec, integrator=args.integrator)
         out_path = _output_file("--out", args.out, f"{spec.name}_closed_loop.npz")
         plot_dir = _output_folder("--plot", args.plot) if args.plot else None
+        view_path = _output_html("--view", args.view, f"{spec.name}_closed_loop.html") if args.view else None
         if spec.duration_s + args.extra_time > MAX_SIMULATED_S:
             raise _BadOption("--extra-time", f"expected the closed loop (mission {spec.duration_s:.2f} s + --extra-time "
                                              f"{args.extra_time:g} s) to last at most {MAX_SIMULATED_S:g} s")
@@ -652,9 +689,61 @@ def cmd_simulate(args) -> int:
             return _fail(f"--plot: cannot write the figures into {plot_dir}: {err.strerror or err}", EXIT_BAD_INPUT)
         log(f"figures: {', '.join(plots)}")
     summary["plots"] = plots
+    if view_path is not None:
+        from .replay import mission_markers
+
+        view = _write_view("--view", view_path, out, spec.robot.description, mission_markers(spec), log)
+        if isinstance(view, int):
+            return view
+        summary["view"] = view
     if args.json:
         print(json.dumps(summary))
     return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
+
+
+def cmd_view(args) -> int:
+    """Write the 3D replay of a trajectory or closed-loop file; every input checked first."""
+    from ._validate import ConfigError
+    from .trajectory import npz_path
+
+    try:
+        given = Path(args.file)
+        source = given if given.is_file() or given.suffix == ".mcap" else npz_path(given)
+        if not source.is_file():
+            raise _BadOption("FILE", f"no such file: {given}" + ("" if given == source else f" (nor {source})"))
+        out = _output_html("--html", args.html or str(source.with_suffix(".html")), f"{source.stem}.html")
+        from .replay import mission_markers, replay_input
+
+        if source.suffix == ".mcap":  # a flight log of the onboard runtime
+            from borinot_runtime.log_view import replay_input_of_log
+
+            r = replay_input_of_log(source, args.robot)
+        else:
+            r = replay_input(source, args.robot)
+        markers, note = [], None
+        mission = args.mission or r.mission
+        if mission:
+            from .missions import load_mission
+
+            try:
+                markers = mission_markers(load_mission(mission))
+            except ConfigError as err:
+                if args.mission:
+                    raise
+                note = f"note: no mission targets drawn ({err})"
+    except (ConfigError, _BadOption) as err:
+        return _fail(str(err), EXIT_BAD_INPUT)
+    if note:
+        print(note, file=sys.stderr)
+    from .replay import write_replay
+
+    try:
+        path = write_replay(out, r.robot, r.t, r.xs, thrusts=r.thrusts, x_ref=r.x_ref, markers=markers, title=r.title,
+                            max_fps=args.max_fps)
+    except OSError as err:
+        return _fail(f"--html: cannot write {out}: {err.strerror or err}", EXIT_BAD_INPUT)
+    print(f"3D replay: {path} ({len(markers)} targets; open it in a browser, no server needed)")
+    return EXIT_OK
 
 
 def _study_table(summary: dict) -> list[str]:
@@ -785,6 +874,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="trajectory file (.npz appended when missing; default <mission>.npz); an existing folder or a "
                         "name ending in '/' means FOLDER/<mission>.npz")
     s.add_argument("--plot", metavar="DIR", help="write PNG figures into the folder DIR (created if missing)")
+    s.add_argument("--view", metavar="FILE.html",
+                   help="write a 3D replay of the trajectory: one self-contained HTML page (any browser, offline)")
     s.add_argument("--max-iter", type=_int_range(1, MAX_ITERATIONS), default=None, metavar="N",
                    help=f"iteration limit, 1 to {MAX_ITERATIONS} (default: the mission's solver.max_iter, else 200)")
     s.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
@@ -841,6 +932,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "existing folder or a name ending in '/' means FOLDER/<mission>_closed_loop.npz")
     m.add_argument("--plot", metavar="DIR",
                    help="write PNG figures (tracking, controls, solve times) into the folder DIR (created if missing)")
+    m.add_argument("--view", metavar="FILE.html",
+                   help="write a 3D replay of the closed loop (plant, reference): one self-contained HTML page")
     m.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
     _add_cache_arguments(m)
     m.set_defaults(func=cmd_simulate, float32=False)
@@ -863,6 +956,26 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--no-plot", action="store_true", help="no figures")
     _add_cache_arguments(st)
     st.set_defaults(func=cmd_study)
+
+    vw = sub.add_parser("view", help="write a 3D replay (HTML) of a trajectory, closed-loop or flight-log file",
+                        formatter_class=fmt,
+                        description=_wrap("Write a 3D replay of a trajectory (borinot solve), a closed-loop run "
+                                          "(borinot simulate) or a flight log (borinot fly --log FILE.mcap) as one "
+                                          "self-contained HTML page: the robot's meshes, its "
+                                          "path, the reference, the mission's targets and an arrow per rotor thrust, "
+                                          "with play / pause and a time scrubber (meshcat's viewer; opens offline in "
+                                          "any browser; FILE.html#t=1.5 opens paused at 1.5 s)."),
+                        epilog=_exit_codes("written", None))
+    vw.add_argument("file", metavar="FILE", help="a trajectory or closed-loop .npz file, or an .mcap flight log")
+    vw.add_argument("--html", metavar="OUT.html", default=None,
+                    help="the page to write (default: FILE with .html; an existing folder means FOLDER/<name>.html)")
+    vw.add_argument("--robot", default=None, metavar="ROBOT",
+                    help="robot name or platform file (default: the file's metadata)")
+    vw.add_argument("--mission", default=None, metavar="MISSION",
+                    help="draw this mission's frame targets (default: the file's mission, when it can be found)")
+    vw.add_argument("--max-fps", type=_float_range(0.0, positive=True), default=50.0, metavar="FPS",
+                    help="most frames per second of trajectory time (default %(default)g)")
+    vw.set_defaults(func=cmd_view)
 
     from borinot_runtime.cli import add_commands  # fly, log: the onboard runtime's commands
 

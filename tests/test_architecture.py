@@ -24,6 +24,7 @@ LAYERS = {
     "trajectory": 5,
     "missions": 6,
     "mpc": 7, "studies": 7,  # design studies and the MPC: neither imports the other
+    "replay": 7,  # 3D replays of trajectory files, with the mission's targets
     "sim": 8,
     "cli": 9,
 }

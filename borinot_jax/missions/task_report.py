@@ -56,6 +56,38 @@ def _position_mask(term) -> np.ndarray | None:
     return None
 
 
+@dataclasses.dataclass(frozen=True)
+class FrameTarget:
+    """A frame-position target of a mission: ``term`` of ``stage`` wants ``frame`` at
+    ``target`` (world [m]; the components where ``mask`` is False are not targets) on
+    ``nodes``."""
+
+    stage: str
+    term: str
+    frame: str
+    target: np.ndarray
+    mask: np.ndarray
+    nodes: range
+
+
+def frame_targets(spec, n_states: int | None = None) -> list[FrameTarget]:
+    """Every frame-position target of ``spec``'s task stages and terminal node (the terminal
+    node is ``n_states - 1``, default ``spec.n_nodes``)."""
+    last = spec.n_nodes if n_states is None else n_states - 1
+    first = np.cumsum([0] + [st.nodes for st in spec.stages])
+    groups = [(st.name, st.terms, range(first[i], first[i] + max(st.nodes, 1)))
+              for i, st in enumerate(spec.stages) if st.kind is StageKind.TASK]
+    groups.append(("terminal", spec.terminal, range(last, last + 1)))
+    out = []
+    for stage, terms, nodes in groups:
+        for term in terms:
+            mask = _position_mask(term)
+            if mask is None or not mask.any() or term.frame is None or term.ref is None or term.weight <= 0:
+                continue
+            out.append(FrameTarget(stage, term.name, term.frame, np.asarray(term.ref, float)[:3], mask, nodes))
+    return out
+
+
 def task_distances(spec, xs) -> list[TaskMiss]:
     """Every frame-position target of ``spec``'s task stages and terminal node, with the
     solution's worst distance from it (xs: (n_nodes + 1, nx), the unpadded states)."""
@@ -72,28 +104,19 @@ def task_distances(spec, xs) -> list[TaskMiss]:
             cache[k] = [pd.oMf[i].translation.copy() for i in range(len(pm.frames))]
         return cache[k][pm.getFrameId(frame)]
 
-    first = np.cumsum([0] + [st.nodes for st in spec.stages])
-    groups = [(st.name, st.terms, range(first[i], first[i] + max(st.nodes, 1)))
-              for i, st in enumerate(spec.stages) if st.kind is StageKind.TASK]
-    groups.append(("terminal", spec.terminal, range(len(xs) - 1, len(xs))))
     out = []
-    for stage, terms, nodes in groups:
-        for term in terms:
-            mask = _position_mask(term)
-            if mask is None or not mask.any() or term.frame is None or term.ref is None or term.weight <= 0:
-                continue
-            target = np.asarray(term.ref, float)[:3]
-            best = None
-            for k in nodes:
-                k = min(k, len(xs) - 1)
-                p = placement(k, term.frame)
-                d = float(np.linalg.norm((p - target)[mask]))
-                if best is None or d > best[0]:
-                    best = (d, k, p)
-            d, k, p = best
-            wanted = tuple(float(v) if m else None for v, m in zip(target, mask, strict=True))
-            out.append(TaskMiss(stage, term.name, term.frame, int(k), float(k * spec.dt), wanted,
-                                tuple(float(v) for v in p), d))
+    for ft in frame_targets(spec, len(xs)):
+        best = None
+        for k in ft.nodes:
+            k = min(k, len(xs) - 1)
+            p = placement(k, ft.frame)
+            d = float(np.linalg.norm((p - ft.target)[ft.mask]))
+            if best is None or d > best[0]:
+                best = (d, k, p)
+        d, k, p = best
+        wanted = tuple(float(v) if m else None for v, m in zip(ft.target, ft.mask, strict=True))
+        out.append(TaskMiss(ft.stage, ft.term, ft.frame, int(k), float(k * spec.dt), wanted,
+                            tuple(float(v) for v in p), d))
     return out
 
 

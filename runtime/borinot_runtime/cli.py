@@ -64,6 +64,8 @@ def add_commands(sub, fmt, mission_names: str) -> None:
                    help="--px4 dds: the DDS domain (PX4's UXRCE_DDS_DOM_ID, default 0)")
     f.add_argument("--dds-loopback", action="store_true", help="--px4 dds: DDS on 127.0.0.1 only (a local fake PX4)")
     f.add_argument("--log", metavar="FILE.mcap", help="write the flight log (MCAP, opens in Foxglove)")
+    f.add_argument("--view", metavar="FILE.html",
+                   help="after the flight, write its 3D replay from the log (needs --log): one self-contained HTML page")
     f.add_argument("--iters", type=_int_range(1, 100), default=1, metavar="N",
                    help="MPC solver iterations per tick, 1 to 100 (default %(default)s)")
     f.add_argument("--horizon", type=_int_range(2, 200), default=35, metavar="N",
@@ -168,6 +170,13 @@ def cmd_fly(args) -> int:
                 raise _BadOption("--log", f"expected a file, got the folder {args.log!r}")
             if not log_path.parent.resolve().is_dir():
                 raise _BadOption("--log", f"the folder {log_path.parent} does not exist")
+        view_path = None
+        if args.view:
+            if log_path is None:
+                raise _BadOption("--view", "expected --log FILE.mcap too: the replay is drawn from the flight log")
+            from borinot_jax.cli import _output_html
+
+            view_path = _output_html("--view", args.view, log_path.with_suffix(".html").name)
         from borinot_jax.missions import load_mission
 
         is_trajectory = args.mission.endswith(".npz")
@@ -208,6 +217,18 @@ def cmd_fly(args) -> int:
         f"{summary['mpc_deadline_misses']}/{summary['mpc_ticks']}; fallbacks {summary['fallbacks']}")
     if summary.get("log"):
         log(f"log: {summary['log']}")
+    if view_path is not None and summary.get("log"):
+        from borinot_jax.replay import write_replay
+
+        from .log_view import replay_input_of_log
+
+        try:
+            r = replay_input_of_log(summary["log"])
+            summary["view"] = str(write_replay(view_path, r.robot, r.t, r.xs, thrusts=r.thrusts, x_ref=r.x_ref,
+                                               title=r.title))
+        except (ConfigError, OSError) as err:  # the flight is over and logged: say why there is no replay
+            return _fail(f"--view: no replay written: {err}", EXIT_BAD_INPUT)
+        log(f"3D replay: {summary['view']}")
     if args.json:
         print(json.dumps(summary, default=str))
     if summary.get("stopped"):

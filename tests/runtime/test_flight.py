@@ -209,7 +209,8 @@ def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):
 
     log = tmp_path / "run.mcap"
     env = dict(os.environ, BORINOT_CACHE_DIR=str(tmp_path.parent / "cache"))
-    command = [sys.executable, "-m", "borinot_jax.cli", "fly", "hover", "--sim", "--log", str(log), "--json"]
+    command = [sys.executable, "-m", "borinot_jax.cli", "fly", "hover", "--sim", "--log", str(log), "--json",
+               "--view", str(tmp_path / "run.html")]  # the 3D replay of the log, written after the landing
     voided = []
     for _attempt in range(2):
         p = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
@@ -242,6 +243,7 @@ def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):
     assert not flight_log.truncated
     states = [r["state"] for _, r in flight_log.topic("/supervisor")]
     assert "landing" in states and states[-1] == "disarmed"
+    assert summary["view"] == str(tmp_path / "run.html") and "new MeshCat.Viewer" in (tmp_path / "run.html").read_text()
 
 
 def test_hover_flies_through_the_px4_dds_transport_and_the_fake_px4(hover_flight, tmp_path):

@@ -738,11 +738,12 @@ def cmd_view(args) -> int:
     from .replay import write_replay
 
     try:
-        path = write_replay(out, r.robot, r.t, r.xs, thrusts=r.thrusts, x_ref=r.x_ref, markers=markers, title=r.title,
-                            max_fps=args.max_fps)
+        path = write_replay(out, r.robot, r.t, r.xs, thrusts=r.thrusts, x_ref=r.x_ref, markers=markers,
+                            contacts=r.contacts, title=r.title, max_fps=args.max_fps)
     except OSError as err:
         return _fail(f"--html: cannot write {out}: {err.strerror or err}", EXIT_BAD_INPUT)
-    print(f"3D replay: {path} ({len(markers)} targets; open it in a browser, no server needed)")
+    contacts = f", {len(r.contacts)} contacts" if r.contacts else ""
+    print(f"3D replay: {path} ({len(markers)} targets{contacts}; open it in a browser, no server needed)")
     return EXIT_OK
 
 

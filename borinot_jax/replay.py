@@ -46,6 +46,8 @@ PATH_COLOR = 0x1F77B4
 REFERENCE_COLOR = 0xFF7F0E
 ARROW_COLOR = 0xD62728
 MARKER_COLOR = 0x2CA02C
+CONTACT_RADIUS_M = 0.03
+CONTACT_COLOR = 0xE6550D
 PROPELLER_MESHES = {1: "propeller_ccw.dae", -1: "propeller_cw.dae"}  # by RotorDescription.spin
 # example-robot-data's propeller meshes (not used by its URDF) span 1.001 (mesh units) from the hub
 # to a blade tip, around their z axis; Borinot flies GemFan 7042 (7-inch) propellers
@@ -59,6 +61,17 @@ class Marker:
 
     name: str
     position: tuple[float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactTrack:
+    """A contact of the mission drawn as a sphere at its frame while it holds.
+
+    Attributes: name, frame (a frame of the robot), active (K,) bool per sample."""
+
+    name: str
+    frame: str
+    active: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +93,7 @@ class ReplayInput:
     x_ref: np.ndarray | None
     title: str
     mission: str | None = None
+    contacts: tuple[ContactTrack, ...] = ()
 
 
 def mission_markers(spec) -> list[Marker]:
@@ -104,6 +118,7 @@ def replay_input(path, robot=None) -> ReplayInput:
 
     path = Path(path) if Path(path).is_file() else tr.npz_path(path)
     fmt = _format_of(path)
+    contacts = ()
     if fmt == "borinot_jax.closed_loop":
         log = tr.load_closed_loop(path)
         meta, us = log.metadata, log.us
@@ -116,6 +131,10 @@ def replay_input(path, robot=None) -> ReplayInput:
         us = np.concatenate([traj.us, traj.us[-1:]])
         t, xs, x_ref = traj.t, traj.xs, None
         kind = "plan"
+        if traj.contact_active is not None and isinstance(meta.get("contacts"), list):
+            active = np.concatenate([traj.contact_active, traj.contact_active[-1:]]) > 0.5
+            contacts = tuple(ContactTrack(str(c[0]), str(c[1]), active[:, int(c[4]):int(c[4]) + int(c[5])].any(axis=1))
+                             for c in meta["contacts"] if isinstance(c, list) and len(c) >= 6)
     robot = robot if isinstance(robot, RobotDescription) else load_description(robot or meta.get("robot") or "borinot")
     thrusts = us[:, : len(robot.rotors)]  # controls: rotor thrusts first, then joint torques
     name = meta.get("mission") or path.stem
@@ -125,7 +144,7 @@ def replay_input(path, robot=None) -> ReplayInput:
     mission = source if isinstance(source, str) and source and Path(source).is_file() else meta.get("mission")
     return ReplayInput(robot, np.asarray(t, float), np.asarray(xs, float),
                        np.asarray(thrusts, float), None if x_ref is None else np.asarray(x_ref, float), title,
-                       mission if isinstance(mission, str) and mission else None)
+                       mission if isinstance(mission, str) and mission else None, contacts)
 
 
 def _format_of(path: Path) -> str:
@@ -157,7 +176,7 @@ def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.clip(np.searchsorted(t, np.asarray(times) + 1e-9, side="right") - 1, 0, len(t) - 1)
 
 
-def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), title: str = "",
+def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), contacts=(), title: str = "",
                 max_fps: float = 50.0) -> str:
     """The replay page (a string of HTML) of states ``xs`` (K, nx) at times ``t`` (K,) [s].
 
@@ -166,6 +185,7 @@ def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), title: st
       thrusts: (K, nr) rotor thrusts [N] at the same samples, or None (no arrows).
       x_ref: (K, nx) reference states (its base path is drawn in orange), or None.
       markers: :class:`Marker` s (targets) to draw as spheres.
+      contacts: :class:`ContactTrack` s: a red sphere at the frame on the samples it holds.
       title: a line shown at the top left of the page.
     """
     import meshcat
@@ -186,6 +206,13 @@ def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), title: st
             raise ValueError(f"thrusts: expected ({t.shape[0]}, {len(desc.rotors)}), got {thrusts.shape}")
     times, fps = frame_times(t, max_fps)
     idx = sample_indices(t, times)
+    contact_frames = []
+    for c in contacts:
+        if not model.existFrame(c.frame):
+            raise ValueError(f"contact {c.name!r}: the robot has no frame {c.frame!r}")
+        if np.shape(c.active) != t.shape:
+            raise ValueError(f"contact {c.name!r}: expected {t.shape[0]} active flags, got {np.shape(c.active)}")
+        contact_frames.append(model.getFrameId(c.frame))
 
     geom = pin.buildGeomFromUrdf(model, desc.urdf, pin.GeometryType.VISUAL, package_dirs=list(desc.package_dirs))
     data, gdata = model.createData(), geom.createData()
@@ -224,6 +251,8 @@ def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), title: st
             ref = np.asarray(x_ref, float)[:, :3]
             vis["world/path/reference"].set_object(g.Line(g.PointsGeometry(ref.T.astype(np.float32)),
                                                     g.LineBasicMaterial(color=REFERENCE_COLOR, linewidth=2)))
+        for c in contacts:
+            vis[f"world/contacts/{c.name}"].set_object(g.Sphere(CONTACT_RADIUS_M), g.MeshLambertMaterial(color=CONTACT_COLOR))
         for m in markers:
             vis[f"world/markers/{m.name}"].set_object(g.Sphere(MARKER_RADIUS_M),
                                                 g.MeshLambertMaterial(color=MARKER_COLOR, opacity=0.6, transparent=True))
@@ -238,6 +267,9 @@ def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), title: st
             with anim.at_frame(vis, f) as frame:
                 for obj, M in zip(geom.geometryObjects, placements(q), strict=True):
                     frame[f"world/robot/{obj.name}"].set_transform(M)
+                for c, fid in zip(contacts, contact_frames, strict=True):  # hidden (shrunk) while released
+                    frame[f"world/contacts/{c.name}"].set_transform(data.oMf[fid].homogeneous)
+                    frame[f"world/contacts/{c.name}"].set_property("scale", "vector3", [1.0 if c.active[k] else 1e-4] * 3)
                 for r, R in zip(desc.rotors, rotor_frames, strict=True):
                     frame[f"world/rotors/{r.name}"].set_transform(oMb @ R)
                     if thrusts is not None:
@@ -265,8 +297,8 @@ def write_replay(path, robot, t, xs, **kwargs) -> Path:
 def write_replay_of_file(source, out, *, robot=None, markers=(), max_fps: float = 50.0) -> Path:
     """The replay of a trajectory or closed-loop file (:func:`replay_input`) written to ``out``."""
     r = replay_input(source, robot)
-    return write_replay(out, r.robot, r.t, r.xs, thrusts=r.thrusts, x_ref=r.x_ref, markers=markers, title=r.title,
-                        max_fps=max_fps)
+    return write_replay(out, r.robot, r.t, r.xs, thrusts=r.thrusts, x_ref=r.x_ref, markers=markers,
+                        contacts=r.contacts, title=r.title, max_fps=max_fps)
 
 
 # -- helpers ---------------------------------------------------------------------------------

@@ -49,8 +49,10 @@ def commands(html: str) -> list[dict]:
 def page(tmp_path_factory):
     t, xs, thrusts = synthetic_run()
     markers = [replay.Marker("gate", (1.0, 0.0, 1.5))]
+    contacts = [replay.ContactTrack("foot", "flying_arm_2__ee", t > t[-1] / 2)]
     path = tmp_path_factory.mktemp("replay") / "run.html"
-    replay.write_replay(path, "borinot", t, xs, thrusts=thrusts, x_ref=xs + 0.05, markers=markers, title="test run")
+    replay.write_replay(path, "borinot", t, xs, thrusts=thrusts, x_ref=xs + 0.05, markers=markers, contacts=contacts,
+                        title="test run")
     return path, t, xs, thrusts
 
 
@@ -87,6 +89,19 @@ def test_the_page_embeds_what_it_draws_and_references_nothing_outside(page):
     # each rotor's arrow is as long as its thrust (ARROW_M_PER_N per newton)
     scale = next(tr for tr in clips["/meshcat/world/rotors/rotor3/thrust"]["tracks"] if tr["name"] == ".scale")
     np.testing.assert_allclose([k["value"][1] for k in scale["keys"]], thrusts[:, 3] * replay.ARROW_M_PER_N, rtol=1e-6)
+    # the contact's sphere is at the frame (Pinocchio's placement) and shown only while it holds
+    import pinocchio as pin
+
+    from borinot_jax.dynamics.description import load_description
+
+    model = load_description("borinot").pin_model
+    data = model.createData()
+    foot = {tr["name"]: tr["keys"] for tr in clips["/meshcat/world/contacts/foot"]["tracks"]}
+    for k in (0, len(t) - 1):
+        pin.framesForwardKinematics(model, data, xs[k, : model.nq])
+        np.testing.assert_allclose(foot[".position"][k]["value"], data.oMf[model.getFrameId("flying_arm_2__ee")].translation,
+                                   atol=1e-6)
+    np.testing.assert_array_equal([k["value"][0] == 1.0 for k in foot[".scale"]], t > t[-1] / 2)
 
 
 def test_the_page_refuses_states_that_do_not_fit_the_robot():
@@ -188,3 +203,23 @@ def test_a_flight_log_replays_its_odometry_joints_thrusts_and_plan(tmp_path, cap
     np.testing.assert_allclose(r.x_ref[:5], np.repeat(plan[:1], 5, axis=0))  # before the first tick: the plan's start
     assert cli.main(["view", str(path)]) == cli.EXIT_OK
     assert (tmp_path / "flight.html").is_file() and "3 targets" in capsys.readouterr().out
+
+
+def test_a_plan_with_contacts_replays_each_contact_while_it_holds(tmp_path):
+    from borinot_jax import trajectory
+
+    t, xs, thrusts = synthetic_run(11)
+    us = np.concatenate([thrusts[:-1], np.zeros((10, 2))], axis=1)
+    active = np.zeros((10, 4))
+    active[:, :3] = 1.0  # "rail" (row 0): every node; "foot" (rows 1-3): the first four nodes
+    active[4:, 1:] = 0.0
+    path = trajectory.save_trajectory(
+        tmp_path / "jump.npz", xs, us, 0.05, t=t, contact_forces=np.zeros((10, 4)), contact_active=active,
+        metadata={"robot": "borinot", "contacts": [["rail", "borinot__base_link", "point", "world", 0, 1],
+                                                   ["foot", "flying_arm_2__ee", "point", "world", 1, 3]]})
+    r = replay.replay_input(path)
+    assert [c.name for c in r.contacts] == ["rail", "foot"]
+    assert r.contacts[0].active.all()
+    np.testing.assert_array_equal(r.contacts[1].active, np.arange(11) < 4)  # the last state holds the last node
+    html = replay.replay_html(r.robot, r.t, r.xs, contacts=r.contacts)
+    assert {"/meshcat/world/contacts/rail", "/meshcat/world/contacts/foot"} <= {c["path"] for c in commands(html)}

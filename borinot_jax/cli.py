@@ -221,6 +221,44 @@ def _write_view(option: str, view_path: Path, source: Path, robot, markers, log)
     return str(out)
 
 
+def _output_video(option: str, value: str, default_name: str) -> Path:
+    """The video file an option names (.mp4 or .gif; an existing folder or a value ending in
+    '/' means ``FOLDER/<default_name>``), checked writable, with its encoder and an offscreen
+    OpenGL context tried now (before any solve)."""
+    from .sim import video
+
+    path = Path(value) / default_name if value.endswith(("/", os.sep)) or Path(value).is_dir() else Path(value)
+    try:
+        video.check_output_format(path)
+        _check_folder(option, path.parent)
+        video.check_gl()
+    except (ValueError, video.VideoUnavailable) as err:
+        raise _BadOption(option, str(err)) from None
+    return path
+
+
+def _write_video(option: str, path: Path, desc, runs, log) -> str | int:
+    """Render ``runs`` [(t, xs), ...] side by side into ``path``; its path, or an exit code."""
+    import time
+
+    from .sim import video
+
+    start = time.perf_counter()
+    try:
+        frames = video.render_runs(desc, runs, fps=VIDEO_FPS)
+        out = video.write_video(path, frames, VIDEO_FPS)
+    except video.VideoUnavailable as err:
+        return _fail(f"{option}: {err}", EXIT_BAD_INPUT)
+    except OSError as err:
+        return _fail(f"{option}: cannot write {path}: {err.strerror or err}", EXIT_BAD_INPUT)
+    log(f"video: {out} ({len(frames)} frames at {VIDEO_FPS:g} fps, {' | '.join(['plan', 'closed loop'][:len(runs)])}; "
+        f"{time.perf_counter() - start:.1f} s)")
+    return str(out)
+
+
+VIDEO_FPS = 30.0
+
+
 def _check_folder(option: str, folder: Path) -> None:
     """``folder`` exists and is writable, or can be created (its first existing parent is a
     writable folder)."""
@@ -392,6 +430,7 @@ def cmd_solve(args) -> int:
         out_path = _output_file("--out", args.out, f"{spec.name}.npz")
         plot_dir = _output_folder("--plot", args.plot) if args.plot else None
         view_path = _output_html("--view", args.view, f"{spec.name}.html") if args.view else None
+        video_path = _output_video("--video", args.video, f"{spec.name}.mp4") if args.video else None
     except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
     store = _setup_jax(args)
@@ -518,11 +557,16 @@ def cmd_solve(args) -> int:
         view = _write_view("--view", view_path, out, desc, mission_markers(spec), log)
         if isinstance(view, int):
             return view
+    video = None
+    if video_path is not None:
+        video = _write_video("--video", video_path, desc, [(np.asarray(mission.times), np.asarray(xs))], log)
+        if isinstance(video, int):
+            return video
     verdict = "task_missed" if misses and status == solvers.Status.CONVERGED else status.name.lower()
     if args.json:
         print(json.dumps({"status": verdict, "cost": float(sol.cost), "iterations": int(sol.iterations),
                           "nodes": spec.n_nodes, "compile_s": compile_s, "solve_s": solve_s, "out": str(out),
-                          "plots": plots, "view": view, "mission": spec.name, "stop": float(sol.stop), "gap": float(sol.gap),
+                          "plots": plots, "view": view, "video": video, "mission": spec.name, "stop": float(sol.stop), "gap": float(sol.gap),
                           "bound_violation": float(sol.bound_violation), "solver": str(spec.solver_kind),
                           "controls_clipped_by": excess, "task_misses": metadata["task_misses"], **summary}))
     return EXIT_OK if status == solvers.Status.CONVERGED and not clipped and not misses else EXIT_NOT_CONVERGED
@@ -606,6 +650,7 @@ def cmd_simulate(args) -> int:
         out_path = _output_file("--out", args.out, f"{spec.name}_closed_loop.npz")
         plot_dir = _output_folder("--plot", args.plot) if args.plot else None
         view_path = _output_html("--view", args.view, f"{spec.name}_closed_loop.html") if args.view else None
+        video_path = (_output_video("--video", args.video, f"{spec.name}_closed_loop.mp4") if args.video else None)
         if spec.duration_s + args.extra_time > MAX_SIMULATED_S:
             raise _BadOption("--extra-time", f"expected the closed loop (mission {spec.duration_s:.2f} s + --extra-time "
                                              f"{args.extra_time:g} s) to last at most {MAX_SIMULATED_S:g} s")
@@ -696,6 +741,12 @@ def cmd_simulate(args) -> int:
         if isinstance(view, int):
             return view
         summary["view"] = view
+    if video_path is not None:  # the plan and the closed loop side by side
+        video = _write_video("--video", video_path, spec.robot.description,
+                             [(np.asarray(mission.times[: len(xs)]), np.asarray(xs)), (res.t, res.xs)], log)
+        if isinstance(video, int):
+            return video
+        summary["video"] = video
     if args.json:
         print(json.dumps(summary))
     return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
@@ -711,7 +762,9 @@ def cmd_view(args) -> int:
         source = given if given.is_file() or given.suffix == ".mcap" else npz_path(given)
         if not source.is_file():
             raise _BadOption("FILE", f"no such file: {given}" + ("" if given == source else f" (nor {source})"))
-        out = _output_html("--html", args.html or str(source.with_suffix(".html")), f"{source.stem}.html")
+        out = None if args.video and not args.html else \
+            _output_html("--html", args.html or str(source.with_suffix(".html")), f"{source.stem}.html")
+        video_path = _output_video("--video", args.video, f"{source.stem}.mp4") if args.video else None
         from .replay import mission_markers, replay_input
 
         if source.suffix == ".mcap":  # a flight log of the onboard runtime
@@ -737,13 +790,19 @@ def cmd_view(args) -> int:
         print(note, file=sys.stderr)
     from .replay import write_replay
 
-    try:
-        path = write_replay(out, r.robot, r.t, r.xs, thrusts=r.thrusts, x_ref=r.x_ref, markers=markers,
-                            contacts=r.contacts, title=r.title, max_fps=args.max_fps)
-    except OSError as err:
-        return _fail(f"--html: cannot write {out}: {err.strerror or err}", EXIT_BAD_INPUT)
-    contacts = f", {len(r.contacts)} contacts" if r.contacts else ""
-    print(f"3D replay: {path} ({len(markers)} targets{contacts}; open it in a browser, no server needed)")
+    if out is not None:
+        try:
+            path = write_replay(out, r.robot, r.t, r.xs, thrusts=r.thrusts, x_ref=r.x_ref, markers=markers,
+                                contacts=r.contacts, title=r.title, max_fps=args.max_fps)
+        except OSError as err:
+            return _fail(f"--html: cannot write {out}: {err.strerror or err}", EXIT_BAD_INPUT)
+        contacts = f", {len(r.contacts)} contacts" if r.contacts else ""
+        print(f"3D replay: {path} ({len(markers)} targets{contacts}; open it in a browser, no server needed)")
+    if video_path is not None:  # a closed loop or a flight: its reference and itself side by side
+        runs = [(r.t, r.xs)] if r.x_ref is None else [(r.t, r.x_ref), (r.t, r.xs)]
+        video = _write_video("--video", video_path, r.robot, runs, print)
+        if isinstance(video, int):
+            return video
     return EXIT_OK
 
 
@@ -877,6 +936,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", metavar="DIR", help="write PNG figures into the folder DIR (created if missing)")
     s.add_argument("--view", metavar="FILE.html",
                    help="write a 3D replay of the trajectory: one self-contained HTML page (any browser, offline)")
+    s.add_argument("--video", metavar="FILE.mp4",
+                   help="render a video of the trajectory with MuJoCo (.mp4 needs ffmpeg, .gif does not; needs an "
+                        "offscreen OpenGL: EGL or OSMesa)")
     s.add_argument("--max-iter", type=_int_range(1, MAX_ITERATIONS), default=None, metavar="N",
                    help=f"iteration limit, 1 to {MAX_ITERATIONS} (default: the mission's solver.max_iter, else 200)")
     s.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
@@ -935,6 +997,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write PNG figures (tracking, controls, solve times) into the folder DIR (created if missing)")
     m.add_argument("--view", metavar="FILE.html",
                    help="write a 3D replay of the closed loop (plant, reference): one self-contained HTML page")
+    m.add_argument("--video", metavar="FILE.mp4",
+                   help="render the plan and the closed loop side by side with MuJoCo (.mp4 needs ffmpeg, .gif does "
+                        "not; needs an offscreen OpenGL: EGL or OSMesa)")
     m.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
     _add_cache_arguments(m)
     m.set_defaults(func=cmd_simulate, float32=False)
@@ -974,6 +1039,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="robot name or platform file (default: the file's metadata)")
     vw.add_argument("--mission", default=None, metavar="MISSION",
                     help="draw this mission's frame targets (default: the file's mission, when it can be found)")
+    vw.add_argument("--video", metavar="OUT.mp4", default=None,
+                    help="also (or, without --html, only) render a video with MuJoCo: a closed loop or flight next "
+                         "to its reference (.mp4 needs ffmpeg, .gif does not; needs EGL or OSMesa)")
     vw.add_argument("--max-fps", type=_float_range(0.0, positive=True), default=50.0, metavar="FPS",
                     help="most frames per second of trajectory time (default %(default)g)")
     vw.set_defaults(func=cmd_view)
@@ -992,6 +1060,10 @@ def main(argv=None) -> int:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_BAD_INPUT)
     from . import _validate
 
+    if getattr(args, "video", None):  # MuJoCo reads MUJOCO_GL when first imported
+        from .sim.video import gl_backend
+
+        os.environ.setdefault("MUJOCO_GL", gl_backend())
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -144,7 +144,7 @@ def scene_of(spec) -> tuple[Surface | Rail, ...]:
 
 
 def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0, integrator: str = "Euler",
-         scene: tuple[Surface | Rail, ...] = ()) -> str:
+         scene: tuple[Surface | Rail, ...] = (), visual: bool = False) -> str:
     """MJCF text of the robot.
 
     Args:
@@ -155,6 +155,10 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
       scene: contact surfaces (geoms ``surface_<name>`` and the frame spheres
         ``touch_<name>``; none: contacts disabled) and rails (bodies and slide joints
         ``rail_<name>``, after the robot's; :func:`scene_of`).
+      visual: also the URDF's visual meshes (Pinocchio's loaders: the same vertices the 3D
+        replay draws), a disc per rotor, a floor, a light and a large offscreen buffer, for
+        MuJoCo's renderer (``sim.video``). The meshes are ``contype=0 conaffinity=0`` and
+        every body keeps its explicit inertial: the dynamics are unchanged.
     """
     m = desc.pin_model
     surfaces = [sf for sf in scene if isinstance(sf, Surface)]
@@ -169,6 +173,9 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
     children = {i: [] for i in range(m.njoints)}
     for j in range(2, m.njoints):
         children[m.parents[j]].append(j)
+    assets, looks = (), {j: [] for j in range(m.njoints)}
+    if visual:
+        assets, looks = _visual_meshes(desc)
 
     def inertial(j: int) -> str:
         I = m.inertias[j]
@@ -183,7 +190,7 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
         lines = [f'{indent}<body name="{m.names[j]}_body" pos="{_fmt(M.translation)}" quat="{_fmt(_quat_wxyz(M.rotation))}">',
                  f'{indent}  {inertial(j)}',
                  f'{indent}  <joint name="{m.names[j]}" type="{jtype}" axis="{_fmt(axis)}" limited="false" damping="0"/>',
-                 *[f"{indent}  {g}" for g in touch[j]]]
+                 *[f"{indent}  {g}" for g in touch[j] + looks[j]]]
         for c in children[j]:
             lines.append(body(c, indent + "  "))
         lines.append(f"{indent}</body>")
@@ -197,8 +204,8 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
         '    <body name="base" pos="0 0 0">',
         "      <freejoint name=\"root\"/>",
         f"      {inertial(1)}",
-        '      <geom type="box" size="0.2 0.2 0.03" contype="0" conaffinity="0" rgba="0.56 0.63 0.75 1"/>',
-        *[f"      {g}" for g in touch[1]],
+        *(() if visual else ('      <geom type="box" size="0.2 0.2 0.03" contype="0" conaffinity="0" rgba="0.56 0.63 0.75 1"/>',)),
+        *[f"      {g}" for g in touch[1] + looks[1]],
         *sites,
         *[body(c, "      ") for c in children[1]],
         "    </body>",
@@ -222,12 +229,24 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
                  '      <inertial pos="0 0 0" mass="1e-4" diaginertia="1e-8 1e-8 1e-8"/>\n    </body>' for r in rails]
     welds = [f'    <weld body1="base" body2="rail_{r.name}" relpose="0 0 0 1 0 0 0" solref="{_fmt(SURFACE_SOLREF)}" '
              f'solimp="{_fmt(RAIL_SOLIMP)}"/>' for r in rails]
+    render = () if not visual else (
+        "  <visual>", '    <global offwidth="1920" offheight="1080"/>', '    <quality shadowsize="4096"/>',
+        '    <headlight ambient="0.45 0.45 0.45" diffuse="0.55 0.55 0.55" specular="0.1 0.1 0.1"/>', "  </visual>",
+        "  <asset>", '    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.53 0.81 0.98" rgb2="0.1 0.1 0.44" '
+        'width="256" height="256"/>',
+        '    <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.84 0.86" rgb2="0.72 0.75 0.78" '
+        'width="512" height="512"/>', '    <material name="grid" texture="grid" texrepeat="40 40"/>', *assets, "  </asset>")
+    floor = () if not visual else (
+        '    <light directional="true" pos="0 0 10" dir="0.2 0.3 -1" diffuse="0.8 0.8 0.8"/>',
+        '    <geom name="floor" type="plane" size="20 20 0.1" material="grid" contype="0" conaffinity="0"/>')
     return "\n".join([
         f'<mujoco model="{desc.name}">',
+        *render,
         f'  <option timestep="{timestep:.17g}" gravity="{_fmt(g)}" integrator="{integrator}" cone="elliptic">',
         *(() if surfaces else ('    <flag contact="disable"/>',)),
         "  </option>",
         "  <worldbody>",
+        *floor,
         *planes,
         base,
         *carriages,
@@ -238,6 +257,33 @@ def mjcf(desc: RobotDescription, timestep: float = 1e-3, mass_scale: float = 1.0
         "  </actuator>",
         "</mujoco>",
     ])
+
+
+def _visual_meshes(desc: RobotDescription):
+    """(asset lines, joint -> geom lines) of the URDF's visual meshes and a disc per rotor."""
+    import pinocchio as pin
+
+    m = desc.pin_model
+    geom = pin.buildGeomFromUrdf(m, desc.urdf, pin.GeometryType.VISUAL, package_dirs=list(desc.package_dirs))
+    assets, looks = [], {j: [] for j in range(m.njoints)}
+    for k, obj in enumerate(geom.geometryObjects):
+        bvh = obj.geometry
+        if not hasattr(bvh, "vertices"):  # a primitive shape: not drawn here
+            continue
+        v = np.asarray(bvh.vertices(), float) * np.asarray(obj.meshScale, float)
+        f = np.array([[bvh.tri_indices(i)[c] for c in range(3)] for i in range(bvh.num_tris)], int)
+        assets.append(f'    <mesh name="visual_{k}" vertex="{" ".join(f"{x:.6g}" for x in v.ravel())}" '
+                      f'face="{" ".join(str(i) for i in f.ravel())}"/>')
+        rgba = np.clip(np.asarray(obj.meshColor, float), 0, 1)
+        M = obj.placement
+        looks[obj.parentJoint].append(f'<geom type="mesh" mesh="visual_{k}" pos="{_fmt(M.translation)}" '
+                                      f'quat="{_fmt(_quat_wxyz(M.rotation))}" contype="0" conaffinity="0" group="2" '
+                                      f'rgba="{_fmt(rgba)}"/>')
+    for r in desc.rotors:
+        R = _frame_for_axis(np.asarray(r.axis))
+        looks[1].append(f'<geom type="cylinder" size="0.089 0.002" pos="{_fmt(r.position)}" quat="{_fmt(_quat_wxyz(R))}" '
+                        'contype="0" conaffinity="0" group="2" rgba="0.15 0.15 0.15 0.55"/>')
+    return assets, looks
 
 
 def _rotate_xyzw(q, v, inverse: bool = False):

@@ -169,10 +169,13 @@ class Flight:
         the offline trajectory (for the hold points and the tracking error).
       clock: the runtime clock. logger: a :class:`~.log.FlightLogger` or None.
       config: :class:`FlightConfig`.
+      foxglove: a :class:`~.foxglove.FoxgloveScene` whose channels the logger has: the robot's
+        scene is logged at start and its transforms and thrust arrows at
+        ``foxglove.TF_RATE_HZ`` (Foxglove's 3D panel); None: not logged.
     """
 
     def __init__(self, vehicle: Vehicle, mpc, model, x_ref, dt_ref: float, *, clock: Clock | None = None,
-                 logger=None, config: FlightConfig = FlightConfig(), progress=None):
+                 logger=None, config: FlightConfig = FlightConfig(), progress=None, foxglove=None):
         from borinot_jax.mpc.hover import hover_lqr_gain
 
         self.vehicle, self.mpc, self.model, self.config = vehicle, mpc, model, config
@@ -180,6 +183,7 @@ class Flight:
         # needs (measured: the normal scheduler's solves went from ~5 ms to ~0.5 s median).
         self.clock = clock or MonotonicClock(spin_s=0.0)
         self.logger = logger
+        self.foxglove = foxglove if logger is not None else None
         self._progress = progress or (lambda message: None)
         self.x_ref = np.asarray(x_ref, float)
         self.dt_ref = float(dt_ref)
@@ -355,6 +359,8 @@ class Flight:
         if self.logger is not None:
             self.logger.log("/offline_plan", self.clock.now(), {"dt_s": self.dt_ref, "states": self.x_ref,
                                                                  "controls": np.asarray(self.mpc.params.reference.us)})
+            if self.foxglove is not None:  # the meshes, once, before the loop has a deadline
+                self.logger.log("/foxglove/scene", self.clock.now(), self.foxglove.scene(self.clock.now()))
         self._loop = _LoopMemory(hold_point=hover_state(self.x_ref[0], self.nj),
                                  u_last=np.concatenate([self.u_hover[: self.nr], np.zeros(self.nj)]))
         self.vehicle.flight_controller.send_proof_of_life()
@@ -552,6 +558,13 @@ class Flight:
                                               "clamped": int(clamped), "tau": tau})
         if joint_command is not None:
             log.log("/commands/joints", now, joint_command)
+        fox = self.foxglove
+        if fox is not None and self._odometry is not None and fox.due(now):
+            q = joints.position_rad if joints is not None else (
+                self._joints_logged.position_rad if self._joints_logged is not None else np.zeros(self.nj))
+            log.log("/foxglove/tf", now, fox.transforms(now, self._odometry.position_m, self._odometry.quaternion_xyzw, q))
+            if u is not None and decision.send_rotor_commands:
+                log.log("/foxglove/thrust", now, fox.thrust_arrows(now, u[: self.nr]))
         if decision.events:
             log.log("/supervisor", now, {"state": decision.state.value,
                                          "events": self.events[len(self.events) - len(decision.events):]})

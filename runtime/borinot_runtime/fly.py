@@ -139,10 +139,17 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
     config = flight_config or sim_flight_config(tracking)
     options = vehicle_options or SimVehicleOptions(ground_z_m=config.ground_z_m)
     logger = FlightLogger(log_path, overwrite=True) if log_path is not None else None
+    scene = None
     if logger is not None:
         logger.log_meta(plan.name, plan.platform, config={"controller": controller, "horizon": horizon,
                                                           "iterations": iterations, "tracking": tracking,
                                                           "flight": dataclasses.asdict(config)})
+        from borinot_jax.dynamics.description import load_description
+
+        from .foxglove import FoxgloveScene
+
+        scene = FoxgloveScene(load_description(plan.platform))  # the robot in Foxglove's 3D panel
+        scene.register(logger)
     sys.setswitchinterval(2e-4)  # a woken loop thread gets the GIL within 0.2 ms (log.py's finding)
     on_packet = None
     if logger is not None:  # every datagram as received: the replay's input (borinot replay)
@@ -192,7 +199,8 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
             info = fc.connect(10.0)
             progress(f"PX4 {info.version_text} over MAVLink at {info.address[0]}:{info.address[1]}")
         vehicle = Vehicle(fc, joints, link.input_lock)
-        flight = Flight(vehicle, ctrl, model, plan.xs, plan.dt, logger=logger, config=config, progress=progress)
+        flight = Flight(vehicle, ctrl, model, plan.xs, plan.dt, logger=logger, config=config, progress=progress,
+                        foxglove=scene)
         restore = None
         if threading.current_thread() is threading.main_thread():
             restore = _stop_on_signals(flight)

@@ -244,6 +244,13 @@ def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):
     states = [r["state"] for _, r in flight_log.topic("/supervisor")]
     assert "landing" in states and states[-1] == "disarmed"
     assert summary["view"] == str(tmp_path / "run.html") and "new MeshCat.Viewer" in (tmp_path / "run.html").read_text()
+    # the robot for Foxglove's 3D panel: its meshes once, its transforms and thrust arrows at ~50 Hz
+    assert flight_log.count("/foxglove/scene") == 1
+    tf, odometry = flight_log.topic("/foxglove/tf"), flight_log.topic("/odometry")
+    assert len(tf) > 20 and tf[-1][0] - tf[0][0] > 0.5
+    span = odometry[-1][0] - odometry[0][0]
+    assert len(tf) <= 1.2 * 50 * span + 5, (len(tf), span)
+    assert flight_log.count("/foxglove/thrust") > 0
 
 
 def test_hover_flies_through_the_px4_dds_transport_and_the_fake_px4(hover_flight, tmp_path):

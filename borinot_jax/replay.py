@@ -11,7 +11,8 @@ arrow per rotor whose length is the rotor's thrust (``ARROW_M_PER_N`` metres per
 static page: the scene and an animation are embedded as msgpack commands, the viewer's
 JavaScript inline. Its controls ("Open Controls" at the top right, folder "Animations") have
 play / pause / reset and a time scrubber in seconds of the trajectory; ``#t=1.5`` at the end
-of the page's URL opens it paused at t = 1.5 s.
+of the page's URL opens it paused at t = 1.5 s (``#t=1.5&clean``: without the title and
+the controls, for stills).
 
 Frames: the scene's world frame is the trajectory's (z up, metres); states follow the
 trajectory layout (``borinot_jax.trajectory``): the first ``nq`` entries of a state are
@@ -177,7 +178,7 @@ def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 
 def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), contacts=(), title: str = "",
-                max_fps: float = 50.0) -> str:
+                max_fps: float = 50.0, camera_distance: float = 0.75) -> str:
     """The replay page (a string of HTML) of states ``xs`` (K, nx) at times ``t`` (K,) [s].
 
     Args:
@@ -187,6 +188,8 @@ def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), contacts=
       markers: :class:`Marker` s (targets) to draw as spheres.
       contacts: :class:`ContactTrack` s: a red sphere at the frame on the samples it holds.
       title: a line shown at the top left of the page.
+      camera_distance: the camera's distance from the motion's centre, in units of the
+        motion's extent (at least 1.2 m).
     """
     import meshcat
     import meshcat.geometry as g
@@ -258,7 +261,8 @@ def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), contacts=
                                                 g.MeshLambertMaterial(color=MARKER_COLOR, opacity=0.6, transparent=True))
             vis[f"world/markers/{m.name}"].set_transform(tf.translation_matrix(np.asarray(m.position, float)))
         _aim_camera(vis, np.concatenate([base_path] + ([] if x_ref is None else [np.asarray(x_ref)[:, :3]])
-                                        + [np.array([m.position for m in markers], float).reshape(-1, 3)]))
+                                        + [np.array([m.position for m in markers], float).reshape(-1, 3)]),
+                    camera_distance)
 
         anim = meshcat.animation.Animation(default_framerate=fps)
         for f, k in enumerate(idx):
@@ -341,7 +345,7 @@ def _rotor_frame(position, axis) -> np.ndarray:
     return M
 
 
-def _aim_camera(vis, points: np.ndarray) -> None:
+def _aim_camera(vis, points: np.ndarray, distance: float) -> None:
     """Look at the middle of the motion from the side (-y, a little above), far enough to see
     all of it. The viewer's camera orbits its origin, so the scene (``world/``, the ground grid
     and the world axes) is shifted by minus the motion's centre; meshcat's camera sits at a
@@ -353,11 +357,12 @@ def _aim_camera(vis, points: np.ndarray) -> None:
     reach = max(float(np.max(hi - lo)), 1.2)
     for node in ("world", "/Grid", "/Axes"):
         vis[node].set_transform(tf.translation_matrix(-centre))
-    # rotated frame: x = world x, y = world z, z = -world y: the camera at world (0.2, -0.75, 0.25) reach
-    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.2 * reach, 0.25 * reach, 0.75 * reach])
+    # rotated frame: x = world x, y = world z, z = -world y: the camera at world (0.27, -1, 0.33) x distance x reach
+    d = distance * reach
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.27 * d, 0.33 * d, d])
 
 
-_OVERLAY = """
+_OVERLAY = r"""
 <div id="borinot-title" style="position:absolute;left:8px;top:8px;padding:4px 8px;font:13px sans-serif;
  color:#fff;background:rgba(0,0,0,.45);border-radius:4px;pointer-events:none">{title}<br>
  <span style="opacity:.8">Open Controls &rarr; Animations: play / pause / time (s). URL #t=SECONDS opens paused there.</span></div>
@@ -374,6 +379,11 @@ _OVERLAY = """
     if (!a || a.actions.length === 0) {{ if (tries > 0) setTimeout(function () {{ apply(tries - 1); }}, 50); return; }}
     a.play(); a.pause(); a.seek(t); a.display_progress(t);  // actions only act once played
     document.body.setAttribute("data-replay-time", String(t));
+  }}
+  if (/[#&]clean\b/.test(window.location.hash)) {{  // stills: no title, no controls
+    var style = document.createElement("style");
+    style.textContent = "#borinot-title, .dg {{ display: none !important; }}";
+    document.head.appendChild(style);
   }}
   window.addEventListener("load", function () {{ apply(200); }});
   window.addEventListener("hashchange", function () {{ apply(200); }});

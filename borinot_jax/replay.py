@@ -267,7 +267,7 @@ def replay_html(robot, t, xs, *, thrusts=None, x_ref=None, markers=(), contacts=
         anim = meshcat.animation.Animation(default_framerate=fps)
         for f, k in enumerate(idx):
             q = xs[k, : model.nq]
-            oMb = _base_pose(q)
+            oMb = pin.XYZQUATToSE3(q[:7] / [1, 1, 1, *[np.linalg.norm(q[3:7])] * 4]).homogeneous  # [p, quat xyzw]
             with anim.at_frame(vis, f) as frame:
                 for obj, M in zip(geom.geometryObjects, placements(q), strict=True):
                     frame[f"world/robot/{obj.name}"].set_transform(M)
@@ -319,17 +319,6 @@ def _mesh(g, path: str):
 def _rgb(color) -> int:
     c = np.clip(np.asarray(color, float)[:3], 0.0, 1.0)
     return int(round(c[0] * 255)) << 16 | int(round(c[1] * 255)) << 8 | int(round(c[2] * 255))
-
-
-def _base_pose(q: np.ndarray) -> np.ndarray:
-    """World pose (4, 4) of the base from a configuration's [p, quat xyzw]."""
-    x, y, z, w = (float(v) for v in q[3:7] / np.linalg.norm(q[3:7]))
-    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    M = np.eye(4)
-    M[:3, :3], M[:3, 3] = R, q[:3]
-    return M
 
 
 def _rotor_frame(position, axis) -> np.ndarray:

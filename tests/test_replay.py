@@ -102,6 +102,13 @@ def test_the_page_embeds_what_it_draws_and_references_nothing_outside(page):
         np.testing.assert_allclose(foot[".position"][k]["value"], data.oMf[model.getFrameId("flying_arm_2__ee")].translation,
                                    atol=1e-6)
     np.testing.assert_array_equal([k["value"][0] == 1.0 for k in foot[".scale"]], t > t[-1] / 2)
+    # each rotor's frame sits at its position on the base (the platform file's, in the base frame)
+    rotor3 = load_description("borinot").rotors[3]
+    pos3 = next(tr for tr in clips["/meshcat/world/rotors/rotor3"]["tracks"] if tr["name"] == ".position")["keys"]
+    for k in (0, len(t) // 2):
+        pin.framesForwardKinematics(model, data, xs[k, : model.nq])
+        np.testing.assert_allclose(pos3[k]["value"], data.oMf[model.getFrameId("borinot__base_link")].act(rotor3.position),
+                                   atol=1e-6)
 
 
 def test_the_page_refuses_states_that_do_not_fit_the_robot():

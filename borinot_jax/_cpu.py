@@ -9,6 +9,9 @@ Measured facts on the project's 2-core VMs (jax/jaxlib 0.10.2):
   and run them ~15 % slower than the classic loop emitters
   (``--xla_cpu_use_fusion_emitters=false``): 35-node step + Jacobians 8.1 s -> 4.7 s compile,
   0.217 -> 0.188 ms run.
+- XLA:CPU compiles for the host's instruction set: on an AVX-512 machine (an AMD EPYC here)
+  its vector code rounds differently from an AVX2 one, enough to change how a solve on the edge
+  of failure ends; every x86 process is held to AVX2 (``--xla_cpu_max_isa=AVX2``).
 - XLA:CPU runs a loop body op by op (a thunk each, ≈ 0.5-1 µs) unless the loop is "small";
   every loop of ours is made small (``xla_cpu_small_while_loop_byte_threshold``), so a loop
   free of Eigen and custom calls becomes one compiled kernel (``linalg.small_matmul`` keeps
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import gc
 import os
+import platform
 
 _XLA_CPU_FLAGS = (
     "--xla_cpu_multi_thread_eigen=false",
@@ -32,7 +36,14 @@ _XLA_CPU_FLAGS = (
     # 0.28 -> 0.12 ms, linearization 0.60 -> 0.43 ms; the replayed 1-iteration MPC tick
     # 1.47x -> 0.88x Crocoddyl's (benchmarks/RESULTS.md, issue 14).
     "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000",
-)
+) + ((
+    # The same instructions on every x86 machine: with AVX-512 available (an AMD EPYC Zen 5 here)
+    # XLA:CPU emits other vector code than on an AVX2 host, the rounding differs, and solves on
+    # the edge of failure end otherwise (tests/test_campaign_regressions.py: campaign_s100_00353
+    # converged with AVX-512 where it ends LINE_SEARCH_FAILED on AVX2, as on the Xeon VMs where
+    # its result was recorded). The project's kernels are small: 256-bit vectors lose nothing.
+    "--xla_cpu_max_isa=AVX2",
+) if platform.machine().lower() in ("x86_64", "amd64") else ())
 
 
 def configure_cpu_process(cpu: int | None = None) -> int | None:

@@ -25,6 +25,10 @@ import time
 from pathlib import Path
 
 EXIT_OK, EXIT_INTERNAL_ERROR, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+#: borinot study --distributed: a process of the run was lost (died, killed, or unreachable)
+EXIT_PROCESS_LOST = 4
+#: set in the child that does a distributed study's work (its parent supervises it)
+_WORKER_ENV = "BORINOT_DISTRIBUTED_WORKER"
 
 #: Longest closed loop ``simulate`` runs (mission + --extra-time) [s]: its logs grow with it.
 MAX_SIMULATED_S = 1800.0
@@ -837,13 +841,38 @@ def cmd_study(args) -> int:
         out_dir = _output_folder("--out", args.out or spec.name)
     except (ConfigError, _BadOption) as err:
         return _fail(str(err), EXIT_BAD_INPUT)
+    cluster = None
+    if args.distributed:
+        from ._distributed import cluster_config
+
+        try:
+            cluster = cluster_config(args.coordinator, args.num_processes, args.process_id,
+                                     args.heartbeat_timeout, args.init_timeout)
+        except ValueError as err:
+            return _fail(f"borinot study --distributed: {err}", EXIT_BAD_INPUT)
+        if not os.environ.get(_WORKER_ENV):  # this process supervises; a child does the work
+            return _supervise_study(args, cluster, out_dir)
+    elif any(v is not None for v in (args.coordinator, args.num_processes, args.process_id)):
+        return _fail("borinot study: --coordinator, --num-processes and --process-id need --distributed", EXIT_BAD_INPUT)
     if args.device == "gpu":
         os.environ.setdefault("BORINOT_NO_PIN", "1")
     else:  # a GPU host runs the study on its CPU when asked to
         os.environ.setdefault("JAX_PLATFORMS", "cpu")
+        if cluster is not None:  # several processes on one host: one core each
+            _pin_local_rank(cluster)
     args.no_cache = getattr(args, "no_cache", False)
     _setup_jax(args)
     import jax
+
+    if cluster is not None:
+        from ._distributed import initialize
+
+        try:
+            initialize(cluster)
+        except Exception as err:  # noqa: BLE001  (a coordinator that never answered, a port in use)
+            return _fail(f"borinot study --distributed: could not join the run (coordinator "
+                         f"{cluster.coordinator or 'from the cluster environment'}): {type(err).__name__}: "
+                         f"{str(err).splitlines()[0] if str(err) else ''}", EXIT_PROCESS_LOST)
 
     if args.device == "gpu" and jax.default_backend() != "gpu":
         return _fail(f"--device gpu: no GPU is visible to JAX (backend {jax.default_backend()!r})", EXIT_BAD_INPUT)
@@ -858,7 +887,19 @@ def cmd_study(args) -> int:
     except KeyboardInterrupt:
         log(f"interrupted: the designs evaluated so far are in {out_dir / RESULTS_FILE}; run again to resume")
         return EXIT_INTERRUPTED
+    except Exception as err:  # a collective whose peer went away raises before JAX's service ends us
+        if cluster is None or os.environ.get("BORINOT_DEBUG"):
+            raise
+        _fail(f"borinot study --distributed: the run failed on process {jax.process_index()} of "
+              f"{jax.process_count()}: {type(err).__name__}: {(str(err).splitlines() or [''])[0][:300]}. The "
+              f"designs computed so far are in {out_dir / RESULTS_FILE} (on process 0's host); run the same "
+              f"command again on every host to resume", EXIT_PROCESS_LOST)
+        _exit_now(EXIT_PROCESS_LOST)  # not through JAX's shutdown: it would wait for the lost process
     runner = summary.pop("_runner")
+    code = EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
+    if not runner.first:  # process 0 reports, plots and writes the summary
+        jax.distributed.shutdown()  # waits for the others (a barrier): no process leaves early
+        return code
     for line in _study_table(summary):
         log(line)
     opt = summary.get("optimise")
@@ -885,8 +926,62 @@ def cmd_study(args) -> int:
     log(f"wrote {out_dir / 'summary.json'} ({summary['wall_s']:.1f} s)")
     if args.json:
         print(json.dumps({k: summary[k] for k in ("status", "study", "parameters", "designs", "best", "wall_s")}
-                         | {k: summary[k] for k in ("optimise", "gradient_check") if k in summary}, default=float))
-    return EXIT_OK if summary["status"] == "ok" else EXIT_NOT_CONVERGED
+                         | {k: summary[k] for k in ("optimise", "gradient_check") if k in summary}, default=float),
+              flush=True)
+    if cluster is not None:
+        jax.distributed.shutdown()
+    return code
+
+
+def _exit_now(code: int) -> None:
+    """End this process at once (outputs flushed), skipping the interpreter's teardown."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except OSError:
+            pass
+    os._exit(code)
+
+
+def _pin_local_rank(cluster) -> None:
+    """Several CPU processes of a distributed study on one host: each on its own core, by its
+    local rank (SLURM_LOCALID, OMPI_COMM_WORLD_LOCAL_RANK, or the process id when the
+    coordinator is this host's loopback), unless it was already given fewer cores (taskset)."""
+    if os.environ.get("BORINOT_NO_PIN") or not hasattr(os, "sched_getaffinity"):
+        return
+    allowed = sorted(os.sched_getaffinity(0))
+    rank = os.environ.get("SLURM_LOCALID") or os.environ.get("OMPI_COMM_WORLD_LOCAL_RANK")
+    if rank is None and cluster.coordinator and cluster.coordinator.rpartition(":")[0] in ("127.0.0.1", "localhost", "[::1]"):
+        rank = cluster.process_id
+    if rank is not None and len(allowed) > 1:
+        os.sched_setaffinity(0, {allowed[int(rank) % len(allowed)]})
+
+
+def _supervise_study(args, cluster, out_dir: Path) -> int:
+    """``borinot study --distributed``: the same command in a child process (the one that joins
+    the JAX run), supervised: when JAX ends it because another process was lost, one error line
+    says so and how to resume (the results file keeps every design computed so far)."""
+    from ._supervisor import run_supervised, worker_env
+    from .studies.run import RESULTS_FILE
+
+    rank = cluster.process_id if cluster.process_id is not None else (
+        os.environ.get("SLURM_PROCID") or os.environ.get("OMPI_COMM_WORLD_RANK") or f"pid{os.getpid()}")
+    of = f" of {cluster.num_processes}" if cluster.num_processes else ""
+    log_path = out_dir / "logs" / f"process-{rank}.log"
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        ending = run_supervised([sys.executable, "-m", "borinot_jax.cli", *args.argv], worker_env({_WORKER_ENV: "1"}),
+                                log_path)
+    except OSError as err:
+        return _fail(f"--out: cannot write {log_path}: {err.strerror or err}", EXIT_BAD_INPUT)
+    code = ending.returncode
+    if code in (EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_PROCESS_LOST, EXIT_INTERNAL_ERROR):
+        return code  # the worker said what happened itself
+    results = out_dir / RESULTS_FILE
+    saved = sum(1 for line in results.read_text(errors="replace").splitlines() if line.strip()) if results.exists() else 0
+    where = f"{saved} designs are saved in {results}" if saved else f"no design was saved in {results} by this host"
+    return _fail(f"borinot study --distributed: process {rank}{of} stopped: {ending.reason()}. {where}; run the same "
+                 f"command again on every host to resume (this process's log: {log_path})", EXIT_PROCESS_LOST)
 
 
 def _add_cache_arguments(p) -> None:
@@ -1013,7 +1108,8 @@ def build_parser() -> argparse.ArgumentParser:
                                           "resume. See borinot_jax/studies and docs/studies.md."),
                         epilog=_exit_codes("a feasible best design, every solve converged",
                                            "some designs did not converge, or none is feasible",
-                                           "; the designs evaluated so far are kept"))
+                                           "; the designs evaluated so far are kept")
+                        + "  4    --distributed: a process of the run was lost (the designs computed so far are kept)\n")
     st.add_argument("study", help="a study .yaml file or a bundled study name (tail_end_mass, tail_design)")
     st.add_argument("--out", metavar="DIR", help="output folder (default: ./<study name>): results.jsonl, "
                                                    "summary.json, figures")
@@ -1021,6 +1117,20 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--json", action="store_true", help="last stdout line: a JSON summary (progress goes to stderr)")
     st.add_argument("--no-plot", action="store_true", help="no figures")
     _add_cache_arguments(st)
+    dist = st.add_argument_group(
+        "several processes or hosts (jax.distributed)",
+        _wrap("Run the same command once per process (one per host or per GPU; SLURM: srun, which JAX reads; "
+              "elsewhere give the three values or JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID). The "
+              "designs are split over every process's devices; process 0 writes OUT and prints progress. A lost "
+              "process ends the run (exit 4) with the designs computed so far kept: run the command again to resume."))
+    dist.add_argument("--distributed", action="store_true", help="join a multi-process run")
+    dist.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address (it listens there)")
+    dist.add_argument("--num-processes", metavar="N", help="processes in the run")
+    dist.add_argument("--process-id", metavar="I", help="this process's id, 0 .. N-1 (0 writes the outputs)")
+    dist.add_argument("--heartbeat-timeout", metavar="S", type=int, default=100,
+                      help="seconds without a sign of life after which a process counts as lost (default %(default)s)")
+    dist.add_argument("--init-timeout", metavar="S", type=int, default=300,
+                      help="seconds to wait for every process to join (default %(default)s)")
     st.set_defaults(func=cmd_study)
 
     vw = sub.add_parser("view", help="write a 3D replay (HTML) of a trajectory, closed-loop or flight-log file",
@@ -1056,6 +1166,7 @@ def main(argv=None) -> int:
     """Run the command line; returns the exit status (also for --help, --version and bad options)."""
     try:
         args = build_parser().parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)
     except SystemExit as exc:  # --help / --version (0) or a bad option (2, one line printed)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_BAD_INPUT)
     from . import _validate

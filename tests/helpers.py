@@ -81,3 +81,37 @@ def solve_bundled(name: str, model):
     sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
     xs, us = m.trim(sol.xs, sol.us)
     return m, sol, xs, us
+
+
+#: The bundled missions with contacts: minutes of compile each on a CI core (RESULTS.md
+#: "Contacts"); their tests live in their own files so that xdist's ``--dist loadfile`` can run
+#: them beside the rest (test_contact_missions.py: perch; test_e4_jump_missions.py: jump_*).
+CONTACT_MISSIONS = frozenset({"perch", "jump_50", "jump_70", "jump_90"})
+
+
+class SolvedMissions(dict):
+    """name -> (compiled mission, solution), each bundled mission solved on first use (inside
+    the test that first needs it: a contact mission's compile, minutes, is paid under that
+    test's own timeout)."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def __missing__(self, name):
+        m, sol, _, _ = solve_bundled(name, self.model)
+        self[name] = (m, sol)
+        return self[name]
+
+
+def check_bundled_solution(m, sol) -> None:
+    """A bundled mission's solve: converged, the trimmed shapes, controls within their bounds,
+    and the dt = 0 padding exact."""
+    from borinot_jax import solvers
+
+    assert int(sol.status) == solvers.Status.CONVERGED, sol.describe()
+    xs, us = m.trim(sol.xs, sol.us)
+    assert xs.shape == (m.n_nodes + 1, 17) and us.shape == (m.n_nodes, 8)
+    lb, ub = np.asarray(m.model.u_lb), np.asarray(m.model.u_ub)
+    assert np.all(us >= lb - 1e-9) and np.all(us <= ub + 1e-9)
+    np.testing.assert_allclose(np.asarray(sol.xs)[-1], xs[-1], atol=1e-12)  # dt = 0 padding is exact

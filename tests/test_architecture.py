@@ -16,6 +16,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "borinot_jax"
 LAYERS = {
     "_struct": 0, "_choices": 0, "_validate": 0, "_lazy": 0, "_cpu": 0, "_atomic": 0, "_precision": 0,
     "_scalar_program": 0,  # runs a jaxpr as scalar code over lanes (the GPU rollout kernels)
+    "_distributed": 0, "_supervisor": 0,  # jax.distributed helpers; a child process whose end is reported
     "linalg": 0.5,  # the foundation's linear algebra asks _cpu what it is traced for
     "dynamics": 1,
     "costs": 2, "analysis": 2,

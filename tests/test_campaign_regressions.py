@@ -171,7 +171,11 @@ def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollo
             np.testing.assert_allclose(np.asarray(bw.k)[timed], -np.array(croc.k), atol=1e-8)
             np.testing.assert_allclose(np.asarray(bw.K)[timed], -np.array(croc.K), atol=1e-7)
             dV_croc = croc.tryStep(alpha)
-            assert dV_croc == pytest.approx(float(lin.cost) - float(trial.cost), rel=1e-6)
+            # the same cost change, to its rounding: a difference of two costs of 1.7e4 is known
+            # to a few ulps of the cost (3.6e-12 each), however small it is (1.5e-8 at reg 1e8:
+            # 2 ulps apart on an AMD EPYC, equal on a Xeon)
+            assert dV_croc == pytest.approx(float(lin.cost) - float(trial.cost), rel=1e-6,
+                                            abs=64 * np.spacing(float(lin.cost)))
     assert ratios[True] < 0.0, ratios  # an ascent where the model promised a descent
     assert ratios[False] == pytest.approx(1.0, abs=0.05), ratios
     assert ratios[False] > make_solver(spec).th_acceptstep

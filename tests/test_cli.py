@@ -338,17 +338,25 @@ def test_ctrl_c_saves_the_last_iterate_and_exits_130(tmp_path, capsys, monkeypat
     np.testing.assert_allclose(traj.us, us, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(traj.xs, xs, rtol=1e-9, atol=1e-12)
 
-    # a real SIGINT (Ctrl-C) during iteration 1 is deferred to its end; the handler is restored
+    # a real SIGINT (Ctrl-C) during iteration 1 is deferred to its end; the handler is restored.
+    # The deferral applies under Python's default handler only (a program's own handler is
+    # left alone): set it, whatever an earlier test of this worker left (seen once in CI: a
+    # SIGINT swallowed, the solve ran to convergence)
     import os
     import signal
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def ctrl_c(record):
         if record.iteration == 1:
             os.kill(os.getpid(), signal.SIGINT)
 
-    sol = solvers.solve_with_progress(m.problem, solver, m.xs_init, m.us_init, on_iteration=ctrl_c).solution
-    assert solvers.Status(int(sol.status)) == solvers.Status.INTERRUPTED and int(sol.iterations) == 2
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    try:
+        sol = solvers.solve_with_progress(m.problem, solver, m.xs_init, m.us_init, on_iteration=ctrl_c).solution
+        assert solvers.Status(int(sol.status)) == solvers.Status.INTERRUPTED and int(sol.iterations) == 2
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 # -- figures are written atomically -----------------------------------------------------------

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from borinot_jax import dynamics as bd
-from borinot_jax import missions, solvers
+from borinot_jax import missions
 from borinot_jax._validate import ConfigError
 from borinot_jax.costs import KINDS, make_residual
-from .crocoddyl_reference import bench_sagittal
 
-from .helpers import random_states, solve_bundled
+from .crocoddyl_reference import bench_sagittal
+from .helpers import CONTACT_MISSIONS, SolvedMissions, check_bundled_solution, random_states
 
 
 @pytest.fixture(scope="module")
@@ -24,59 +24,15 @@ def specs():
     return {name: missions.load_mission(name) for name in missions.bundled_missions()}
 
 
-class _Solved(dict):
-    """name -> (compiled mission, solution), each bundled mission solved on first use (inside
-    the test that first needs it: a contact mission's compile, minutes, is paid under that
-    test's own timeout)."""
-
-    def __init__(self, model):
-        super().__init__()
-        self.model = model
-
-    def __missing__(self, name):
-        m, sol, _, _ = solve_bundled(name, self.model)
-        self[name] = (m, sol)
-        return self[name]
-
-
 @pytest.fixture(scope="module")
 def solved(borinot):
-    return _Solved(borinot)
+    return SolvedMissions(borinot)
 
 
-#: The bundled missions with contacts compile for minutes on a CI core (RESULTS.md "Contacts").
-SLOW_COMPILE = {"perch", "jump_50", "jump_70", "jump_90"}
-
-
-def test_library_is_complete(specs):
-    expected = {"hover", "sagittal_2.0", "sagittal_1.8", "sagittal_1.6", "coronal_2.0", "ee_hold", "passthrough", "bench_sagittal",
-                "sagittal_tail_2.0", "sagittal_tail_1.8", "sagittal_tail_1.6", "coronal_tail_2.0", "perch", "jump_50", "jump_70",
-                "jump_90"}
-    assert expected <= set(specs)
-    assert specs["bench_sagittal"].n_nodes == 255
-    assert [s.nodes for s in specs["bench_sagittal"].stages] == [100, 30, 100, 25]
-
-
-def test_stage_times_tile_the_mission(specs):
-    for spec in specs.values():
-        times = spec.stage_times()
-        assert len(times) == len(spec.stages) and times[0][0] == 0.0
-        assert np.isclose(times[-1][1], spec.duration_s)
-        for (t0, t1), stage, nxt in zip(times, spec.stages, times[1:] + ((times[-1][1], None),), strict=True):
-            assert np.isclose(t1 - t0, stage.nodes * spec.dt) and t1 == nxt[0]
-    assert np.allclose(specs["bench_sagittal"].stage_times(), [[0.0, 2.0], [2.0, 2.6], [2.6, 4.6], [4.6, 5.1]])
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.timeout(1500)) if n in SLOW_COMPILE else n
-                                  for n in sorted(missions.bundled_missions())])
+@pytest.mark.parametrize("name", sorted(set(missions.bundled_missions()) - CONTACT_MISSIONS))
 def test_bundled_mission_solves(solved, name):
-    m, sol = solved[name]
-    assert int(sol.status) == solvers.Status.CONVERGED, sol.describe()
-    xs, us = m.trim(sol.xs, sol.us)
-    assert xs.shape == (m.n_nodes + 1, 17) and us.shape == (m.n_nodes, 8)
-    lb, ub = np.asarray(m.model.u_lb), np.asarray(m.model.u_ub)
-    assert np.all(us >= lb - 1e-9) and np.all(us <= ub + 1e-9)
-    np.testing.assert_allclose(np.asarray(sol.xs)[-1], xs[-1], atol=1e-12)  # dt = 0 padding is exact
+    """Every bundled mission without contacts (those: test_contact_missions.py, test_e4_jump_missions.py)."""
+    check_bundled_solution(*solved[name])
 
 
 def test_waypoints_are_reached(solved):
@@ -92,78 +48,6 @@ def test_waypoints_are_reached(solved):
     k0 = m.spec.stages[0].nodes
     p_ee = np.stack([np.asarray(bd.frame_placement(m.model, jnp.asarray(x[:9]), ee)[1]) for x in xs[k0 : k0 + 25]])
     np.testing.assert_allclose(p_ee, np.tile([0.8, -0.0593, 0.4], (25, 1)), atol=0.03)
-
-
-def test_perch_holds_the_tip_through_a_touch_down(solved):
-    """The perch mission (contacts): the tip is still from the touch-down to the release, the
-    contact force is zero off the wall, and the one impact is the touch-down's."""
-    from borinot_jax.dynamics import contact as bc
-
-    m, sol = solved["perch"]
-    dyn, modes = m.problem.dynamics, m.problem.modes
-    assert dyn.impacts and np.nonzero(np.asarray(modes.impact).sum(axis=1))[0].tolist() == [39]
-    xs, _ = m.trim(sol.xs, sol.us)
-    held = np.asarray(modes.state.active[: m.n_nodes, 0]) > 0
-    k = np.nonzero(held)[0]
-    assert k[0] == 40 and k[-1] == 89  # touch (one node, taken from perch by the waypoint rule) + perch
-    tip = np.stack([np.asarray(bd.frame_placement(m.model, jnp.asarray(x[:9]), m.model.frame_id("flying_arm_2__ee"))[1])
-                    for x in xs[k[0] : k[-1] + 2]])
-    # the drift of the discrete constraint (Kd only, semi-implicit Euler): 0.23 mm when the tip
-    # only rested there, 4.05 mm (mostly z, along the wall) under the 5 N push, 6.0 mm with the
-    # touch node's cone too (measured)
-    assert np.abs(tip - tip[0]).max() < 7e-3
-    np.testing.assert_allclose(tip[0], [0.40, -0.0593, -0.30], atol=0.025)  # the soft touch waypoint: 1.99 cm
-    f = jax.vmap(lambda x, u, s: bc.contact_forces(m.model, dyn.contacts, s, x, u))(sol.xs[:-1], sol.us, modes.state)
-    assert np.all(np.asarray(f)[: m.n_nodes][~held] == 0.0) and np.abs(np.asarray(f)[k]).max() > 1.0
-    # the perch stage's push (5 N into the wall, -x on the robot) inside its cone (mu 0.5 inner
-    # pyramid: |f_y|, |f_z| <= 0.354 f_n; f_n >= 1 N), to the barrier's slack; the touch node
-    # (40) inside the same cone (without its own cone term the plan pulled 27 N there, which
-    # no wall gives: the MuJoCo closed loop then touched 0.19 s late)
-    push = np.asarray(f)[k]
-    assert -5.5 < push[1:, 0].mean() < -3.5, push[1:, 0].mean()
-    assert np.all(-push[:, 0] >= 0.95) and np.all(np.abs(push[:, 1:]) <= 0.354 * -push[:, :1] + 0.05)
-
-
-@pytest.mark.timeout(1500)
-def test_jumps_push_fly_and_land_as_the_paper(solved):
-    """E4 planned (jump_50/70/90, robot borinot_rail): the thrust stays at its stage bounds
-    (50/70/90 % of the moving weight); the leg pushes off, the robot flies falling at
-    (100 - thrust) % of g (the slope of v_z in flight, +-1 % g: the leg's swing), higher and
-    longer with more thrust; the foot is back on the ground (to 2 cm) from the touch node on;
-    the ground only pushes, inside its cone (mu 1: the inner pyramid's 0.707; to the soft
-    barrier's 5 %), at push and landing."""
-    from borinot_jax.dynamics import contact as bc
-
-    heights = []
-    for name, alpha in (("jump_50", 0.5), ("jump_70", 0.7), ("jump_90", 0.9)):
-        m, sol = solved[name]
-        assert int(sol.status) == solvers.Status.CONVERGED, (name, sol.describe())
-        xs, us = m.trim(sol.xs, sol.us)
-        mass = sum(i.mass for i in m.spec.robot.description.pin_model.inertias)
-        np.testing.assert_allclose(us[:, :6], alpha * mass * 9.81 / 6, rtol=1e-4)
-        (_, push_end), (_, flight_end) = m.spec.stage_times()[:2]
-        t = np.arange(m.n_nodes + 1) * m.spec.dt
-        takeoff = m.spec.stages[0].nodes
-        assert xs[takeoff, 11] > 1.0, (name, xs[takeoff, 11])  # base v_z at take-off [m/s]
-        k = np.nonzero((t > push_end + 2 * m.spec.dt) & (t < flight_end - 2 * m.spec.dt))[0]
-        slope = np.polyfit(t[k], xs[k, 11], 1)[0]
-        assert abs(100 * slope / -9.81 - 100 * (1 - alpha)) < 1.0, (name, 100 * slope / -9.81)
-        heights.append(xs[:, 2].max() - xs[0, 2])
-        touch = m.spec.stages[0].nodes + m.spec.stages[1].nodes
-        ee = m.model.frame_id("flying_arm_2__ee")
-        foot_z = np.array([float(bd.frame_placement(m.model, jnp.asarray(x[:9]), ee)[1][2]) for x in xs[touch:]])
-        # back on the ground at the touch node and kept there (soft costs on a fixed schedule:
-        # measured -0.5 / +1.5 / +1.4 cm at the touch node, within -1.2..+1.5 cm while landing)
-        assert np.abs(foot_z).max() < 0.02, (name, foot_z[0], foot_z.min(), foot_z.max())
-        dyn, modes = m.problem.dynamics, m.problem.modes
-        f = np.asarray(jax.vmap(lambda x, u, s, m=m, dyn=dyn: bc.contact_forces(m.model, dyn.contacts, s, x, u))(
-            sol.xs[:-1], sol.us, modes.state))[: m.n_nodes, 6:9]  # the foot (rows 6-8; the rail's are 0-5)
-        on = np.asarray(modes.state.active)[: m.n_nodes, 8] > 0
-        assert on[:takeoff].all() and not on[takeoff:touch].any() and on[touch:].all()
-        # the cone is a quadratic barrier (1000 per second): measured |f_x| / f_z up to 0.742
-        # (jump_50, at 70 N), |f_x| 0.16 N where f_z is 0 (jump_90's last nodes)
-        assert np.all(f[on, 2] >= -0.05) and np.all(np.abs(f[on, 0]) <= 0.75 * f[on, 2] + 0.2), name
-    assert heights[0] < heights[1] < heights[2], heights
 
 
 def test_bench_sagittal_yaml_equals_crocoddyl(solved, borinot_desc):

@@ -76,6 +76,8 @@ def test_a_video_shows_the_plan_and_a_second_run_side_by_side(tmp_path):
         other = xs.copy(); other[:, 7] = 1.5 * t  # the tail swings in the second run only
         frames = video.render_runs(load_description("borinot"), [(t, xs), (t, other)], fps=5, size=(160, 120))
         video.write_video({str(tmp_path / "run.gif")!r}, frames, 5)
+        video.write_video({str(tmp_path / "run.mp4")!r}, frames, 5)
+        np.save({str(tmp_path / "frames.npy")!r}, frames)
         print(frames.shape)
     """)
     env = dict(os.environ, MUJOCO_GL="osmesa", PYOPENGL_PLATFORM="osmesa")
@@ -93,3 +95,14 @@ def test_a_video_shows_the_plan_and_a_second_run_side_by_side(tmp_path):
     left, right = last[:, :160], last[:, 160:]
     assert np.abs(frames[0][:, :160] - frames[0][:, 160:]).max() < 30  # same pose at t = 0 in both panels
     assert (np.abs(left - right).max(axis=2) > 30).sum() > 20  # the second run's tail has swung
+    # the MP4 (H.264 through imageio-ffmpeg's ffmpeg, the test extra): decoded by ffmpeg, the
+    # same six frames to the codec's loss
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "run.mp4"))
+    meta = next(reader)
+    assert tuple(meta["size"]) == (320, 120) and meta["fps"] == 5, meta
+    decoded = np.stack([np.frombuffer(f, np.uint8).reshape(120, 320, 3) for f in reader]).astype(float)
+    rendered = np.load(tmp_path / "frames.npy").astype(float)
+    assert decoded.shape == rendered.shape == (6, 120, 320, 3)
+    assert np.abs(decoded - rendered).mean() < 4.0, np.abs(decoded - rendered).mean()

@@ -26,6 +26,7 @@ import numpy as np
 from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
 
 from .._choices import parse
+from .._distributed import gather, put_global, spans_processes
 from ..problem import Problem
 from ._adjoint import implicit_gradient
 from ._results import Solution
@@ -172,7 +173,10 @@ def solve_batch(
         not run every element for the slowest one's iterations (:mod:`.pool`); not
         differentiable. ``"fused"``: one ``vmap`` of the whole solve (differentiable with
         ``adjoint``; with several ``devices``, default all visible ones, the batch axis is
-        sharded over them, padded by repeating its last element). ``"auto"``: the pool for
+        sharded over them, padded by repeating its last element; under ``jax.distributed`` the
+        visible devices are every process's: every process calls this with the same batch, each
+        solves its devices' share, and every process gets the whole solution back, as numpy-backed
+        arrays on its own device). ``"auto"``: the pool for
         concrete inputs on one device, fused otherwise.
       pool_width: slots of the pool; default: 1 on CPU (one core gains nothing from a vmap:
         64 tracking problems took 0.46 s with one slot, 0.94 / 1.16 s with 4 / 16 (earlier
@@ -201,7 +205,8 @@ def solve_batch(
     # before any work: a device's share of a fused batch, or the pool's slots, must fit
     width = pool_width or (1 if devices[0].platform == "cpu" else B)
     per_device = min(B, width) if schedule is BatchSchedule.POOL else -(-B // len(devices))
-    check_fits(problems, solver, batch=per_device, device=devices[0])
+    own = [d for d in devices if d.process_index == jax.process_index()] or devices  # this process's devices
+    check_fits(problems, solver, batch=per_device, device=own[0])
     if xs_init is None or us_init is None:
         xs0, us0 = jax.vmap(default_guess)(problems)
         xs_init = xs0 if xs_init is None else xs_init
@@ -220,8 +225,10 @@ def solve_batch(
             args = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), args)
         mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
         sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-        args = jax.device_put(args, sharding)
+        args = put_global(args, sharding)  # several processes: each places its own devices' share
     sol = _solve_batch_jit(args[0], solver, args[1], args[2], is_feasible, adjoint)
+    if len(devices) > 1 and spans_processes(devices):  # gathered whole onto every process
+        return jax.tree_util.tree_map(lambda a: jnp.asarray(a[:B]), gather(sol))
     return jax.tree_util.tree_map(lambda a: a[:B], sol) if len(devices) > 1 else sol
 
 

@@ -10,6 +10,13 @@ the same output folder reads it back and evaluates only the designs it lacks, so
 interrupted study resumes without recomputing (an optimisation replays its path from the
 file: scipy's steps are deterministic).
 
+Several processes (``jax.distributed``, one per host or per GPU: ``borinot study
+--distributed``) run this same code in lockstep: the devices are every process's, a batch's
+designs are split over all of them, and its results gathered onto every process (so each takes
+the same next step); process 0 alone reads and writes the results file (what it read back is
+broadcast to the others) and prints progress. An optimisation step, one design, is solved on
+every process's first device and process 0's result broadcast (so all agree to the bit).
+
 The optimisation is scipy's (``scipy.optimize.minimize``): L-BFGS-B under bounds, SLSQP when
 the study has constraints, on the parameters scaled to [0, 1]; each outer iteration's solves
 are warm-started from the previous design's optima.
@@ -26,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._distributed import broadcast_bytes, broadcast_from_first, gather, is_first_process, process_count, put_global
 from .design import DIFFERENTIABLE, apply_design, nominal_values
 from .metrics import exact_peaks, mission_metrics
 from .schema import StudySpec
@@ -93,7 +101,9 @@ class StudyRunner:
         from ..missions import compile_mission
         from ..solvers import BoxFDDP
 
-        self.spec, self.log = spec, log
+        self.spec = spec
+        self.first = is_first_process()
+        self.log = log if self.first else (lambda *a: None)  # process 0 speaks for the run
         desc = spec.missions[0].spec.robot.description
         self.model = build_model(desc)
         self.power = desc.power_model
@@ -109,8 +119,12 @@ class StudyRunner:
         self.fingerprint = study_fingerprint(spec)
         self.path = None if out_dir is None else Path(out_dir) / RESULTS_FILE
         self._shard = self._design_sharding()
-        if self.path is not None and self.path.exists():
-            self._read_back()
+        # process 0's file, on every process (the others' disks may not hold it)
+        text = self.path.read_bytes() if self.first and self.path is not None and self.path.exists() else None
+        if process_count() > 1:
+            text = broadcast_bytes(text)
+        if text:
+            self._read_back(text.decode(errors="replace"))
 
     def _design_sharding(self):
         """Designs split over every visible device (one device: None, plain placement)."""
@@ -156,9 +170,9 @@ class StudyRunner:
         return names, jax.jit(jax.vmap(one, in_axes=(0, None, None))), jax.jit(jax.vmap(one, in_axes=(0, 0, 0)))
 
     # -- the results file --------------------------------------------------------------
-    def _read_back(self) -> None:
+    def _read_back(self, text: str) -> None:
         n = other = 0
-        for line in self.path.read_text().splitlines():
+        for line in text.splitlines():
             try:
                 row = json.loads(line)
                 theta = np.array([row["design"][k] for k in self.names])
@@ -177,7 +191,7 @@ class StudyRunner:
                      f"parameters, metrics or solver settings (they are kept in the file)")
 
     def _append(self, evals: list[Evaluation]) -> None:
-        if self.path is None:
+        if self.path is None or not self.first:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         lines = "".join(json.dumps(e.to_json(self.names, self.fingerprint)) + "\n" for e in evals)
@@ -200,7 +214,6 @@ class StudyRunner:
         thetas = np.atleast_2d(np.asarray(thetas, float))
         todo = [t for t in dict.fromkeys(_key(t) for t in thetas) if t not in self.cache]
         todo_thetas = np.array([json.loads(k) for k in todo]).reshape(-1, thetas.shape[1])
-        import jax
         import jax.numpy as jnp
 
         # an optimisation asks for one design at a time: a one-design program (no padding work)
@@ -210,9 +223,8 @@ class StudyRunner:
             chunk = todo_thetas[start:start + B]
             padded = np.concatenate([chunk, np.repeat(chunk[-1:], B - len(chunk), axis=0)]) if len(chunk) < B else chunk
             per_mission = []
-            th = jnp.asarray(padded)
-            if self._shard is not None and B > 1:
-                th = jax.device_put(th, self._shard)
+            # a batch is split over every device (of every process); one design runs where it is
+            th = put_global(padded, self._shard) if self._shard is not None and B > 1 else jnp.asarray(padded)
             for i, (names, cold, warm_program) in enumerate(self._programs):
                 if warm:
                     xs0, us0 = self.warm[i]
@@ -220,8 +232,10 @@ class StudyRunner:
                 else:
                     xs0, us0 = self.compiled[i].xs_init, self.compiled[i].us_init
                     out = cold(th, xs0, us0)
-                per_mission.append((names, [np.asarray(a) if not isinstance(a, dict) else {k: np.asarray(v) for k, v in a.items()}
-                                           for a in out]))
+                out = gather(out)  # whole, as numpy, on every process
+                if process_count() > 1 and B == 1:  # solved on each process alone: process 0's result counts
+                    out = broadcast_from_first(out)
+                per_mission.append((names, list(out)))
                 if warm or len(chunk) == 1:
                     self.warm[i] = (out[4][len(chunk) - 1], out[5][len(chunk) - 1])
             evals = []
@@ -352,12 +366,14 @@ def run_study(spec: StudySpec, out_dir: Path | None, log=print) -> dict:
     """Sweep, optimise and check as the study asks; returns the summary (see ``borinot study``)."""
     t0 = time.perf_counter()
     runner = StudyRunner(spec, out_dir, log)
+    log = runner.log  # silent on every process but the first
     import jax
 
-    n_dev = len(jax.devices())
+    n_dev, n_proc = len(jax.devices()), process_count()
     log(f"study {spec.name}: {len(spec.parameters)} parameters ({', '.join(runner.names)}), "
         f"{len(spec.missions)} mission(s), batch {runner._batch_size(False)}"
-        + (f" over {n_dev} devices ({jax.devices()[0].platform})" if n_dev > 1 else ""))
+        + (f" over {n_dev} devices ({jax.devices()[0].platform})" if n_dev > 1 else "")
+        + (f" of {n_proc} processes" if n_proc > 1 else ""))
     summary: dict = {"study": spec.name, "parameters": list(runner.names),
                      "nominal": dict(zip(runner.names, map(float, runner.nominal), strict=True))}
     evaluated: list[Evaluation] = []

@@ -207,9 +207,11 @@ def fly_sim(plan: OfflinePlan, *, log_path: Path | None, controller: str = "rail
         if fault is not None:
             threading.Thread(target=fault, args=(flight, handle), daemon=True).start()
         t_fly = time.perf_counter()
-        report = flight.run()
-        if restore is not None:
-            restore()
+        try:
+            report = flight.run()
+        finally:  # the caller's handlers back, also when the flight raised
+            if restore is not None:
+                restore()
         summary = report.as_dict()
         summary["flight_s"] = time.perf_counter() - t_fly
         summary["link"] = link.stats()

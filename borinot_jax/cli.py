@@ -935,11 +935,11 @@ def cmd_study(args) -> int:
 
 def _exit_now(code: int) -> None:
     """End this process at once (outputs flushed), skipping the interpreter's teardown."""
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except OSError:
-            pass
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:  # a closed pipe: nothing more can be said
+        pass
     os._exit(code)
 
 
@@ -1211,12 +1211,7 @@ def run() -> None:
     command = next((a for a in argv if not a.startswith("-")), None)
     if (command in _TEARDOWN_FREE_COMMANDS and threading.active_count() == 1
             and not os.environ.get("BORINOT_FULL_EXIT")):
-        try:
-            sys.stdout.flush()
-            sys.stderr.flush()
-        except OSError:  # a closed pipe: nothing more can be said
-            pass
-        os._exit(code)
+        _exit_now(code)
     sys.exit(code)
 
 

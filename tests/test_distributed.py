@@ -21,22 +21,11 @@ import pytest
 from borinot_jax import cli
 from borinot_jax._distributed import cluster_config
 
-MISSION = """\
-name: tiny_platform
-robot: borinot_platform
-dt_s: 0.05
-initial_state: {}
-defaults:
-  reg_state: {kind: state, weight: 0.1, ref: initial}
-  reg_control: {kind: control, weight: 0.01, ref: hover}
-stages:
-  - {name: climb, duration_s: 0.4, kind: navigation}
-  - name: hold
-    duration_s: 0.2
-    kind: task
-    costs:
-      base_placement: {kind: frame_placement, frame: borinot__base_link, weight: 2000, position_m: [0.3, 0, 0.3]}
-"""
+from .test_studies import TINY_MISSION
+
+#: test_studies.py's tiny mission on the bare platform (a smaller program to compile)
+MISSION = TINY_MISSION.replace("name: tiny\nrobot: borinot\n", "name: tiny_platform\nrobot: borinot_platform\n")
+assert MISSION != TINY_MISSION
 
 STUDY = """\
 name: tiny_distributed

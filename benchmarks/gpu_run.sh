@@ -12,6 +12,9 @@
 #   OUT=dir bash benchmarks/gpu_run.sh rollout_rows  # the same in the solver (VARIANT=lanes_sweeps | fused_sweeps):
 #                                               # phases, then 1 and 1024 missions
 #   OUT=dir bash benchmarks/gpu_run.sh compact  # issue 15: the shrinking pool (SCHEDULES="fused pool pool/32 ...")
+#   OUT=dir bash benchmarks/gpu_run.sh current  # issue 15 with today's GPU_LOOP_FORM (lanes_sweeps): 1024 missions
+#                                               # fused vs the shrinking pool, an iteration's phases at B = 1 and 1024,
+#                                               # 1024 / 8192 tracking problems
 #   OUT=dir bash benchmarks/gpu_run.sh phases   # issue 15: where a batched iteration's time goes, with and
 #                                               # without XLA command buffers for while/cond (CUDA graphs)
 #   OUT=dir STRUCTURES="euler:100 euler:200" bash benchmarks/gpu_run.sh campaign
@@ -121,6 +124,16 @@ compact)  # issue 15: a pool that shrinks as its elements finish (pool:W/S) agai
     --schedules ${SCHEDULES:-fused pool pool/32 pool/4} --repeats 1 --budget-s ${BUDGET_S:-470} \
     --out "$OUT/bench_batch_schedules_compact_${PROBLEMS:-bench_sagittal}_gpu.json" 2>&1 | tail -8
   ;;
+current)  # the rows of issue 15 with the loop form of solvers.GPU_LOOP_FORM, in one call
+  V=${VARIANT:-lanes_sweeps}
+  timeout 300 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V --problems bench_sagittal \
+    --batch-mission 1024 --schedules ${SCHEDULES:-fused pool/32} --repeats 1 --budget-s 200 \
+    --out "$OUT/bench_batch_schedules_compact_bench_sagittal_gpu.json" 2>&1 | tail -6
+  timeout 140 $B phases --gpu --model-npz $M --variant $V --problems bench_sagittal --batch-mission 1 1024 --repeats 3 \
+    --budget-s 100 --out "$OUT/bench_batch_phases_${V}_gpu.json" 2>&1 | tail -5
+  timeout 130 $B schedules --gpu --model-npz $M --crocoddyl-reference $CROC --variant $V --problems tracking_35 \
+    --batch 1024 8192 --schedules fused --repeats 1 --budget-s 90 --out "$OUT/bench_batch_schedules_tracking_${V}_gpu.json" 2>&1 | tail -5
+  ;;
 phases)  # the same measurement in one process per XLA_FLAGS setting (flags are read at start-up)
   V=${VARIANT:-parallel_ls_fused}
   for cb in ${COMMAND_BUFFERS:-default +WHILE,+CONDITIONAL}; do
@@ -156,5 +169,5 @@ campaign)  # one process per (structure, precision), all at once: their compiles
   # one archive: a device call brings back only a few files
   (cd "$OUT" && tar czf campaign_gpu.tgz campaign_* && rm -f campaign_*.json campaign_*.log)
   ;;
-*) echo "unknown part $PART (loops | rows | essential | solver | mpc | fused | fused_rows | rollout | rollout_rows | compact | phases | campaign)"; exit 2 ;;
+*) echo "unknown part $PART (loops | rows | essential | solver | mpc | fused | fused_rows | rollout | rollout_rows | compact | current | phases | campaign)"; exit 2 ;;
 esac

@@ -46,6 +46,30 @@ _XLA_CPU_FLAGS = (
 ) if platform.machine().lower() in ("x86_64", "amd64") else ())
 
 
+#: flags that newer XLA versions no longer know: (flag name, first jaxlib (major, minor) without
+#: it). XLA ends the process on an unknown flag in XLA_FLAGS ("Unknown flag in XLA_FLAGS",
+#: seen with jaxlib 0.11.2 on the GPU host for the fusion emitters' switch, which 0.11 removed).
+_XLA_FLAGS_REMOVED = {"--xla_cpu_use_fusion_emitters": (0, 11)}
+
+
+def _installed_jaxlib() -> tuple[int, int] | None:
+    """(major, minor) of the installed jaxlib, read from its metadata (no import), or None."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        major, minor = version("jaxlib").split(".")[:2]
+        return int(major), int(minor)
+    except (PackageNotFoundError, ValueError):
+        return None
+
+
+def xla_flags_for(jaxlib: tuple[int, int] | None) -> tuple[str, ...]:
+    """The XLA:CPU flags above that the given jaxlib version accepts (None: an unknown version
+    is treated as the tested one, jaxlib 0.10)."""
+    return tuple(f for f in _XLA_CPU_FLAGS
+                 if jaxlib is None or jaxlib < _XLA_FLAGS_REMOVED.get(f.split("=")[0], (1_000_000, 0)))
+
+
 def configure_cpu_process(cpu: int | None = None) -> int | None:
     """Pin this process to one CPU and set the XLA:CPU flags above.
 
@@ -60,7 +84,7 @@ def configure_cpu_process(cpu: int | None = None) -> int | None:
     """
     if not os.environ.get("BORINOT_NO_XLA_FLAGS"):
         flags = os.environ.get("XLA_FLAGS", "").split()
-        for flag in _XLA_CPU_FLAGS:
+        for flag in xla_flags_for(_installed_jaxlib()):
             if flag.split("=")[0] not in " ".join(flags):
                 flags.append(flag)
         os.environ["XLA_FLAGS"] = " ".join(flags)

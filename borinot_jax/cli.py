@@ -63,8 +63,9 @@ def _exit_codes(ok: str, not_converged: str | None, interrupted: str = "") -> st
     return "\n".join(lines) + "\n"
 
 
-def _wrap(text: str, indent: str = "") -> str:
-    return textwrap.fill(text, 88, initial_indent=indent, subsequent_indent=indent + (" " * 16 if indent else ""))
+def _wrap(text: str, indent: str = "", hanging: int = 16) -> str:
+    """``text`` filled to 88 columns; with an ``indent``, continuation lines hang ``hanging`` further in."""
+    return textwrap.fill(text, 88, initial_indent=indent, subsequent_indent=indent + (" " * hanging if indent else ""))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -284,7 +285,9 @@ def _mission_names() -> str:
     from ._validate import bundled_yaml_files
 
     lines = []
-    for name, file in bundled_yaml_files(_MISSION_LIBRARY).items():
+    files = bundled_yaml_files(_MISSION_LIBRARY)
+    width = max([len(name) for name in files] + [14]) + 2  # the longest name and two spaces
+    for name, file in files.items():
         description = ""
         try:
             import yaml
@@ -292,7 +295,7 @@ def _mission_names() -> str:
             description = str((yaml.safe_load(file.read_text()) or {}).get("description", ""))
         except Exception:  # help text only: never fail on it
             pass
-        lines.append(_wrap(f"{name:16s}{description}", "  "))
+        lines.append(_wrap(f"{name:{width}s}{description}", "  ", hanging=width))
     return "\n".join(lines)
 
 

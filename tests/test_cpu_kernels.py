@@ -127,3 +127,23 @@ def test_large_systems_are_solved_by_loops_that_stay_one_kernel(n):
 
     step = jax.jit(lambda A: jax.lax.fori_loop(0, 3, update, A))
     assert loops_run_op_by_op(step.lower(A).compile().as_text()) == []
+
+
+def test_the_xla_flags_are_those_the_installed_jaxlib_knows():
+    """XLA ends a process on an unknown flag in XLA_FLAGS (jaxlib 0.11 removed the fusion
+    emitters' switch that 0.10 needs): the flags follow the installed jaxlib's version, and
+    the installed jaxlib starts with all of them."""
+    import os
+    import subprocess
+    import sys
+
+    from borinot_jax._cpu import _installed_jaxlib, xla_flags_for
+
+    assert any("fusion_emitters" in f for f in xla_flags_for((0, 10)))
+    assert not any("fusion_emitters" in f for f in xla_flags_for((0, 11)))
+    assert xla_flags_for(None) == xla_flags_for((0, 10))
+    flags = " ".join(xla_flags_for(_installed_jaxlib()))
+    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu", BORINOT_NO_XLA_FLAGS="1")
+    run = subprocess.run([sys.executable, "-c", "import jax.numpy as jnp; print(float(jnp.ones(3).sum()))"],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and run.stdout.strip() == "3.0", run.stderr[-2000:]

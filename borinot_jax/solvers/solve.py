@@ -177,11 +177,13 @@ def solve_batch(
         visible devices are every process's: every process calls this with the same batch, each
         solves its devices' share, and every process gets the whole solution back, as numpy-backed
         arrays on its own device). ``"auto"``: the pool for
-        concrete inputs on one device, fused otherwise.
+        concrete inputs on one CPU device, fused otherwise (on a GPU a fused batch was
+        measured faster than the pool: 1024 missions 3.93 s fused vs 4.31 s in a shrinking
+        pool, 10.07 vs 10.73 s in a full-width one; RESULTS.md "Batches that do not wait").
       pool_width: slots of the pool; default: 1 on CPU (one core gains nothing from a vmap:
         64 tracking problems took 0.46 s with one slot, 0.94 / 1.16 s with 4 / 16 (earlier
         probes), 3.3 s fused, 0.48 s one by one in the same process; RESULTS.md), B on other
-        devices (not measured on a GPU yet).
+        devices.
       pool_shrink: once every element has entered the pool, move the busy slots into a pool
         this many times narrower whenever they fit (the slow tail then iterates at a narrow
         batch's cost; each narrower width is one more compile); default None: the pool keeps
@@ -201,7 +203,8 @@ def solve_batch(
         raise ValueError(f"pool_shrink: expected an integer >= 2 (or None: the pool keeps its width), got {pool_shrink!r}")
     traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves((problems, xs_init, us_init)))
     if schedule is BatchSchedule.AUTO:
-        schedule = BatchSchedule.POOL if not traced and len(devices) == 1 else BatchSchedule.FUSED
+        pool_pays = not traced and len(devices) == 1 and devices[0].platform == "cpu"
+        schedule = BatchSchedule.POOL if pool_pays else BatchSchedule.FUSED
     # before any work: a device's share of a fused batch, or the pool's slots, must fit
     width = pool_width or (1 if devices[0].platform == "cpu" else B)
     per_device = min(B, width) if schedule is BatchSchedule.POOL else -(-B // len(devices))

@@ -160,14 +160,24 @@ def test_dead_vehicle_is_noticed_within_the_odometry_timeout(hover_flight, tmp_p
     """Timed by the flight log's stamps (the runtime clock), not by a polling thread:
     the flight ends at SAFE, possibly before such a thread runs again (seen in CI).
 
-    The vehicle is killed once the mission has started. With the robot's watchdogs on a VM
-    shared with another test worker, a flight can end in the safe action before the mission
-    starts (a scheduling stall; seen once in CI): such an attempt tests nothing about a dead
-    vehicle, so it is reported and flown once more; a second one that ends early fails."""
-    from borinot_runtime.log import read_log
+    The vehicle is killed once the mission has started. With the robot's 25 ms odometry limit
+    on a VM shared with another test worker, a flight ended in the safe action before its
+    mission started (a scheduling stall of 25-30 ms during take-off; seen in CI, once in both
+    attempts of one run). So this flight isolates the odometry watchdog: its limit is 60 ms
+    (the default's own value is tested in test_supervisor.py) and the other watchdogs are
+    relaxed as in ``fly(relaxed=True)``. An attempt that still ends before the mission tests
+    nothing about a dead vehicle: it is reported and flown again, at most three times."""
+    import dataclasses
 
+    from borinot_runtime.fly import sim_flight_config
+    from borinot_runtime.log import read_log
+    from borinot_runtime.supervisor import WatchdogConfig
+
+    limit_s = 0.060
+    config = dataclasses.replace(sim_flight_config(), watchdogs=WatchdogConfig(
+        plan_max_age_s=0.2, odometry_max_age_s=limit_s, joint_max_age_s=0.2, overrun_limit=80))
     voided = []
-    for attempt in range(2):
+    for attempt in range(3):
         seen = {}
         killed = threading.Event()
         done = threading.Event()
@@ -181,7 +191,8 @@ def test_dead_vehicle_is_noticed_within_the_odometry_timeout(hover_flight, tmp_p
             vehicle.kill()
             killed.set()
 
-        s = fly(hover_flight, tmp_path, log_path=tmp_path / f"flight{attempt}.mcap", fault=kill_vehicle)
+        s = fly(hover_flight, tmp_path, log_path=tmp_path / f"flight{attempt}.mcap", fault=kill_vehicle,
+                flight_config=config)
         done.set()
         if killed.wait(5.0):
             break
@@ -193,7 +204,7 @@ def test_dead_vehicle_is_noticed_within_the_odometry_timeout(hover_flight, tmp_p
     stale = [t for t, r in read_log(s["log"]).topic("/supervisor")
              if t >= seen["t"] and any(e.startswith("odometry_stale") for e in r["events"])]
     assert stale, s["last_events"]
-    assert stale[0] - seen["t"] < 0.025 + 0.05  # the 25 ms timeout, plus the last sample's age and slack
+    assert stale[0] - seen["t"] < limit_s + 0.05  # the timeout, plus the last sample's age and slack
 
 
 def test_sigint_lands_disarms_and_leaves_a_readable_log(tmp_path):

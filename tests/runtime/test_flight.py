@@ -36,20 +36,27 @@ def hover_flight():
     return plan, ctrl
 
 
+def relaxed_watchdogs(**limits):
+    """Watchdog limits far above this shared machine's scheduling noise (a test of something
+    else must not fail on a 30 ms stall while another pytest worker compiles on the other
+    core); ``limits`` keep some of them as a test needs. The limits themselves are tested in
+    test_supervisor.py."""
+    from borinot_runtime.supervisor import WatchdogConfig
+
+    return WatchdogConfig(**{"plan_max_age_s": 0.2, "odometry_max_age_s": 0.2, "joint_max_age_s": 0.2,
+                             "overrun_limit": 80, **limits})
+
+
 def fly(hover_flight, tmp_path, relaxed: bool = False, **kw):
-    """Fly the hover mission. ``relaxed``: watchdog limits far above this shared machine's
-    scheduling noise (a test of something else must not fail on a 30 ms stall while another
-    pytest worker compiles on the other core); the limits themselves are tested in
-    test_supervisor.py, and the tests of faults keep the defaults."""
+    """Fly the hover mission. ``relaxed``: :func:`relaxed_watchdogs`; the tests of faults keep
+    the defaults."""
     from borinot_runtime.flight import FlightConfig
     from borinot_runtime.fly import fly_sim
-    from borinot_runtime.supervisor import WatchdogConfig
 
     plan, ctrl = hover_flight
     kw.setdefault("log_path", tmp_path / "flight.mcap")
     if relaxed:
-        kw["flight_config"] = FlightConfig(watchdogs=WatchdogConfig(
-            plan_max_age_s=0.2, odometry_max_age_s=0.2, joint_max_age_s=0.2, overrun_limit=80))
+        kw["flight_config"] = FlightConfig(watchdogs=relaxed_watchdogs())
     return fly_sim(plan, mpc=ctrl, progress=lambda m: None, **kw)
 
 
@@ -165,17 +172,15 @@ def test_dead_vehicle_is_noticed_within_the_odometry_timeout(hover_flight, tmp_p
     mission started (a scheduling stall of 25-30 ms during take-off; seen in CI, once in both
     attempts of one run). So this flight isolates the odometry watchdog: its limit is 60 ms
     (the default's own value is tested in test_supervisor.py) and the other watchdogs are
-    relaxed as in ``fly(relaxed=True)``. An attempt that still ends before the mission tests
+    relaxed (:func:`relaxed_watchdogs`). An attempt that still ends before the mission tests
     nothing about a dead vehicle: it is reported and flown again, at most three times."""
     import dataclasses
 
     from borinot_runtime.fly import sim_flight_config
     from borinot_runtime.log import read_log
-    from borinot_runtime.supervisor import WatchdogConfig
 
     limit_s = 0.060
-    config = dataclasses.replace(sim_flight_config(), watchdogs=WatchdogConfig(
-        plan_max_age_s=0.2, odometry_max_age_s=limit_s, joint_max_age_s=0.2, overrun_limit=80))
+    config = dataclasses.replace(sim_flight_config(), watchdogs=relaxed_watchdogs(odometry_max_age_s=limit_s))
     voided = []
     for attempt in range(3):
         seen = {}

@@ -72,11 +72,14 @@ VARIANTS = {
     # where the fixed 10 iterations cost 85 % of a 255-node backward pass: RESULTS.md)
     "parallel_ls_bf": dict(line_search="parallel", branch_free=True),
     # the whole backward pass as one Pallas/Triton kernel (solvers._riccati_fused)
-    "parallel_ls_fused": dict(line_search="parallel", backward_kernel="fused"),
+    "parallel_ls_fused": dict(line_search="parallel", backward_kernel="fused", bound_feedback="keep"),
     # and the rollout as one kernel too, (problem, step length) pairs as its lanes (solvers._rollout_fused)
-    "fused_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="fused"),
+    "fused_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="fused", bound_feedback="keep"),
     # = solvers.GPU_LOOP_FORM: the rollout's scalar code as XLA ops on lane vectors instead (no custom call)
-    "lanes_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="lanes"),
+    "lanes_sweeps": dict(line_search="parallel", backward_kernel="fused", rollout_kernel="lanes", bound_feedback="keep"),
+    # the solver's default gain rule (bound_feedback="drop", which the fused kernel does not
+    # implement) in the fastest GPU form that has it: the scan backward pass, lane rollouts
+    "lanes_drop": dict(line_search="parallel", rollout_kernel="lanes", bound_feedback="drop"),
 }
 
 

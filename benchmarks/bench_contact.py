@@ -109,7 +109,7 @@ def main() -> None:
     problem, p_ee, u_h = cp.ours(model, [1] * N, x0, target)
     xs0 = jnp.tile(jnp.asarray(x0), (N + 1, 1))
     us0 = jnp.tile(jnp.asarray(u_h), (N, 1))
-    solver = solvers.BoxFDDP(max_iter=200)
+    solver = solvers.BoxFDDP(max_iter=200, bound_feedback="keep")  # Crocoddyl's algorithm, iterate for iterate
     t0 = _common.time_call(lambda: jax.block_until_ready(solvers.solve(problem, solver, xs0, us0).xs))
     sol = solvers.solve(problem, solver, xs0, us0)
     shooting = cp.crocoddyl_problem(desc, [1] * N, x0, target, p_ee, u_h)

@@ -23,7 +23,9 @@ import time
 import _common
 import problems as bench_problems
 
-SOLVER_OPTIONS = dict(max_iter=200)
+# Crocoddyl's gain rule (the solver's default drops the feedback of free controls on their
+# bound): the per-iteration comparison is of the same algorithm, iterate for iterate
+SOLVER_OPTIONS = dict(max_iter=200, bound_feedback="keep")
 
 
 def phases(problem, xs, us, croc_builder, repeats: int) -> dict:
@@ -37,7 +39,7 @@ def phases(problem, xs, us, croc_builder, repeats: int) -> dict:
     from borinot_jax.solvers._riccati import backward_pass, linearize
 
     lin_fn = jax.jit(lambda p, x, u: linearize(p, x, u))
-    bw_fn = jax.jit(lambda lin, lb, ub: backward_pass(lin, lin.fs, lb, ub, 1e-9, 10))
+    bw_fn = jax.jit(lambda lin, lb, ub: backward_pass(lin, lin.fs, lb, ub, 1e-9, 10, bound_feedback="keep"))
     fw_fn = jax.jit(lambda p, x, u, bw, fs: forward_pass(p, x, u, bw.k, bw.K, fs, bw.Vxx, 1.0, True, True))
     lb, ub = problem.u_lb - us, problem.u_ub - us
     lin = jax.block_until_ready(lin_fn(problem, xs, us))

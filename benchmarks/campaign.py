@@ -34,7 +34,9 @@ structure: ``borinot_platform/euler:100``, ``tree_s104_0/euler:200``.
 
 **Solvers.** Both start from the mission's own warm start (x0 everywhere, hover controls) with
 ``th_stop`` 5e-5 and the same ``max_iter``: ours ``solvers.solve(compiled.problem,
-BoxFDDP(max_iter, th_stop))``; Crocoddyl's ``SolverBoxFDDP`` on
+BoxFDDP(max_iter, th_stop))`` (the solver's default gain rule: ``drop`` since 2026-12-25; the
+result files before that date were measured with the then default, Crocoddyl's ``keep``, and
+``--solver-option bound_feedback=keep`` reproduces them); Crocoddyl's ``SolverBoxFDDP`` on
 ``tests/crocoddyl_reference/from_mission.crocoddyl_problem`` (Crocoddyl's own models),
 ``solve(xs_init, us_init, max_iter, False, 1e-9)`` (the translator is given our padded
 compiled mission: it reads only its hover controls and its warm start through ``trim``, the

@@ -38,29 +38,51 @@ from .crocoddyl_reference.from_mission import crocoddyl_problem  # noqa: E402
 
 MISSIONS = sorted((Path(__file__).resolve().parent / "regression_missions").glob("*.yaml"))
 
-#: Campaign exceptions not solved yet (benchmarks/RESULTS.md, the campaign): the target fails on
-#: them today and the test says so (strict: it fails the day they are solved, to be moved out).
+#: The gain rules every regression mission is solved with: the solver's default (``drop``: no
+#: feedback on free controls that sit on their bound, Crocoddyl's shortcut value Hessian
+#: wherever no row is dropped), Crocoddyl's own (``keep``), and ``drop`` with the closed-loop
+#: value Hessian at every node (the form that solves the three known exceptions).
+RULES = {
+    "default": {},
+    "keep": dict(bound_feedback="keep"),
+    "drop_closed_loop": dict(bound_feedback="drop", value_hessian="closed_loop"),
+}
+
+#: Campaign exceptions not solved yet by a rule (benchmarks/RESULTS.md, the campaign): the target
+#: fails on them today and the test says so (strict: it fails the day they are solved, to be moved
+#: out). ``drop_closed_loop`` has none.
 KNOWN_EXCEPTIONS = {
-    "campaign_s100_00382": "ours STALLED at J = 904 ('converged' before the STALLED status) where Crocoddyl "
-                           "reaches 7.1 from an initial cost of 8.4e4: the two iterate paths part in the first "
-                           "iterations (line searches cut to 1/32); bound_feedback='drop' converges to 7.1138",
-    "campaign_s102_00058": "ours STALLED at J = 16764 (the re-check's second damped claim, reg 1e8; "
-                           "'converged' before the STALLED status) where Crocoddyl converges at 15.77: from that "
-                           "point no step length 1..2^-9 is accepted at any regularization with the exact box-QP "
-                           "gains, ours or Crocoddyl's (equal gains and trial costs): 144 thrusts on their upper "
-                           "bound, the feedback pushes them outward and the clamped rollout falls short of the "
-                           "model (dV / dVexp = -0.4 at reg >= 1e3, 1.0 without clamping). Crocoddyl escapes "
-                           "from it only through an inexact box-QP (warm-started at -x of the previous solve)",
-    "campaign_s100_00353": "ours ends LINE_SEARCH_FAILED at J = 2.4e5 (reg 1e5) where Crocoddyl converges at "
-                           "J = 34: initial cost 5.7e5, backward passes fail at the first regularizations",
+    ("campaign_s100_00382", "keep"): "ours STALLED at J = 904 ('converged' before the STALLED status) where "
+                                     "Crocoddyl reaches 7.1 from an initial cost of 8.4e4: the two iterate paths "
+                                     "part in the first iterations (line searches cut to 1/32); the closed-loop "
+                                     "drop converges to 7.1138",
+    ("campaign_s102_00058", "keep"): "ours STALLED at J = 16764 (the re-check's second damped claim, reg 1e8; "
+                                     "'converged' before the STALLED status) where Crocoddyl converges at 15.77: "
+                                     "from that point no step length 1..2^-9 is accepted at any regularization with "
+                                     "the exact box-QP gains, ours or Crocoddyl's (equal gains and trial costs): 144 "
+                                     "thrusts on their upper bound, the feedback pushes them outward and the clamped "
+                                     "rollout falls short of the model (dV / dVexp = -0.4 at reg >= 1e3, 1.0 without "
+                                     "clamping). Crocoddyl escapes from it only through an inexact box-QP "
+                                     "(warm-started at -x of the previous solve)",
+    ("campaign_s100_00353", "keep"): "ours ends LINE_SEARCH_FAILED at J = 2.4e5 (reg 1e5) where Crocoddyl converges "
+                                     "at J = 34: initial cost 5.7e5, backward passes fail at the first "
+                                     "regularizations",
+    ("campaign_s100_00353", "default"): "no free control sits on a bound along the path, so the default's iterates "
+                                        "are Crocoddyl's rule's bit for bit: LINE_SEARCH_FAILED at J = 2.4e5 (the "
+                                        "keep case's reason)",
+    ("campaign_s100_00382", "default"): "the default's path leaves Crocoddyl's after the first bound contact and "
+                                        "converges to another stationary point (J = 739 against 7.114); the "
+                                        "closed-loop drop reaches 7.1138 (benchmarks/RESULTS.md: on single missions "
+                                        "the value Hessian's form is a lottery, on the campaign the two tie)",
+    ("campaign_s102_00058", "default"): "converges to another stationary point (J = 7616 against Crocoddyl's 15.77) "
+                                        "on the default's path; the closed-loop drop reaches 15.7735",
 }
 
 
-def _case(path, bound_feedback=True):
-    reason = KNOWN_EXCEPTIONS.get(path.stem) if bound_feedback else None
+def _case(path, rule):
+    reason = KNOWN_EXCEPTIONS.get((path.stem, rule))
     marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-    name = path.stem if bound_feedback else f"{path.stem}-no_bound_feedback"
-    return pytest.param(path, bound_feedback, id=name, marks=marks)
+    return pytest.param(path, rule, id=f"{path.stem}-{rule}", marks=marks)
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
@@ -70,16 +92,17 @@ def test_the_regression_set_is_not_empty():
 
 
 def test_known_exceptions_are_in_the_set():
-    assert set(KNOWN_EXCEPTIONS) <= {p.stem for p in MISSIONS}
+    assert {stem for stem, _ in KNOWN_EXCEPTIONS} <= {p.stem for p in MISSIONS}
+    assert {rule for _, rule in KNOWN_EXCEPTIONS} <= set(RULES)
 
 
-@pytest.mark.parametrize("path, bound_feedback", [_case(p) for p in MISSIONS] + [_case(p, False) for p in MISSIONS])
-def test_a_campaign_mission_solves_what_crocoddyl_solves(path, bound_feedback):
-    """Both gain rules: Crocoddyl's (the default) and ``bound_feedback=False`` (no feedback on
-    the free controls that sit on their bound), which solves the known exceptions too."""
+@pytest.mark.parametrize("path, rule", [_case(p, rule) for rule in RULES for p in MISSIONS])
+def test_a_campaign_mission_solves_what_crocoddyl_solves(path, rule):
+    """Every gain rule of :data:`RULES`: where Crocoddyl converges, ours converges to its cost or
+    lower; a converged claim of ours is feasible and inside the bounds."""
     spec = load_mission(path)
     mission = compile_mission(spec, bucket=campaign.BUCKET)  # the campaign's padded structure
-    solver = make_solver(spec).replace(bound_feedback=bound_feedback)
+    solver = make_solver(spec).replace(**RULES[rule])
     assert solver.th_stop == campaign.TH_STOP
     sol = solvers.solve(mission.problem, solver, mission.xs_init, mission.us_init)
 
@@ -112,8 +135,9 @@ def test_a_damped_stop_that_the_recheck_cannot_improve_ends_stalled():
     path = next(p for p in MISSIONS if p.stem == "campaign_s100_00042")
     spec = load_mission(path)
     mission = compile_mission(spec, bucket=campaign.BUCKET)
-    default = solvers.solve(mission.problem, make_solver(spec), mission.xs_init, mission.us_init)
-    strict = solvers.solve(mission.problem, make_solver(spec).replace(reg_recheck=1e-6), mission.xs_init, mission.us_init)
+    crocoddyls = make_solver(spec).replace(bound_feedback="keep")  # the rule under which the cycle was found
+    default = solvers.solve(mission.problem, crocoddyls, mission.xs_init, mission.us_init)
+    strict = solvers.solve(mission.problem, crocoddyls.replace(reg_recheck=1e-6), mission.xs_init, mission.us_init)
     assert int(default.status) == solvers.Status.CONVERGED
     assert int(strict.status) == solvers.Status.STALLED, solvers.Status(int(strict.status))
     assert int(strict.iterations) < spec.max_iter
@@ -135,12 +159,13 @@ def _stall_point():
 @pytest.mark.parametrize("reg", [1e3, 1e8])
 def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollout_does_not_give(reg):
     """Why ``campaign_s102_00058`` stalls (fddp module docstring, 5). At the saved point
-    (J = 16764, 144 thrusts on their upper bound) our default gains are Crocoddyl's (its own
-    backward pass, up to its sign convention) and so are the trial costs (its ``tryStep``): the
-    model promises a decrease, and the clamped rollout *raises* the cost at a step of 2^-9,
-    because the feedback pushes free controls that sit on their bound outward. Without that
-    feedback (``bound_feedback=False``, with either value Hessian where nothing is dropped) the
-    model and the rollout agree to a few per cent, and the line search accepts the step."""
+    (J = 16764, 144 thrusts on their upper bound) our gains with ``bound_feedback="keep"`` are
+    Crocoddyl's (its own backward pass, up to its sign convention) and so are the trial costs
+    (its ``tryStep``): the model promises a decrease, and the clamped rollout *raises* the cost
+    at a step of 2^-9, because the feedback pushes free controls that sit on their bound
+    outward. Without that feedback (``drop``, the default, with either value Hessian where
+    nothing is dropped) the model and the rollout agree to a few per cent, and the line search
+    accepts the step."""
     from borinot_jax.solvers._forward import forward_pass
     from borinot_jax.solvers._riccati import backward_pass, linearize
     from borinot_jax.solvers.fddp import _improvement
@@ -154,8 +179,8 @@ def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollo
     alpha = 2.0 ** -9
     ratios = {}
     for bound_feedback in (True, False, "drop_shortcut"):
-        options = (dict(bound_feedback=False, value_hessian="shortcut") if bound_feedback == "drop_shortcut"
-                   else dict(bound_feedback=bound_feedback))
+        options = {True: dict(bound_feedback="keep"), False: dict(bound_feedback="drop", value_hessian="closed_loop"),
+                   "drop_shortcut": dict(bound_feedback="drop", value_hessian="shortcut")}[bound_feedback]
         bw = backward_pass(lin, fs, P.u_lb - us, P.u_ub - us, reg, 10, timed=P.dt > 0, **options)
         trial = forward_pass(P, xs, us, bw.k, bw.K, fs, bw.Vxx, alpha, True, True)
         expected = float(_improvement(make_solver(spec), bw, trial, alpha)[2])  # the line search's dVexp
@@ -179,5 +204,5 @@ def test_at_the_stall_point_crocoddyls_gains_predict_a_descent_the_clamped_rollo
     assert ratios[True] < 0.0, ratios  # an ascent where the model promised a descent
     assert ratios[False] == pytest.approx(1.0, abs=0.05), ratios
     assert ratios[False] > make_solver(spec).th_acceptstep
-    # drop with the shortcut Hessian where nothing is dropped: the same first-order agreement
+    # the default (drop with the shortcut Hessian where nothing is dropped): the same agreement
     assert ratios["drop_shortcut"] == pytest.approx(1.0, abs=0.05), ratios

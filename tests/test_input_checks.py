@@ -185,15 +185,14 @@ def test_solver_block(tmp_path):
     assert default.box and default.multiple_shooting and default.th_stop == 5e-5
     err = error_of(mission(tmp_path, "solver: {kind: box_fdp}\n"))
     assert err.path == "solver.kind" and "did you mean 'box_fddp'" in err.message
-    assert default.bound_feedback == "keep"
+    assert default.bound_feedback == "drop" and default.value_hessian == "shortcut"
     for text, value in (("false", "drop"), ("true", "keep"), ("on_stall", "on_stall"), ("drop", "drop")):
         s = make_solver(missions.load_mission(mission(tmp_path, f"solver: {{bound_feedback: {text}}}\n")))
         assert s.bound_feedback == value and s.box
     err = error_of(mission(tmp_path, "solver: {bound_feedback: on_stal}\n"))
     assert err.path == "solver.bound_feedback" and "did you mean 'on_stall'" in err.message
-    assert default.value_hessian is None
     s = make_solver(missions.load_mission(mission(tmp_path, "solver: {value_hessian: closed_loop}\n")))
-    assert s.value_hessian == "closed_loop" and s.bound_feedback == "keep"
+    assert s.value_hessian == "closed_loop" and s.bound_feedback == "drop"
     err = error_of(mission(tmp_path, "solver: {value_hessian: closed}\n"))
     assert err.path == "solver.value_hessian" and "closed_loop" in err.message
 

@@ -53,7 +53,7 @@ def test_fused_backward_pass_equals_the_scan(seed, N, ndx, nu):
     ub = ub.at[0].set(jnp.inf)
     timed = jnp.ones(N, bool).at[N // 2].set(False)
     reg = jnp.asarray(1e-6)
-    ref = backward_pass(lin, fs, lb, ub, reg, 10, timed=timed)
+    ref = backward_pass(lin, fs, lb, ub, reg, 10, timed=timed, bound_feedback="keep")  # the kernel's rule
     fused = jax.jit(lambda lin, fs, lb, ub, reg: fused_backward_pass(lin, fs, lb, ub, reg, 10, timed))
     out = fused(lin, fs, lb, ub, reg)
     clamped = int(np.sum(~np.asarray(ref.free)))
@@ -72,7 +72,7 @@ def test_fused_backward_pass_in_float32():
     agree with the float64 scan to float32 rounding."""
     lin, fs = random_linearization(4, 16, 6, 4)
     bound = jnp.full((16, 4), 0.3)
-    ref = backward_pass(lin, fs, -bound, bound, jnp.asarray(1e-6), 10)
+    ref = backward_pass(lin, fs, -bound, bound, jnp.asarray(1e-6), 10, bound_feedback="keep")
     lin32, fs32, b32 = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32), (lin, fs, bound))
     out = fused_backward_pass(lin32, fs32, -b32, b32, jnp.asarray(1e-6, jnp.float32), 10)
     assert out.K.dtype == jnp.float32 and out.Vxx.dtype == jnp.float32
@@ -92,11 +92,11 @@ def test_fused_backward_pass_reports_an_indefinite_quu():
 
 
 def test_the_solver_takes_the_same_iterates_with_the_fused_kernel():
-    """BoxFDDP(**GPU_LOOP_FORM) (the fused kernel, every step length at once, the lane rollout) = the defaults: iterations,
-    status and optimum, on the bounded pendulum."""
+    """BoxFDDP(**GPU_LOOP_FORM) (the fused kernel, every step length at once, the lane rollout) = the defaults' scan
+    form with the same gain rule (Crocoddyl's, the kernel's): iterations, status and optimum, on the bounded pendulum."""
     base = pendulum_problem()
     fused = solvers.BoxFDDP(max_iter=100, **solvers.GPU_LOOP_FORM)
-    default = solvers.BoxFDDP(max_iter=100)
+    default = solvers.BoxFDDP(max_iter=100, bound_feedback="keep")
     active = False
     for x0 in (PENDULUM_X0S[0], PENDULUM_X0S[4], PENDULUM_X0S[5]):
         a, b = solvers.solve(base.replace(x0=x0), fused), solvers.solve(base.replace(x0=x0), default)
@@ -141,5 +141,5 @@ def test_gradients_through_a_solve_with_the_fused_kernel():
         return solvers.solve(problem, solvers.BoxFDDP(max_iter=100, **options)).cost
 
     grad = jax.grad(optimal_cost)
-    np.testing.assert_allclose(grad(jnp.asarray(1.0), dict(solvers.GPU_LOOP_FORM)), grad(jnp.asarray(1.0), {}),
+    np.testing.assert_allclose(grad(jnp.asarray(1.0), dict(solvers.GPU_LOOP_FORM)), grad(jnp.asarray(1.0), {"bound_feedback": "keep"}),
                                rtol=1e-10)

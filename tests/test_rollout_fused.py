@@ -159,10 +159,11 @@ def test_the_fused_rollout_lowers_for_a_gpu(tail_batch, monkeypatch):
 
 
 def test_a_solve_with_the_fused_rollout_equals_the_defaults(borinot):
-    """GPU_LOOP_FORM with the fused rollout = the CPU's defaults: iterations, status, controls
-    (the pendulum, with active bounds; and a Borinot problem)."""
+    """GPU_LOOP_FORM with the fused rollout = the CPU's defaults with the same gain rule (Crocoddyl's, the
+    fused backward kernel's): iterations, status, controls (the pendulum, with active bounds; and a Borinot
+    problem)."""
     fused = solvers.BoxFDDP(max_iter=100, **dict(solvers.GPU_LOOP_FORM, rollout_kernel="fused"))
-    default = solvers.BoxFDDP(max_iter=100)
+    default = solvers.BoxFDDP(max_iter=100, bound_feedback="keep")
     base = pendulum_problem()
     active = False
     for x0 in (PENDULUM_X0S[0], PENDULUM_X0S[4]):

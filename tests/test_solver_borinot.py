@@ -16,16 +16,19 @@ from .crocoddyl_reference import bench_sagittal
 
 @pytest.fixture(scope="module")
 def bench_solutions(borinot_desc, borinot):
+    """(problem, ours with Crocoddyl's gain rule, Crocoddyl, its convergence, ours with the default rule)."""
     problem, xs0, us0 = bench_sagittal.ours(borinot)
-    ours = solvers.solve(problem, solvers.BoxFDDP(max_iter=200), xs0, us0)
+    ours = solvers.solve(problem, solvers.BoxFDDP(max_iter=200, bound_feedback="keep"), xs0, us0)
+    default = solvers.solve(problem, solvers.BoxFDDP(max_iter=200), xs0, us0)
     cp, cxs, cus = bench_sagittal.crocoddyl_problem(borinot_desc, np.asarray(us0[0]))
     croc = crocoddyl.SolverBoxFDDP(cp)
     converged = croc.solve(cxs, cus, 200, False)
-    return problem, ours, croc, converged
+    return problem, ours, croc, converged, default
 
 
 def test_bench_sagittal_same_optimum_as_crocoddyl(bench_solutions):
-    problem, ours, croc, croc_converged = bench_solutions
+    """Crocoddyl's algorithm (``bound_feedback="keep"``): its optimum, iterate for iterate."""
+    problem, ours, croc, croc_converged, _ = bench_solutions
     assert problem.horizon == 255
     assert croc_converged and int(ours.status) == solvers.Status.CONVERGED
     assert abs(float(ours.cost) - croc.cost) <= 1e-6 * croc.cost
@@ -35,8 +38,19 @@ def test_bench_sagittal_same_optimum_as_crocoddyl(bench_solutions):
     assert abs(int(ours.iterations) - (croc.iter + 1)) <= 1  # Crocoddyl's iter is 0-based
 
 
+def test_bench_sagittal_default_gain_rule_reaches_crocoddyls_cost(bench_solutions):
+    """The default rule (no feedback on free controls sitting on their bound) parts from
+    Crocoddyl's path where thrusts touch their bounds, and stops at Crocoddyl's cost to the
+    stop tolerance's resolution (measured: 2.4e-7 lower, 1e-3 apart in the state, the same 14
+    iterations)."""
+    problem, _, croc, croc_converged, default = bench_solutions
+    assert croc_converged and int(default.status) == solvers.Status.CONVERGED
+    assert abs(float(default.cost) - croc.cost) <= 1e-6 * croc.cost, (float(default.cost), croc.cost)
+    assert abs(int(default.iterations) - (croc.iter + 1)) <= 1
+
+
 def test_bench_sagittal_solution_is_physical(bench_solutions, borinot):
-    problem, ours, _, _ = bench_solutions
+    problem, ours, _, _, _ = bench_solutions
     us = np.asarray(ours.us)
     assert np.all(us >= np.asarray(problem.u_lb) - 1e-12) and np.all(us <= np.asarray(problem.u_ub) + 1e-12)
     xs = np.asarray(ours.xs)

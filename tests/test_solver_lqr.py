@@ -223,10 +223,14 @@ def test_batched_equals_unbatched(pendulum_singles, schedule, width, chunk, shri
 ], ids=["unrolled-sweeps", "branch-free", "sync-free", "gpu-loop-form"])
 def test_loop_forms_take_the_same_iterates(pendulum_singles, options, tol):
     """The GPU's loop forms (sweeps unrolled, no branch per node, every step length at once,
-    a fixed box-QP count) solve the same problem as the defaults: same iterations, status and
-    optimum (a fixed box-QP count polishes the QP past its 1e-9 gradient stop: 1e-9)."""
+    a fixed box-QP count) solve the same problem as the defaults with the same gain rule
+    (``GPU_LOOP_FORM`` has Crocoddyl's): same iterations, status and optimum (a fixed box-QP
+    count polishes the QP past its 1e-9 gradient stop: 1e-9)."""
     base = pendulum_problem()
     solver = solvers.BoxFDDP(max_iter=100, **options)
+    if solver.bound_feedback != solvers.BoxFDDP().bound_feedback:
+        reference = solvers.BoxFDDP(max_iter=100, bound_feedback=solver.bound_feedback)
+        pendulum_singles = [solvers.solve(base.replace(x0=x0), reference) for x0 in PENDULUM_X0S]
     for x0, single in zip(PENDULUM_X0S, pendulum_singles, strict=True):
         sol = solvers.solve(base.replace(x0=x0), solver)
         assert int(sol.iterations) == int(single.iterations) and int(sol.status) == int(single.status)
@@ -475,17 +479,20 @@ def test_padding_is_neutral(make):
 
 
 def test_bound_feedback_off_changes_nothing_where_no_free_control_sits_on_a_bound():
-    """``bound_feedback=False`` only drops the feedback of free controls on their bound. With
-    none (the box-QP active inside the bounds' interior, us = 0 in [-0.3, 0.3]), its backward
-    pass is the default's to rounding: the closed-loop Hessian of any K, Qxx + K'Quu K + K'Qxu'
-    + Qxu K, equals the optimal-K shortcut Qxx + Qxu K."""
+    """``bound_feedback=False`` (``drop``, the default) only drops the feedback of free controls
+    on their bound. With none (the box-QP active inside the bounds' interior, us = 0 in
+    [-0.3, 0.3]), its backward pass with the closed-loop value Hessian is Crocoddyl's (``keep``)
+    to rounding: the closed-loop Hessian of any K, Qxx + K'Quu K + K'Qxu' + Qxu K, equals the
+    optimal-K shortcut Qxx + Qxu K; with the shortcut (the default) it is Crocoddyl's bit for bit."""
     from borinot_jax.solvers._riccati import backward_pass, linearize
 
     pb = lqr_problem(seed=11, bounds=0.3)
     xs, us = solvers.default_guess(pb)
     lin = linearize(pb, xs, us)
     fs = jnp.zeros_like(lin.fs)
-    passes = [backward_pass(lin, fs, pb.u_lb - us, pb.u_ub - us, 1e-6, 10, bound_feedback=b) for b in (True, False)]
+    passes = [backward_pass(lin, fs, pb.u_lb - us, pb.u_ub - us, 1e-6, 10, bound_feedback=True),
+              backward_pass(lin, fs, pb.u_lb - us, pb.u_ub - us, 1e-6, 10, bound_feedback=False,
+                            value_hessian="closed_loop")]
     assert not bool(jnp.all(passes[0].free)), "the test needs the box-QP to clamp"
     for a, b in zip(jax.tree_util.tree_leaves(passes[0]), jax.tree_util.tree_leaves(passes[1]), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
@@ -500,9 +507,9 @@ def test_bound_feedback_off_reaches_the_same_box_constrained_optimum(seed):
     """A convex box-constrained LQR has one optimum: both gain rules reach it (iterates that
     sit on the bounds, free ones among them, from the second iteration on)."""
     pb = lqr_problem(seed=10 + seed, bounds=0.3)
-    ref = solvers.solve(pb, solvers.BoxFDDP(max_iter=100))
-    off = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback=False))
-    cheap = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback=False, value_hessian="shortcut"))
+    ref = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback="keep"))
+    off = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback=False, value_hessian="closed_loop"))
+    cheap = solvers.solve(pb, solvers.BoxFDDP(max_iter=100))  # the default: drop, the shortcut where nothing drops
     assert int(ref.status) == int(off.status) == int(cheap.status) == solvers.Status.CONVERGED
     assert float(jnp.max(jnp.abs(off.us))) >= 0.3 - 1e-9, "the test needs active bounds"
     for sol in (off, cheap):
@@ -521,13 +528,13 @@ def test_the_closed_loop_value_hessian_is_the_shortcuts_but_for_rounding(seed):
     pb = lqr_problem(seed=10 + seed, bounds=0.3)
     xs, us = solvers.default_guess(pb)
     lin = linearize(pb, xs, us)
-    passes = [backward_pass(lin, lin.fs, pb.u_lb - us, pb.u_ub - us, 1e-6, 10, value_hessian=v)
+    passes = [backward_pass(lin, lin.fs, pb.u_lb - us, pb.u_ub - us, 1e-6, 10, bound_feedback="keep", value_hessian=v)
               for v in ("shortcut", "closed_loop")]
     assert not bool(jnp.all(passes[0].free)), "the test needs the box-QP to clamp"
     scale = float(jnp.max(jnp.abs(passes[0].Vxx)))
     np.testing.assert_allclose(passes[1].Vxx, passes[0].Vxx, rtol=0, atol=1e-12 * scale)
-    ref = solvers.solve(pb, solvers.BoxFDDP(max_iter=100))
-    closed = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, value_hessian="closed_loop"))
+    ref = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback="keep"))
+    closed = solvers.solve(pb, solvers.BoxFDDP(max_iter=100, bound_feedback="keep", value_hessian="closed_loop"))
     assert int(closed.status) == int(ref.status) == solvers.Status.CONVERGED
     assert int(closed.iterations) == int(ref.iterations)
     np.testing.assert_allclose(closed.cost, ref.cost, rtol=1e-10)
@@ -539,9 +546,9 @@ def test_the_closed_loop_value_hessian_is_the_shortcuts_but_for_rounding(seed):
                                   lambda: pendulum_problem().replace(x0=jnp.array([2.5, 0.0]))], ids=["lqr", "pendulum"])
 def test_bound_feedback_on_stall_is_crocoddyls_solver_until_a_stall(make):
     """``on_stall`` computes both gain rules and selects Crocoddyl's until the solve would end
-    STALLED: where it does not, every iterate is the default's bit for bit."""
+    STALLED: where it does not, every iterate is ``keep``'s bit for bit."""
     pb = make()
-    keep = solvers.solve(pb, solvers.BoxFDDP(max_iter=200))
+    keep = solvers.solve(pb, solvers.BoxFDDP(max_iter=200, bound_feedback="keep"))
     on_stall = solvers.solve(pb, solvers.BoxFDDP(max_iter=200, bound_feedback="on_stall"))
     assert int(keep.status) == solvers.Status.CONVERGED
     for a, b in zip(jax.tree_util.tree_leaves(keep), jax.tree_util.tree_leaves(on_stall), strict=True):

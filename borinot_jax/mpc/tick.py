@@ -177,8 +177,11 @@ def mpc_step(cfg: MPCConfig, template: Problem, params: MPCParams, state: MPCSta
     if template.modes is not None:  # contact dynamics: the offline plan's schedule at the node times
         problem = problem.replace(modes=modes_at(params.reference, times))
     xs_ws, us_ws = shift_plan(state.xs, state.us, state.t, cfg.dt, t, params.reference, ref_samples)
+    # verify=False: latency (no final N-step check of the tick's trajectory). The tick keeps
+    # Crocoddyl's gains (bound_feedback="keep"): a fixed iteration count cannot stall, and every
+    # closed-loop number in benchmarks/RESULTS.md was measured with them.
     solver = BoxFDDP(max_iter=cfg.iterations, terminate=False, qp_iterations=cfg.qp_iterations,
-                     verify=False)  # latency: no final N-step check of the tick's trajectory
+                     verify=False, bound_feedback="keep")
     sol = _fddp.run(problem, solver, xs_ws, us_ws, False)
     failed = (sol.status == Status.NONFINITE) | (sol.status == Status.BACKWARD_PASS_FAILED)
     ok = ~failed & jnp.all(jnp.isfinite(sol.us[0])) & jnp.all(jnp.isfinite(sol.xs))

@@ -145,8 +145,8 @@ class BackwardPass:
 
 def backward_pass(
     lin: Linearization, fs, du_lb, du_ub, reg, qp_iterations: int, qp_fixed: bool = False, timed=None,
-    unroll: int = 1, branch_free: bool = False, bound_feedback=BoundFeedback.KEEP, dropped=None,
-    value_hessian=None,
+    unroll: int = 1, branch_free: bool = False, bound_feedback=BoundFeedback.DROP, dropped=None,
+    value_hessian=ValueHessian.SHORTCUT,
 ) -> BackwardPass:
     """Riccati recursion with projected-Newton box-QP gains.
 
@@ -175,18 +175,16 @@ def backward_pass(
         bool ``dropped`` chooses between the two per node: a ``lax.cond`` (``keep``'s values
         bit for bit while False: tests/test_solver_lqr.py), or with ``branch_free`` both and
         a select (equal to rounding: XLA fuses the select's operands differently).
-      value_hessian: :class:`~borinot_jax._choices.ValueHessian` or None: ``shortcut``
-        (Crocoddyl's ``Qxx + Qxu K``) or ``closed_loop`` (``Qxx + K'Quu K + K'Qxu' + Qxu K``)
-        where no feedback row is dropped; None: ``shortcut`` with ``keep`` and ``on_stall``,
-        ``closed_loop`` with ``drop``. ``drop`` with ``shortcut`` branches per node (a
-        ``lax.cond``, or a select with ``branch_free``): the nodes where no free control sits
-        on a bound take ``keep``'s values bit for bit and only the others pay for the re-solve.
-        (``on_stall``: the form applies before its switch; after it, ``drop``'s closed-loop
-        form at every node.)
+      value_hessian: :class:`~borinot_jax._choices.ValueHessian`: ``shortcut`` (Crocoddyl's
+        ``Qxx + Qxu K``) or ``closed_loop`` (``Qxx + K'Quu K + K'Qxu' + Qxu K``) where no
+        feedback row is dropped. ``drop`` with ``shortcut`` (the solver's default) branches per
+        node (a ``lax.cond``, or a select with ``branch_free``): the nodes where no free control
+        sits on a bound take ``keep``'s values bit for bit and only the others pay for the
+        re-solve and its closed-loop Hessian; ``drop`` with ``closed_loop`` forms every node's
+        value Hessian the closed-loop way. (``on_stall``: the form applies before its switch;
+        after it, ``drop``'s closed-loop form at every node.)
     """
     bound_feedback = BoundFeedback.of(bound_feedback)
-    if value_hessian is None:
-        value_hessian = ValueHessian.CLOSED_LOOP if bound_feedback is BoundFeedback.DROP else ValueHessian.SHORTCUT
     value_hessian = parse(ValueHessian, value_hessian)
     if bound_feedback is BoundFeedback.ON_STALL and dropped is None:
         raise ValueError("bound_feedback='on_stall' needs the traced flag dropped")

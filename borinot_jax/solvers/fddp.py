@@ -29,11 +29,19 @@ Tassa et al. 2014, "Control-limited differential dynamic programming"):
    length 1 ... 2^-9 is accepted at any regularization with the box-QP's exact gains,
    Crocoddyl's or ours (equal gains and trial costs; at reg >= 1e3 no step down to 2^-22
    even lowers the cost), because 144 thrusts sit on their upper bound and the feedback
-   pushes them outward, so the model's first-order term is one-sided. ``bound_feedback=
-   "drop"`` removes that feedback (an option, not Crocoddyl's algorithm; ``"on_stall"``
-   switches to it at the first stall instead of ending there). The threshold
+   pushes them outward, so the model's first-order term is one-sided. The default gain
+   rule, ``bound_feedback="drop"``, removes that feedback (6. below); ``"keep"`` is
+   Crocoddyl's rule, ``"on_stall"`` switches from it to ``drop`` at the first stall
+   instead of ending there. The threshold
    is measured, not derived: false claims were seen at 1e6 (and at 1e8 from a damped start,
    ``tests/test_solver_status.py``), genuine ones up to 1e-2.
+6. gains (the one departure from Crocoddyl, by default): a free control that sits exactly
+   on its bound gets no feedback row (``bound_feedback="drop"``), so the quadratic model
+   matches the clamped rollout to first order; at every node where no free control sits on
+   a bound the pass is Crocoddyl's bit for bit. On the 1010-mission random campaign it
+   converges 750 missions against 690 with Crocoddyl's rule, to the same costs where both
+   do (benchmarks/RESULTS.md "The default gain rule"). ``bound_feedback="keep"`` gives
+   Crocoddyl's algorithm exactly (its iterates, to rounding: the agreement tests use it).
 
 Failures are :class:`~borinot_jax.solvers.Status` codes in the solution, never exceptions.
 """
@@ -106,20 +114,21 @@ class FDDP:
         every node and selects, instead of branching (a GPU reads a branch's predicate on the
         host, a synchronisation per node; under ``vmap`` a branch is a select anyway) (static).
       bound_feedback: :class:`~borinot_jax._choices.BoundFeedback` (or a bool: True keep,
-        False drop): the feedback of free controls that sit on their bound. ``"keep"``
-        (Crocoddyl's gains), ``"drop"`` (none: the quadratic model then matches the clamped
-        rollout to first order; ``_riccati.backward_pass``), or ``"on_stall"`` (keep until
-        the solve would end ``STALLED``, then drop from reg_min on) (static).
-      value_hessian: :class:`~borinot_jax._choices.ValueHessian` ``"shortcut"`` (Crocoddyl's
-        ``Vxx = Qxx + Qxu K``), ``"closed_loop"`` (``Qxx + K'Quu K + K'Qxu' + Qxu K``: equal
-        in exact arithmetic, rounded differently) where no feedback row is dropped, or None
-        (shortcut, but closed-loop with ``bound_feedback="drop"``: the form its campaign
-        numbers were measured with; ``drop`` with ``"shortcut"`` costs what ``keep`` costs)
-        (static; benchmarks/RESULTS.md).
+        False drop): the feedback of free controls that sit on their bound. ``"drop"``
+        (default: none, so the quadratic model matches the clamped rollout to first order;
+        ``_riccati.backward_pass``), ``"keep"`` (Crocoddyl's gains), or ``"on_stall"`` (keep
+        until the solve would end ``STALLED``, then drop from reg_min on) (static).
+      value_hessian: :class:`~borinot_jax._choices.ValueHessian` ``"shortcut"`` (default,
+        Crocoddyl's ``Vxx = Qxx + Qxu K``) or ``"closed_loop"`` (``Qxx + K'Quu K + K'Qxu' +
+        Qxu K``: equal in exact arithmetic, rounded differently) where no feedback row is
+        dropped; a dropped row always takes the closed-loop form, and ``drop`` with
+        ``"shortcut"`` costs what ``keep`` costs where nothing is dropped (static;
+        benchmarks/RESULTS.md).
       backward_kernel: :class:`~borinot_jax.solvers.BackwardKernel` ``"scan"`` (a ``lax.scan``
         over the nodes, every device) or ``"fused"`` (the whole backward pass as one GPU kernel:
         ``_riccati_fused``; ``bound_feedback="keep"``, the ``"shortcut"`` value Hessian and the
-        box-QP's early exit only; not with ``unrolled``) (static; same iterates to rounding).
+        box-QP's early exit only, as in :data:`GPU_LOOP_FORM`; not with ``unrolled``) (static;
+        the scan form's iterates to rounding).
       rollout_kernel: :class:`~borinot_jax.solvers.RolloutKernel` ``"scan"`` (a ``lax.scan``
         over the nodes, every device), ``"fused"`` (the forward pass's rollout as one GPU
         kernel, all step lengths and problems of a batch as its lanes: ``_rollout_fused``) or
@@ -163,8 +172,8 @@ class FDDP:
     node_loop: NodeLoop = static_field(default=NodeLoop.AUTO)
     sweep_unroll: int = static_field(default=1)
     branch_free: bool = static_field(default=False)
-    bound_feedback: BoundFeedback = static_field(default=BoundFeedback.KEEP)
-    value_hessian: ValueHessian | None = static_field(default=None)
+    bound_feedback: BoundFeedback = static_field(default=BoundFeedback.DROP)
+    value_hessian: ValueHessian = static_field(default=ValueHessian.SHORTCUT)
     backward_kernel: BackwardKernel = static_field(default=BackwardKernel.SCAN)
     rollout_kernel: RolloutKernel = static_field(default=RolloutKernel.SCAN)
     unrolled: bool = static_field(default=False)
@@ -176,13 +185,12 @@ class FDDP:
         object.__setattr__(self, "hessian", parse(Hessian, self.hessian))
         object.__setattr__(self, "node_loop", parse(NodeLoop, self.node_loop))
         object.__setattr__(self, "bound_feedback", BoundFeedback.of(self.bound_feedback))
-        if self.value_hessian is not None:
-            object.__setattr__(self, "value_hessian", parse(ValueHessian, self.value_hessian))
+        object.__setattr__(self, "value_hessian", parse(ValueHessian, self.value_hessian))
         object.__setattr__(self, "backward_kernel", parse(BackwardKernel, self.backward_kernel))
         if self.backward_kernel is BackwardKernel.FUSED:
             unsupported = [f"{name}={value!r}" for name, value, ok in (
                 ("bound_feedback", self.bound_feedback.value, self.bound_feedback is BoundFeedback.KEEP),
-                ("value_hessian", self.value_hessian, self.value_hessian in (None, ValueHessian.SHORTCUT)),
+                ("value_hessian", self.value_hessian.value, self.value_hessian is ValueHessian.SHORTCUT),
                 ("qp_fixed", self.qp_fixed, not self.qp_fixed),
                 ("unrolled", self.unrolled, not self.unrolled)) if not ok]
             if unsupported:
@@ -203,7 +211,7 @@ class FDDP:
 #: step length) lanes (``rollout_kernel="lanes"``, ``_rollout_fused``: 11.6 vs 22.8 ms for the
 #: ten step lengths of that mission on an H200; one mission solved in 0.244 vs 0.451 s, the
 #: same 14 iterations). ``BoxFDDP(**GPU_LOOP_FORM)``; the defaults are the CPU's form. The
-#: same iterates as the defaults to rounding (tests/test_solver_lqr.py,
+#: same iterates as the scan form with ``bound_feedback="keep"`` to rounding (tests/test_solver_lqr.py,
 #: tests/test_riccati_fused.py, tests/test_rollout_fused.py). On a CPU both run slower than
 #: the defaults (the kernel in Pallas's interpreter; the lane ops 1.5-4x the scan). The lane
 #: rollout needs a node program of elementwise arithmetic (``_scalar_program``: no loops,
@@ -211,13 +219,16 @@ class FDDP:
 #: ``dict(GPU_LOOP_FORM, rollout_kernel="scan")``. Lost: ``branch_free=True`` in place of the
 #: kernel, a fixed box-QP count (``qp_fixed``: 110 vs 42 ms), the rollout as one Triton kernel
 #: (``rollout_kernel="fused"``: its compile ran past 4.6 minutes), the lane loop unrolled 4
-#: nodes per iteration (9.1 vs 11.6 ms for a 166 s compile).
+#: nodes per iteration (9.1 vs 11.6 ms for a 166 s compile). The kernel implements Crocoddyl's
+#: gain rule only, so this form has ``bound_feedback="keep"``, not the CPU default's ``drop``
+#: (the GPU campaign with both: benchmarks/RESULTS.md "The default gain rule").
 GPU_LOOP_FORM = types.MappingProxyType(
-    {"line_search": "parallel", "backward_kernel": "fused", "rollout_kernel": "lanes"})
+    {"line_search": "parallel", "backward_kernel": "fused", "rollout_kernel": "lanes", "bound_feedback": "keep"})
 
 
 def BoxFDDP(**options) -> FDDP:
-    """Control-limited FDDP (Crocoddyl's SolverBoxFDDP): box-QP gains, gap closing."""
+    """Control-limited FDDP (Crocoddyl's SolverBoxFDDP: box-QP gains, gap closing; its exact
+    algorithm with ``bound_feedback="keep"``, see the module docstring, 6)."""
     return FDDP(**{"box": True, "multiple_shooting": True, "th_stop": 5e-5, **options})
 
 

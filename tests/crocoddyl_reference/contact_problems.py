@@ -135,13 +135,16 @@ def crocoddyl_problem(desc, schedule, x0, target, p_ee, u_h, impact_at=None, for
     return crocoddyl.ShootingProblem(x0, models, terminal)
 
 
-def solve_both(borinot_desc, borinot, schedule, impact_at=None, max_iter=200, force_costs=False):
+def solve_both(borinot_desc, borinot, schedule, impact_at=None, max_iter=200, force_costs=False,
+               bound_feedback="keep"):
+    """Ours and Crocoddyl's ``SolverBoxFDDP`` from the same cold start; ours with Crocoddyl's gain
+    rule by default (``keep``: the same algorithm, iterate for iterate)."""
     x0, target = start_and_target(borinot)
     problem, p_ee, u_h = ours(borinot, schedule, x0, target, impact_at, force_costs)
     N = len(schedule)
     xs0 = jnp.tile(jnp.asarray(x0), (N + 1, 1))
     us0 = jnp.tile(jnp.asarray(u_h), (N, 1))
-    sol = solvers.solve(problem, solvers.BoxFDDP(max_iter=max_iter), xs0, us0)
+    sol = solvers.solve(problem, solvers.BoxFDDP(max_iter=max_iter, bound_feedback=bound_feedback), xs0, us0)
     cp = crocoddyl_problem(borinot_desc, schedule, x0, target, p_ee, u_h, impact_at, force_costs)
     croc = crocoddyl.SolverBoxFDDP(cp)
     us_c = [np.zeros(0) if k == impact_at else u_h for k in range(N)]

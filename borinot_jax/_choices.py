@@ -38,8 +38,8 @@ class BoundFeedback(enum.StrEnum):
     """Feedback of the free controls that sit on their bound (``solvers.FDDP.bound_feedback``).
 
     ``keep``: Crocoddyl's gains (the feedback row stays, so ``K dx`` may push the control
-    outward, into a clamp the model does not see). ``drop``: no feedback on them (the model
-    then matches the clamped rollout to first order). ``on_stall``: Crocoddyl's gains until a
+    outward, into a clamp the model does not see). ``drop`` (the solver's default): no feedback
+    on them (the model then matches the clamped rollout to first order). ``on_stall``: Crocoddyl's gains until a
     damped stop the re-check cannot improve, then ``drop`` for the rest of the solve.
     """
 

@@ -72,13 +72,14 @@ def solve_bundled(name: str, model):
     missions' slots, 256-node bucket), so every test file reuses one compilation per robot
     and contact structure. ``model``: Borinot's (another robot's missions build their own)."""
     from borinot_jax import missions, solvers
+    from borinot_jax.missions.compile import make_solver
 
     specs = [missions.load_mission(n) for n in missions.bundled_missions()]
     spec = missions.load_mission(name)
     if spec.robot.description.name != "borinot":  # e.g. the E4 jumps' borinot_rail: its own model
         model = None
     m = missions.compile_mission(spec, model, bucket=256, extra_slots=missions.union_slots(specs))
-    sol = solvers.solve(m.problem, solvers.BoxFDDP(max_iter=spec.max_iter), m.xs_init, m.us_init)
+    sol = solvers.solve(m.problem, make_solver(spec), m.xs_init, m.us_init)  # the mission's own solver block
     xs, us = m.trim(sol.xs, sol.us)
     return m, sol, xs, us
 

@@ -173,7 +173,7 @@ def test_a_solve_with_the_fused_rollout_equals_the_defaults(borinot):
         active |= float(jnp.max(jnp.abs(b.us))) >= 4.0 - 1e-9
     assert active, "the test needs active bounds"
     problem, xs, us = tail_problem(borinot)
-    b = solvers.solve(problem, default, xs, us)
+    b = solvers.solve(problem, solvers.BoxFDDP(max_iter=100), xs, us)  # the same gain rule as the kernels' solves
     for kernel in ("fused", "lanes"):
         a = solvers.solve(problem, solvers.BoxFDDP(rollout_kernel=kernel), xs, us)
         assert int(a.status) == solvers.Status.CONVERGED and int(a.iterations) == int(b.iterations)

@@ -108,7 +108,10 @@ class StudyRunner:
         self.model = build_model(desc)
         self.power = desc.power_model
         self.compiled = [compile_mission(m.spec, self.model) for m in spec.missions]
-        self.solver = BoxFDDP(max_iter=spec.max_iter, th_stop=spec.th_stop)
+        # Crocoddyl's gain rule: the studies' gradient checks and docs/studies.md were measured
+        # with it; with the default (drop) the tiny study's worst gradient error is 2.3e-5
+        # against < 1e-5 (tests/test_studies.py), not yet understood
+        self.solver = BoxFDDP(max_iter=spec.max_iter, th_stop=spec.th_stop, bound_feedback="keep")
         self.nominal = nominal_values(self.model, spec.parameters)
         self.names = spec.parameter_names
         self.grad_ok = np.array([p.kind in DIFFERENTIABLE for p in spec.parameters])

@@ -69,5 +69,9 @@ stages:
       foot_on_ground: {kind: frame_translation, frame: flying_arm_2__ee, weight: 30000, position_m: [0, 0, 0],
                        activation_weights: [0, 0, 1]}
       settle: {kind: frame_velocity, frame: borinot__base_link, weight: 10}
-solver: {max_iter: 300}
+# Crocoddyl's gain rule (the default drops the feedback of free controls on their bound):
+# with the default, jump_50 ends at max_iter 300 (cost 16.3203, stop 5.35e-4) where this rule
+# converges in 235 iterations; the three jumps keep one rule, so jump_50 and jump_70 still
+# share one compiled solver and the E4 tables (benchmarks/RESULTS.md) stand as measured.
+solver: {max_iter: 300, bound_feedback: keep}
 initial_guess: jump_90_guess.npz   # the paper's policy rolled out (benchmarks/paper_e4.py --write-guesses)
